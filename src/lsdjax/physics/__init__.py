@@ -1,0 +1,31 @@
+"""Physical effects, one module each, pure JAX (no I/O, no solver).
+
+==================  ==========================  =======================================
+module              paper equations             what
+==================  ==========================  =======================================
+geometry            2, 4-6                      strut angles, strokes, stroke rates
+chambers            7-10                        chamber volumes, pressure rates, force
+fluid               16-25, 30                   density, bulk modulus, viscosity
+orifice             11-13                       laminar/turbulent loss, inertance
+cavitation          14-15, 26-30                vapour volume at the vapour pressure
+seal_friction       31-34                       reset-integral seal friction
+aux_strut           35                          auxiliary strut spring-damper
+ground              33, 36-37                   footpad contact and friction
+end_stops           addition                    top-out / bottom-out stops
+smooth              addition                    smooth switches and their widths
+==================  ==========================  =======================================
+"""
+
+from . import aux_strut, cavitation, chambers, end_stops, fluid, geometry, ground, orifice, seal_friction, smooth
+from ._effect import Effect, describe
+from .aux_strut import AuxStrut
+from .cavitation import EquilibriumVapor, NoCavitation
+from .end_stops import EndStops
+from .ground import GroundContact, GroundFriction
+from .seal_friction import ResetIntegralSealFriction
+
+__all__ = [
+    "Effect", "describe", "AuxStrut", "EquilibriumVapor", "NoCavitation", "EndStops", "GroundContact",
+    "GroundFriction", "ResetIntegralSealFriction", "aux_strut", "cavitation", "chambers", "end_stops",
+    "fluid", "geometry", "ground", "orifice", "seal_friction", "smooth",
+]

@@ -1,0 +1,97 @@
+"""The one place that calls diffrax: solvers, tolerances, save grids, adjoints, errors.
+
+Systems are integrated in scaled coordinates ``z = y / scale`` (each system
+supplies characteristic magnitudes: MPa for pressures, cm^3 for vapour volumes,
+0.1 mm for friction states), so one scalar ``rtol``/``atol`` pair is meaningful
+for every state.  Outputs are computed at the save times by the system's own
+``rates`` (``SaveAt(fn=...)``), so saved forces are exactly the model's.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Optional, Sequence
+
+import diffrax
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._errors import SolverError
+
+_SOLVERS = {"tsit5": diffrax.Tsit5, "dopri5": diffrax.Dopri5, "dopri8": diffrax.Dopri8, "kvaerno5": diffrax.Kvaerno5, "kvaerno3": diffrax.Kvaerno3}
+
+
+class SolverConfig(eqx.Module):
+    """Solver choice and tolerances (on the scaled state)."""
+
+    solver: str = eqx.field(static=True, default="tsit5")
+    rtol: float = eqx.field(static=True, default=1e-6)
+    atol: float = eqx.field(static=True, default=1e-8)
+    dt0: float = eqx.field(static=True, default=1e-6)
+    max_steps: int = eqx.field(static=True, default=200_000)
+    dtmax: Optional[float] = eqx.field(static=True, default=None)
+
+
+class Solution(eqx.Module):
+    """Outputs at the save times, the solver's result code and statistics."""
+
+    ts: jnp.ndarray
+    outputs: dict
+    result: Any
+    num_steps: jnp.ndarray
+    num_rejected: jnp.ndarray
+
+
+def solve(system, params, y0, t0, t1, ts, config: SolverConfig = SolverConfig(), jump_ts: Optional[Sequence[float]] = None, adjoint=None) -> Solution:
+    """Integrate ``system`` from ``y0`` at ``t0`` to ``t1``, saving outputs at ``ts``.
+
+    Pure and jit/vmap/grad-able; it never raises on solver failure (``throw=False``):
+    call :func:`check` outside of jit to turn a failure into a :class:`SolverError`.
+    """
+    scale = system.scale(params)
+    scale = jax.tree_util.tree_map(lambda a, b: jnp.broadcast_to(jnp.asarray(b, dtype=jnp.float64), jnp.shape(a)), y0, scale)
+
+    def unscale(z):
+        return jax.tree_util.tree_map(lambda a, s: a * s, z, scale)
+
+    def field(t, z, args):
+        dy, _ = system.rates(t, unscale(z), args)
+        return jax.tree_util.tree_map(lambda a, s: a / s, dy, scale)
+
+    def save_fn(t, z, args):
+        y = unscale(z)
+        _, out = system.rates(t, y, args)
+        return dict(out, state=y)
+
+    z0 = jax.tree_util.tree_map(lambda a, s: a / s, y0, scale)
+    controller = diffrax.PIDController(rtol=config.rtol, atol=config.atol, dtmax=config.dtmax)
+    if jump_ts is not None:
+        controller = diffrax.ClipStepSizeController(controller, jump_ts=jnp.asarray(jump_ts, dtype=jnp.float64))
+    sol = diffrax.diffeqsolve(
+        diffrax.ODETerm(field),
+        _SOLVERS[config.solver](),
+        t0=t0,
+        t1=t1,
+        dt0=config.dt0,
+        y0=z0,
+        args=params,
+        saveat=diffrax.SaveAt(ts=ts, fn=save_fn),
+        stepsize_controller=controller,
+        max_steps=config.max_steps,
+        adjoint=adjoint if adjoint is not None else diffrax.RecursiveCheckpointAdjoint(),
+        throw=False,
+    )
+    return Solution(jnp.asarray(ts), sol.ys, sol.result, sol.stats["num_steps"], sol.stats["num_rejected_steps"])
+
+
+def check(solution: Solution, what: str) -> Solution:
+    """Raise :class:`SolverError` naming ``what`` if the solve failed or produced non-finite outputs."""
+    ok = np.asarray(solution.result == diffrax.RESULTS.successful)
+    if not np.all(ok):
+        msg = diffrax.RESULTS[solution.result].replace("\n", " ") if np.ndim(ok) == 0 else "one or more batch members failed"
+        raise SolverError(f"{what}: the ODE solver failed after {np.max(np.asarray(solution.num_steps))} steps: {msg}")
+    bad = [k for k, v in solution.outputs.items() if k != "state" and not np.all(np.isfinite(np.asarray(v)))]
+    if bad:
+        raise SolverError(f"{what}: non-finite values in output(s) {', '.join(sorted(bad))}")
+    return solution

@@ -1,0 +1,119 @@
+"""The liquid spring damper as a vector field driven by a stroke and stroke rate.
+
+Composes :mod:`lsdjax.physics`: chambers (eqs 7-10), fluid (16-25), orifice
+(11-13), the cavitation slot (14-15) and the force effects (seal friction
+31-34, end stops).  The hydraulic state is ``(P1, P2, V_v1, V_v2, Q)``; each
+force effect carries its own states.
+
+Used by the local damper model (stroke prescribed from a recording) and by the
+3-DOF landing model (stroke from the geometry).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import equinox as eqx
+import jax.numpy as jnp
+
+from ..physics import chambers, fluid, orifice
+from ..physics._effect import Effect
+from ..physics.cavitation import EquilibriumVapor, vapor_per_liquid
+from ..physics.end_stops import EndStops
+from ..physics.seal_friction import ResetIntegralSealFriction
+
+HYDRAULIC_STATES = ("p1_Pa", "p2_Pa", "vapor1_m3", "vapor2_m3", "flow_m3_s")
+HYDRAULIC_SCALE = (1.0e6, 1.0e6, 1.0e-6, 1.0e-6, 1.0e-4)
+
+
+class DamperModel(eqx.Module):
+    """Which submodel fills each slot of the damper (PyBaMM-style options).
+
+    ``cavitation``: :class:`EquilibriumVapor` or :class:`NoCavitation`;
+    ``effects``: force effects evaluated in order, each contributing to the
+    ``damper_force_N`` port (compression positive).
+    """
+
+    cavitation: Any = EquilibriumVapor()
+    effects: tuple[Effect, ...] = (ResetIntegralSealFriction(), EndStops())
+
+    def without(self, name: str) -> "DamperModel":
+        """The same model with the named force effect removed."""
+        return eqx.tree_at(lambda m: m.effects, self, tuple(e for e in self.effects if e.name != name))
+
+    def initial_state(self, params, pressure_Pa=None):
+        """Hydraulic and effect states at rest at full extension (Patm, no flow)."""
+        c = params.constants
+        p0 = c.atmospheric_pressure_Pa if pressure_Pa is None else pressure_Pa
+        hyd = jnp.stack([p0, p0, jnp.zeros(()), jnp.zeros(()), jnp.zeros(())])
+        ctx = {"stroke_m": jnp.zeros(()), "velocity_m_s": jnp.zeros(())}
+        return hyd, {e.name: e.initial_state(params, ctx) for e in self.effects}
+
+
+def max_stroke_m(params):
+    """Stroke at which chamber 1 is empty: ``V01 / A_P1`` (90.1 mm for Table 1)."""
+    c = params.constants
+    a1, _ = chambers.piston_areas(c.cylinder_diameter_m, c.rod_diameter_m)
+    return c.lower_chamber_volume_m3 / a1
+
+
+def chamber_fluid(pressure_Pa, vapor_m3, volume_m3, params, polytropic_exponent):
+    """Fluid state of one chamber (eqs 23-25/30) at its pressure."""
+    d, c = params.damper, params.constants
+    kw = dict(
+        air_content=d.air_content, liquid_bulk_modulus_Pa=d.liquid_bulk_modulus_Pa,
+        bulk_modulus_slope=d.bulk_modulus_slope, polytropic_exponent=polytropic_exponent,
+        liquid_density_kg_m3=c.liquid_density_kg_m3, air_density_kg_m3=c.air_density_kg_m3,
+        liquid_viscosity_Pa_s=c.liquid_viscosity_Pa_s, viscosity_air_coefficient=c.viscosity_air_coefficient,
+        atmospheric_pressure_Pa=c.atmospheric_pressure_Pa,
+    )
+    base = fluid.fluid_state(pressure_Pa, **kw)
+    vap = vapor_per_liquid(vapor_m3, volume_m3, base.liquid_volume, base.air_volume)
+    return fluid.fluid_state(pressure_Pa, vapor_volume_per_liquid=vap, **kw)
+
+
+def damper_rates(model: DamperModel, params, hyd, effect_states, stroke_m, velocity_m_s, polytropic_exponent):
+    """Time derivatives of the damper states and its outputs.
+
+    Returns ``(d hyd/dt, d effect_states/dt, outputs)``; ``outputs`` holds the
+    damper force (``damper_force_N``, compression positive) and the internal
+    quantities (pressures, vapour volumes, flow, dissipation) for reporting.
+    """
+    c, w = params.constants, params.smoothing
+    a1, a2 = chambers.piston_areas(c.cylinder_diameter_m, c.rod_diameter_m)
+    v1, v2, dv1, dv2 = chambers.chamber_volumes(stroke_m, velocity_m_s, c.lower_chamber_volume_m3, c.upper_chamber_volume_m3, a1, a2)
+    p1 = jnp.maximum(hyd[0], w.minimum_pressure_Pa)
+    p2 = jnp.maximum(hyd[1], w.minimum_pressure_Pa)
+    vv1, vv2, q = hyd[2], hyd[3], hyd[4]
+    f1 = chamber_fluid(p1, vv1, v1, params, polytropic_exponent)
+    f2 = chamber_fluid(p2, vv2, v2, params, polytropic_exponent)
+    rho12 = 0.5 * (f1.density_kg_m3 + f2.density_kg_m3)
+    mu = 0.5 * (f1.viscosity_Pa_s + f2.viscosity_Pa_s)
+    loss = orifice.pressure_loss_Pa(q, rho12, mu, c.orifice_length_m, c.orifice_area_m2, params.damper.discharge_coefficient, w.flow_width_m3_s)
+    inertance = orifice.inertance_kg_m4(rho12, c.orifice_length_m, c.orifice_area_m2, c.contraction_coefficient)
+    dq = orifice.flow_rate_derivative(p1 - p2, loss, inertance)
+    cv1 = model.cavitation.compliance(p1, params)
+    cv2 = model.cavitation.compliance(p2, params)
+    dp1, dvv1 = chambers.pressure_rate(v1, dv1, vv1, -rho12 * q, f1.density_kg_m3, f1.bulk_modulus_Pa, cv1)
+    dp2, dvv2 = chambers.pressure_rate(v2, dv2, vv2, rho12 * q, f2.density_kg_m3, f2.bulk_modulus_Pa, cv2)
+    pressure_force = chambers.pressure_force_N(p1, p2, a1, a2, c.atmospheric_pressure_Pa)
+    ctx = {
+        "stroke_m": stroke_m, "velocity_m_s": velocity_m_s, "p1_Pa": p1, "p2_Pa": p2,
+        "max_stroke_m": c.lower_chamber_volume_m3 / a1, "damper_force_N": pressure_force,
+    }
+    d_effects = {}
+    for effect in model.effects:
+        contrib, rate = effect(ctx, effect_states[effect.name], params)
+        for port, value in contrib.items():
+            ctx[port] = ctx.get(port, 0.0) + value  # ports are additive
+        d_effects[effect.name] = rate
+    dhyd = jnp.stack([dp1, dp2, dvv1, dvv2, dq])
+    outputs = {
+        "damper_force_N": ctx["damper_force_N"],
+        "pressure_force_N": pressure_force,
+        "friction_force_N": ctx.get("friction_force_N", jnp.zeros(())),
+        "p1_Pa": p1, "p2_Pa": p2, "vapor1_m3": vv1, "vapor2_m3": vv2, "flow_m3_s": q,
+        "orifice_dissipation_W": q * loss,
+        "mass1_kg": f1.density_kg_m3 * (v1 - vv1), "mass2_kg": f2.density_kg_m3 * (v2 - vv2),
+    }
+    return dhyd, d_effects, outputs

@@ -1,0 +1,103 @@
+"""The 3-DOF landing model of the paper (section 3.1, eqs 1-6, 38-39).
+
+Upper mass ``m_u`` (a quarter of the vehicle) moves vertically; the lower mass
+``m_d`` (footpad) moves vertically and horizontally; the main strut (the
+damper) and the auxiliary strut join them.  The state is eq (39):
+``x_m = (y_c, v_c, x_f, v_xf, y_f, v_yf)``, the damper's hydraulic states
+``(P1, P2, V_v1, V_v2, Q)``, and the friction states of the effects
+(``s_r`` seal, ``s_rf`` ground): 13 in all.
+
+Equations of motion (eqs 1 and 3, reconstructed; axial forces ``T`` tension
+positive, as in the recordings)::
+
+    m_u dv_c/dt  = -T_h sin(alpha) - T_a sin(beta) - m_u g
+    m_d dv_xf/dt = -T_h cos(alpha) - T_a cos(beta) + F_t
+    m_d dv_yf/dt =  T_h sin(alpha) + T_a sin(beta) + F_n - m_d g
+
+with ``T_h = -F_damper`` and ``T_a = -F_aux`` (the effects return compression
+positive forces).  A strut in tension pulls the footpad towards its body joint
+and the body towards the footpad.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax.numpy as jnp
+
+from ..physics import geometry
+from ..physics._effect import Effect
+from ..physics.aux_strut import AuxStrut
+from ..physics.ground import GroundContact, GroundFriction
+from .damper import HYDRAULIC_SCALE, DamperModel, damper_rates
+
+MECHANICAL_STATES = ("yc_m", "vc_m_s", "xf_m", "vxf_m_s", "yf_m", "vyf_m_s")
+
+
+class Landing(eqx.Module):
+    """The 3-DOF drop: vehicle released at rest, footpad ``drop_height_m`` above ground."""
+
+    damper: DamperModel = DamperModel()
+    effects: tuple[Effect, ...] = (AuxStrut(), GroundContact(), GroundFriction())
+
+    def initial_state(self, params, drop_height_m):
+        v = params.vehicle
+        xf, yf_rel = geometry.footpad_position(
+            v.main_attach_depth_m, v.main_attach_offset_m, v.aux_attach_depth_m, v.aux_attach_offset_m,
+            v.main_strut_length_m, v.aux_strut_length_m,
+        )
+        h = jnp.asarray(drop_height_m, dtype=jnp.float64)
+        zero = jnp.zeros(())
+        mech = jnp.stack([h - yf_rel, zero, xf, zero, h, zero])
+        hyd, deff = self.damper.initial_state(params)
+        ctx = {}
+        eff = {e.name: e.initial_state(params, ctx) for e in self.effects}
+        return {"mech": mech, "hyd": hyd, "effects": {**deff, **eff}}
+
+    def scale(self, params, drop_height_m=0.0):
+        y0 = self.initial_state(params, drop_height_m)
+        return {
+            "mech": jnp.ones(6),
+            "hyd": jnp.asarray(HYDRAULIC_SCALE),
+            "effects": {k: jnp.full(x.shape, 1e-4) for k, x in y0["effects"].items()},
+        }
+
+    def rates(self, t, y, params):
+        v = params.vehicle
+        yc, vc, xf, vxf, yf, vyf = (y["mech"][i] for i in range(6))
+        main = geometry.strut_kinematics(yc, vc, xf, vxf, yf, vyf, v.main_attach_offset_m, v.main_attach_depth_m, v.main_strut_length_m)
+        aux = geometry.strut_kinematics(yc, vc, xf, vxf, yf, vyf, v.aux_attach_offset_m, v.aux_attach_depth_m, v.aux_strut_length_m)
+        eff_states = y["effects"]
+        dhyd, d_eff, out = damper_rates(
+            self.damper, params, y["hyd"], {e.name: eff_states[e.name] for e in self.damper.effects},
+            main.stroke_m, main.velocity_m_s, params.constants.polytropic_exponent_dynamic,
+        )
+        ctx = {
+            "aux_stroke_m": aux.stroke_m, "aux_velocity_m_s": aux.velocity_m_s,
+            "penetration_m": -yf, "penetration_rate_m_s": -vyf, "footpad_vx_m_s": vxf, "footpad_x_m": xf,
+            "main_stroke_m": main.stroke_m, "main_force_N": out["damper_force_N"],
+            "aux_force_N": jnp.zeros(()), "ground_normal_N": jnp.zeros(()), "ground_tangential_N": jnp.zeros(()),
+            "body_force_N": jnp.zeros(()),
+        }
+        for effect in self.effects:
+            contrib, rate = effect(ctx, eff_states[effect.name], params)
+            for port, value in contrib.items():
+                ctx[port] = ctx.get(port, 0.0) + value
+            d_eff[effect.name] = rate
+        t_main = -out["damper_force_N"]
+        t_aux = -ctx["aux_force_N"]
+        sa, ca = jnp.sin(main.angle_rad), jnp.cos(main.angle_rad)
+        sb, cb = jnp.sin(aux.angle_rad), jnp.cos(aux.angle_rad)
+        g = v.gravity_m_s2
+        ac = (-t_main * sa - t_aux * sb + ctx["body_force_N"]) / v.upper_mass_kg - g
+        axf = (-t_main * ca - t_aux * cb + ctx["ground_tangential_N"]) / v.lower_mass_kg
+        ayf = (t_main * sa + t_aux * sb + ctx["ground_normal_N"]) / v.lower_mass_kg - g
+        dmech = jnp.stack([vc, ac, vxf, axf, vyf, ayf])
+        out = dict(
+            out,
+            stroke_m=main.stroke_m, velocity_m_s=main.velocity_m_s,
+            main_force_N=t_main, aux_force_N=t_aux, aux_stroke_m=aux.stroke_m,
+            accel_m_s2=ac, ground_normal_N=ctx["ground_normal_N"], ground_tangential_N=ctx["ground_tangential_N"],
+            main_angle_rad=main.angle_rad, aux_angle_rad=aux.angle_rad,
+            yc_m=yc, vc_m_s=vc, xf_m=xf, yf_m=yf,
+        )
+        return {"mech": dmech, "hyd": dhyd, "effects": d_eff}, out

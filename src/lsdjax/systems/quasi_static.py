@@ -1,0 +1,102 @@
+"""The quasi-static damper test (section 4.3): 0 -> 38 mm -> 0 at 0.2 mm/s, two cycles.
+
+Reduced form (justified at this speed, checked against the full local damper
+model in ``tests/test_quasi_static.py``): at 0.2 mm/s the orifice flow is about
+3.6e-7 m^3/s, its pressure loss below 1 Pa and its inertance negligible, so
+both chambers share one pressure ``P`` and the fluid mass of the damper is
+conserved.  ``P`` is then algebraic in the stroke (eqs 9, 19-20, isothermal
+air, ``n = 1.0`` per assumption 5)::
+
+    V01 + V02 - (A_P1 - A_P2) s_p = N (V_liq(P) + V_air(P)),   N = (V01 + V02)(1 - x_a)
+
+solved by Newton's method (implicitly differentiated).  Only the seal-friction
+state remains an ODE, driven by the machine's constant-speed triangle wave.
+The axial force is ``F = A_rod (P - Patm) + F_f`` (compression positive).
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+
+from ..physics import chambers, fluid
+from .damper import DamperModel
+
+QS_SPEED_M_S = 2.0e-4
+QS_AMPLITUDE_M = 0.038
+QS_CYCLES = 2
+QS_SAMPLE_RATE_HZ = 30.0
+
+
+def qs_pressure_Pa(stroke_m, params, polytropic_exponent=None, iterations=40):
+    """Common chamber pressure at a quasi-static stroke (mass conservation, Newton)."""
+    d, c = params.damper, params.constants
+    n = c.polytropic_exponent_quasi_static if polytropic_exponent is None else polytropic_exponent
+    a1, a2 = chambers.piston_areas(c.cylinder_diameter_m, c.rod_diameter_m)
+    total = c.lower_chamber_volume_m3 + c.upper_chamber_volume_m3
+    target = (total - (a1 - a2) * stroke_m) / (total * (1.0 - d.air_content))
+
+    def g(p, d):
+        v = fluid.liquid_volume(p, d.liquid_bulk_modulus_Pa, d.bulk_modulus_slope, c.atmospheric_pressure_Pa)
+        a = fluid.air_volume(p, d.air_content, n, c.atmospheric_pressure_Pa)
+        return v + a - target
+
+    d_fixed = jax.lax.stop_gradient(d)
+    slope = jax.grad(lambda q: jnp.sum(g(q, d_fixed)))  # g is elementwise in p
+
+    def newton(p, _):
+        return jnp.maximum(p - g(p, d_fixed) / slope(p), 0.5 * p), None
+
+    p0 = jnp.full(jnp.shape(stroke_m), c.atmospheric_pressure_Pa) * jnp.ones_like(target)
+    p_star, _ = jax.lax.scan(newton, jax.lax.stop_gradient(p0), None, length=iterations)
+    p_star = jax.lax.stop_gradient(p_star)
+    # one differentiable Newton step at the converged root gives the implicit-function gradient
+    return p_star - g(p_star, d) / slope(p_star)
+
+
+def triangle_stroke(t, speed_m_s=QS_SPEED_M_S, amplitude_m=QS_AMPLITUDE_M):
+    """Machine motion: stroke and velocity of a 0 -> amplitude -> 0 triangle wave."""
+    half = amplitude_m / speed_m_s
+    phase = jnp.mod(t, 2.0 * half)
+    up = phase < half
+    s = jnp.where(up, speed_m_s * phase, speed_m_s * (2.0 * half - phase))
+    return s, jnp.where(up, speed_m_s, -speed_m_s)
+
+
+class QuasiStatic(eqx.Module):
+    """Reduced quasi-static test: friction states as ODEs, pressure algebraic."""
+
+    model: DamperModel = DamperModel()
+    speed_m_s: float = QS_SPEED_M_S
+    amplitude_m: float = QS_AMPLITUDE_M
+
+    def jump_times(self, cycles=QS_CYCLES):
+        half = self.amplitude_m / self.speed_m_s
+        return [half * k for k in range(1, 2 * cycles)]
+
+    def initial_state(self, params):
+        _, eff = self.model.initial_state(params)
+        return {"effects": eff}
+
+    def scale(self, params):
+        y0 = self.initial_state(params)
+        return {"effects": {k: jnp.full(v.shape, 1e-4) for k, v in y0["effects"].items()}}
+
+    def rates(self, t, y, params):
+        c = params.constants
+        s, v = triangle_stroke(t, self.speed_m_s, self.amplitude_m)
+        p = qs_pressure_Pa(s, params)
+        a1, a2 = chambers.piston_areas(c.cylinder_diameter_m, c.rod_diameter_m)
+        pressure_force = (a1 - a2) * (p - c.atmospheric_pressure_Pa)
+        ctx = {"stroke_m": s, "velocity_m_s": v, "p1_Pa": p, "p2_Pa": p, "max_stroke_m": c.lower_chamber_volume_m3 / a1,
+               "damper_force_N": pressure_force}
+        d_eff = {}
+        for effect in self.model.effects:
+            contrib, rate = effect(ctx, y["effects"][effect.name], params)
+            for port, value in contrib.items():
+                ctx[port] = ctx.get(port, 0.0) + value
+            d_eff[effect.name] = rate
+        out = {"stroke_m": s, "velocity_m_s": v, "p1_Pa": p, "damper_force_N": ctx["damper_force_N"],
+               "pressure_force_N": pressure_force, "friction_force_N": ctx.get("friction_force_N", jnp.zeros(()))}
+        return {"effects": d_eff}, out
