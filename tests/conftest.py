@@ -1,0 +1,67 @@
+"""Shared fixtures: one compiled function per system, JAX's persistent compilation cache."""
+
+import os
+from pathlib import Path
+
+import jax
+
+ROOT = Path(__file__).resolve().parents[1]
+_CACHE = os.environ.get("LSDJAX_JAX_CACHE", str(ROOT / ".jax_cache"))
+jax.config.update("jax_compilation_cache_dir", _CACHE)
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+import lsdjax as L  # noqa: E402
+
+DROP_TS = np.linspace(0.0, 0.5, 2501)
+
+
+@pytest.fixture(scope="session")
+def paper_set():
+    return L.load_parameter_set(ROOT / "configs" / "paper.toml")
+
+
+@pytest.fixture(scope="session")
+def mean_params(paper_set):
+    return paper_set.parameters("mean")
+
+
+@pytest.fixture(scope="session")
+def drop_fn():
+    """jit-compiled full drop of the default 3-DOF model, saved at 5 kHz over 0-0.5 s."""
+    system = L.Landing()
+    ts = jnp.asarray(DROP_TS)
+
+    @jax.jit
+    def run(p, h):
+        return L.solve(system, p, system.initial_state(p, h), 0.0, 0.5, ts)
+
+    return run
+
+
+@pytest.fixture(scope="session")
+def drops(drop_fn, mean_params):
+    """Outputs (numpy) of the mean damper's drops, conditions 1 (0.04 m) and 2 (0.10 m)."""
+    out = {}
+    for cond, h in ((1, 0.04), (2, 0.10)):
+        sol = L.check(drop_fn(mean_params, h), f"drop condition {cond}")
+        out[cond] = {k: np.asarray(v) for k, v in sol.outputs.items() if k != "state"}
+        out[cond]["state"] = jax.tree_util.tree_map(np.asarray, sol.outputs["state"])
+        out[cond]["t"] = DROP_TS
+    return out
+
+
+@pytest.fixture(scope="session")
+def qs_fn():
+    system = L.QuasiStatic()
+    ts = jnp.linspace(380.0, 760.0, 11401)
+
+    @jax.jit
+    def run(p):
+        return L.solve(system, p, system.initial_state(p), 0.0, 760.0, ts, L.SolverConfig(dt0=1e-3, max_steps=100_000), jump_ts=system.jump_times())
+
+    return run
