@@ -1,0 +1,138 @@
+"""``python -m lsdjax.simulate``: noise-free predictions written as a dataset in the exchange format.
+
+Drop condition 1 is a 0.04 m drop, condition 2 a 0.10 m drop (0-0.5 s at
+5000 Hz); ``--quasi-static`` adds the quasi-static test of each damper (last
+of two 0 -> 38 mm -> 0 cycles at 0.2 mm/s, 30 Hz).  Each leg of the symmetric
+3-DOF model is simulated with its own damper's parameters (``--damper all``) or
+with one set for all four legs (``--damper mean`` or a damper number); the body
+acceleration channel is then the mean of the legs' quarter-vehicle models.
+The output is labelled SYNTHETIC in its manifest.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from ._errors import LsdjaxError
+from .params import load_parameter_set, default_config_path
+from .simulation import Simulation, headline_numbers
+
+CONDITIONS = {1: 0.04, 2: 0.10}
+PAPER = {  # the paper's numbers, for side-by-side printing (section 5; Fig 9 measured values)
+    1: {"touchdown_time_s": 0.0903, "main_force_touchdown_valley_N": -2059.4, "main_force_at_0.097s_N": -1035.7,
+        "main_force_peak_N": -3263.2, "main_force_peak_time_s": 0.216, "aux_force_peak_N": 1403.5,
+        "max_stroke_time_s": 0.215, "rebound_m": 8.79e-3},
+    2: {"touchdown_time_s": 0.1428, "main_force_peak_N": -3941.1, "aux_force_peak_N": 1681.7,
+        "max_stroke_time_s": 0.268, "rebound_m": 14.37e-3},
+}
+
+
+def _parse_dampers(text: str, available: list[int]) -> list:
+    if text == "mean":
+        return ["mean"]
+    if text == "all":
+        return list(available)
+    try:
+        out = [int(x) for x in text.split(",")]
+    except ValueError:
+        raise LsdjaxError(f"--damper {text!r}: expected mean, all or damper numbers like 1,3") from None
+    missing = [d for d in out if d not in available]
+    if missing:
+        raise LsdjaxError(f"--damper {text!r}: the parameter file has no damper {missing} (it has {available})")
+    return out
+
+
+def build_campaign(pset, dampers: list, conditions: list[int], quasi_static: bool):
+    """Simulate and return (tests, drops-by-condition for the first leg, qs-of-first-leg, headline numbers)."""
+    from .data import DropTest, QuasiStaticTest
+
+    legs = [1, 2, 3, 4] if dampers == ["mean"] else list(dampers)
+    sets = {leg: pset.parameters("mean" if dampers == ["mean"] else leg) for leg in legs}
+    sims = {leg: Simulation(sets[leg], name=f"damper {'mean' if dampers == ['mean'] else leg}") for leg in legs}
+    tests, first_drops, heads = [], {}, {}
+    for cond in conditions:
+        h = CONDITIONS[cond]
+        runs = {leg: sims[leg].drop(h) for leg in legs}
+        first = runs[legs[0]]
+        first_drops[cond] = first
+        heads[cond] = headline_numbers(first)
+        tests.append(DropTest.new(
+            f"drop-c{cond}", cond, h, first["time_s"],
+            {leg: r["stroke_m"] for leg, r in runs.items()}, sample_rate_hz=5000.0,
+            main_force_N={leg: r["main_force_N"] for leg, r in runs.items()},
+            aux_force_N={leg: r["aux_force_N"] for leg, r in runs.items()},
+            accel_m_s2=np.mean([r["accel_m_s2"] for r in runs.values()], axis=0),
+            file=f"drop_c{cond}.csv", notes="SYNTHETIC: lsdjax.simulate, noise-free",
+        ))
+    qs_first = None
+    if quasi_static:
+        for leg in legs:
+            q = sims[leg].quasi_static()
+            qs_first = q if qs_first is None else qs_first
+            tests.append(QuasiStaticTest.new(
+                f"qs-d{leg}", leg, q["time_s"], q["stroke_m"], -q["damper_force_N"], speed_m_s=2.0e-4,
+                sample_rate_hz=30.0, file=f"qs_d{leg}.csv", notes="SYNTHETIC: lsdjax.simulate, noise-free",
+            ))
+        heads["qs_force_at_38mm_N"] = float(-qs_first["damper_force_N"][int(np.argmax(qs_first["stroke_m"]))])
+    return tests, first_drops, qs_first, heads
+
+
+def format_headlines(heads: dict) -> str:
+    lines = []
+    for cond in sorted(k for k in heads if isinstance(k, int)):
+        h, ref = heads[cond], PAPER.get(cond, {})
+        lines.append(f"condition {cond} (drop {CONDITIONS[cond]} m):")
+        for key, val in h.items():
+            paper = ref.get(key)
+            extra = f"   (paper {paper:g})" if paper is not None else ""
+            lines.append(f"  {key:36s} {val if isinstance(val, (bool, int)) else f'{val:.6g}'}{extra}")
+    if "qs_force_at_38mm_N" in heads:
+        lines.append(f"quasi-static force at 38 mm (tension +): {heads['qs_force_at_38mm_N']:.1f} N")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m lsdjax.simulate", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", required=True, help="output dataset folder (must not exist, or use --overwrite)")
+    ap.add_argument("--config", default=None, help="parameter file (lsd-params/1), default configs/paper.toml")
+    ap.add_argument("--damper", default="mean", help="mean | all | damper numbers, e.g. 1,3")
+    ap.add_argument("--conditions", default="1,2", help="drop conditions: 1 = 0.04 m, 2 = 0.10 m")
+    ap.add_argument("--quasi-static", action="store_true", help="also simulate each damper's quasi-static test")
+    ap.add_argument("--overwrite", action="store_true")
+    args = ap.parse_args(argv)
+    try:
+        from .data import write_dataset
+        from .plots import drop_overview
+
+        cfg = Path(args.config) if args.config else default_config_path()
+        pset = load_parameter_set(cfg)
+        dampers = _parse_dampers(args.damper, sorted(pset.dampers))
+        try:
+            conditions = [int(c) for c in args.conditions.split(",") if c]
+        except ValueError:
+            raise LsdjaxError(f"--conditions {args.conditions!r}: expected a list like 1,2") from None
+        bad = [c for c in conditions if c not in CONDITIONS]
+        if bad or not conditions:
+            raise LsdjaxError(f"--conditions {args.conditions!r}: known conditions are 1 (0.04 m) and 2 (0.10 m)")
+        tests, drops, qs, heads = build_campaign(pset, dampers, conditions, args.quasi_static)
+        label = "mean damper on every leg" if dampers == ["mean"] else f"dampers {dampers}"
+        out = write_dataset(
+            args.out, "lsdjax-simulate", f"SYNTHETIC noise-free predictions of lsdjax {__version__} ({label}), config {cfg}",
+            tests, synthetic=True, overwrite=args.overwrite, extra_manifest={"generator": f"lsdjax.simulate {__version__}"},
+        )
+        png = drop_overview(drops, qs, Path(out) / "overview.png")
+    except (LsdjaxError, OSError, ValueError) as err:
+        print(f"lsdjax.simulate: error: {err}", file=sys.stderr)
+        return 2
+    print(format_headlines(heads))
+    print(f"wrote {out} ({len(tests)} tests) and {png}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
