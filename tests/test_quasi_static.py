@@ -1,0 +1,49 @@
+"""The reduced quasi-static model against the full damper model at 0.2 mm/s, and its loop."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import lsdjax as L
+from lsdjax.systems import triangle_stroke
+
+
+def test_reduced_form_agrees_with_full_model(mean_params, qs_fn):
+    """Full 6-state damper (orifice, inertance, two pressures; Kvaerno5) driven by the machine motion
+    over the first compression and reversal (0-230 s) against the reduced form.
+
+    Measured: force RRMS 2.7e-4 (max 8.7 N of 8.4 kN, at the reversal where the
+    cubic interpolation of the velocity step rounds the corner); the pressure
+    difference across the orifice stays below 7 Pa.
+    """
+    tin = jnp.linspace(0.0, 230.0, 4601)
+    s, v = triangle_stroke(tin)
+    local = L.LocalDamper.from_samples(tin, s, v, quasi_static=True)
+    ts = jnp.linspace(0.0, 230.0, 461)
+    cfg = L.SolverConfig(solver="kvaerno5", rtol=1e-7, atol=1e-9, dt0=1e-4, max_steps=200_000)
+    full = L.check(jax.jit(lambda p: L.solve(local, p, local.initial_state(p), 0.0, 230.0, ts, cfg))(mean_params), "full qs")
+    qs = L.QuasiStatic()
+    red = L.check(jax.jit(lambda p: L.solve(qs, p, qs.initial_state(p), 0.0, 230.0, ts, L.SolverConfig(dt0=1e-3, max_steps=100_000),
+                                             jump_ts=qs.jump_times(1)))(mean_params), "reduced qs")
+    a, b = np.asarray(full.outputs["damper_force_N"]), np.asarray(red.outputs["damper_force_N"])
+    assert np.sqrt(np.sum((a - b) ** 2) / np.sum(b**2)) < 1e-3
+    assert np.max(np.abs(np.asarray(full.outputs["p1_Pa"] - full.outputs["p2_Pa"]))) < 20.0
+
+
+def test_quasi_static_loop(mean_params, qs_fn):
+    """Stiffening spring curve with a friction hysteresis loop of positive area."""
+    sol = L.check(qs_fn(mean_params), "qs")
+    s = np.asarray(sol.outputs["stroke_m"])
+    f = np.asarray(sol.outputs["damper_force_N"])
+    i = int(np.argmax(s))
+    assert s[i] == np.max(s) and abs(s[i] - 0.038) < 1e-3
+    # the slope grows with stroke (bulk modulus rising with pressure, eq 21)
+    up = slice(0, i)
+    ss, ff = s[up], f[up]
+    slope_low = np.polyfit(ss[(ss > 0.010) & (ss < 0.015)], ff[(ss > 0.010) & (ss < 0.015)], 1)[0]
+    slope_high = np.polyfit(ss[(ss > 0.030) & (ss < 0.035)], ff[(ss > 0.030) & (ss < 0.035)], 1)[0]
+    assert slope_high > 1.1 * slope_low
+    # net work over the closed cycle (compression positive force x stroke) is dissipated: > 0
+    work = np.sum(0.5 * (f[1:] + f[:-1]) * np.diff(s))
+    assert work > 1.0
+    assert 7000.0 < f[i] < 10000.0
