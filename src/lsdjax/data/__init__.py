@@ -1,0 +1,50 @@
+"""Test recordings: reading, checking and writing the exchange format.
+
+``lsdjax.data`` reads and writes datasets in the format of
+``shared/DATA_FORMAT.md`` (``format = "lsd-recordings/1"``) and prepares
+measured signals.  It knows nothing of JAX or the physics: it hands numpy
+float64 arrays in immutable records upward.
+
+Reading and writing
+    :func:`load_dataset`, :func:`write_dataset`, :func:`load_truth`
+Records
+    :class:`Dataset`, :class:`QuasiStaticTest`, :class:`DropTest`
+Errors
+    :class:`RecordingError` (every fault of a dataset), :class:`PrepError`
+Signal preparation
+    :func:`savgol_stroke_velocity`, :func:`rrms`, :func:`residual_table`,
+    :func:`format_residual_table`, :class:`ResidualRow`
+Command line
+    ``python -m lsdjax.data check DIR``
+"""
+
+from ._errors import PrepError, RecordingError
+from ._prep import (
+    ResidualRow,
+    format_residual_table,
+    residual_table,
+    rrms,
+    savgol_stroke_velocity,
+)
+from ._reader import load_dataset, load_truth
+from ._records import FORMAT, Dataset, DropTest, QuasiStaticTest
+from ._summary import summarize_dataset
+from ._writer import write_dataset
+
+__all__ = [
+    "FORMAT",
+    "Dataset",
+    "DropTest",
+    "PrepError",
+    "QuasiStaticTest",
+    "RecordingError",
+    "ResidualRow",
+    "format_residual_table",
+    "load_dataset",
+    "load_truth",
+    "residual_table",
+    "rrms",
+    "savgol_stroke_velocity",
+    "summarize_dataset",
+    "write_dataset",
+]
