@@ -16,6 +16,7 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 import lsdjax as L  # noqa: E402
+from lsdjax import _x64  # noqa: E402,F401  (float64 before any test makes an array)
 
 DROP_TS = np.linspace(0.0, 0.5, 2501)
 

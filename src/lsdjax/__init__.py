@@ -1,27 +1,32 @@
 """lsdjax: differentiable simulation and identification of liquid spring dampers.
 
-Importing lsdjax enables float64 in JAX (pressures ~1e7 Pa next to volumes ~1e-6 m^3
-need it).
+The JAX-based parts are imported lazily, so ``lsdjax.data`` (the exchange
+format, numpy only) can be used without loading JAX.  Any JAX-based module
+enables float64 on import (``lsdjax._x64``).
 """
 
-import jax
+from importlib import import_module
 
-jax.config.update("jax_enable_x64", True)
-
-from . import physics, systems  # noqa: E402
-from ._errors import LsdjaxError, ParameterError, SolverError  # noqa: E402
-from .params import (  # noqa: E402
-    IDENTIFIED, DamperConstants, DamperParams, ParameterSet, Parameters, Smoothing, VehicleParams,
-    load_parameter_set, save_parameter_set, validate,
-)
-from .solve import Solution, SolverConfig, check, solve  # noqa: E402
-from .systems import DamperModel, Landing, LocalDamper, QuasiStatic  # noqa: E402
+from ._errors import LsdjaxError, ParameterError, SolverError
 
 __version__ = "0.1.0"
 
-__all__ = [
-    "IDENTIFIED", "DamperConstants", "DamperModel", "DamperParams", "Landing", "LocalDamper", "LsdjaxError",
-    "ParameterError", "ParameterSet", "Parameters", "QuasiStatic", "Smoothing", "Solution", "SolverConfig",
-    "SolverError", "VehicleParams", "check", "load_parameter_set", "save_parameter_set", "solve", "validate",
-    "physics", "systems",
-]
+_LAZY = {
+    "IDENTIFIED": "params", "DamperConstants": "params", "DamperParams": "params", "ParameterSet": "params",
+    "Parameters": "params", "Smoothing": "params", "VehicleParams": "params", "load_parameter_set": "params",
+    "save_parameter_set": "params", "validate": "params",
+    "Solution": "solver", "SolverConfig": "solver", "check": "solver", "solve": "solver",
+    "DamperModel": "systems", "Landing": "systems", "LocalDamper": "systems", "QuasiStatic": "systems",
+    "Simulation": "simulation", "headline_numbers": "simulation",
+}
+_SUBMODULES = {"physics", "systems", "params", "solver", "simulation", "data", "plots"}
+
+__all__ = ["LsdjaxError", "ParameterError", "SolverError", *_LAZY, *sorted(_SUBMODULES)]
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        return getattr(import_module(f".{_LAZY[name]}", __name__), name)
+    if name in _SUBMODULES:
+        return import_module(f".{name}", __name__)
+    raise AttributeError(f"module 'lsdjax' has no attribute {name!r}")

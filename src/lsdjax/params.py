@@ -14,6 +14,8 @@ physical range raises :class:`ParameterError` naming the table and key.
 
 from __future__ import annotations
 
+from . import _x64  # noqa: F401  (float64)
+
 import dataclasses
 import math
 import os

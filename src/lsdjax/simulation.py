@@ -19,7 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .params import Parameters, validate
-from .solve import SolverConfig, check, solve
+from .solver import SolverConfig, check, solve
 from .systems import DamperModel, Landing, LocalDamper, QuasiStatic
 from .systems.quasi_static import QS_AMPLITUDE_M, QS_CYCLES, QS_SAMPLE_RATE_HZ, QS_SPEED_M_S
 

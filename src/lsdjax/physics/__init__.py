@@ -16,6 +16,7 @@ smooth              addition                    smooth switches and their widths
 ==================  ==========================  =======================================
 """
 
+from .. import _x64  # noqa: F401  (float64)
 from . import aux_strut, cavitation, chambers, end_stops, fluid, geometry, ground, orifice, seal_friction, smooth
 from ._effect import Effect, describe
 from .aux_strut import AuxStrut

@@ -6,6 +6,7 @@ Each system composes :mod:`lsdjax.physics` effects through the one
 ``rates(t, y, params) -> (dy/dt, outputs)``.
 """
 
+from .. import _x64  # noqa: F401  (float64)
 from .damper import DamperModel, damper_rates, max_stroke_m
 from .landing import Landing
 from .local_damper import LocalDamper

@@ -9,6 +9,8 @@ for every state.  Outputs are computed at the save times by the system's own
 
 from __future__ import annotations
 
+from . import _x64  # noqa: F401  (float64)
+
 from typing import Any, Optional, Sequence
 
 import diffrax
