@@ -3,21 +3,24 @@
 The stroke of the real damper is bounded by the top-out at full extension
 (``s_p = 0``) and the bottom-out where chamber 1 is empty
 (``s_p = V01 / A_P1 = 90.1 mm``).  A stiff one-sided penalty spring with
-damping, smooth with width ``w``, keeps the model inside; in normal landings
-it carries nothing (tests check that it stays below 1 N away from the ends).
+damping, C1-smooth over a width ``w`` (:func:`lsdjax.physics.smooth.ramp`), keeps the
+model inside; it is exactly zero inside the stroke range, so in normal landings it
+carries nothing.
 Force is compression positive.
 """
 
 from __future__ import annotations
+
+import jax.numpy as jnp
 
 from . import smooth
 
 
 def force_N(stroke_m, velocity_m_s, max_stroke_m, stiffness_N_m, damping_N_s_m, width_m):
     """Top-out (``s < 0``, tension) and bottom-out (``s > s_max``, compression) forces."""
-    over_extension = smooth.gated_positive(-stroke_m, width_m)
-    over_compression = smooth.gated_positive(stroke_m - max_stroke_m, width_m)
-    engaged = smooth.step(-stroke_m - 2.0 * width_m, width_m) + smooth.step(stroke_m - max_stroke_m - 2.0 * width_m, width_m)
+    over_extension = smooth.ramp(-stroke_m, width_m)
+    over_compression = smooth.ramp(stroke_m - max_stroke_m, width_m)
+    engaged = jnp.minimum((over_extension + over_compression) / width_m, 1.0)
     return stiffness_N_m * (over_compression - over_extension) + damping_N_s_m * engaged * velocity_m_s
 
 

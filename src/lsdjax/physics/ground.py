@@ -6,8 +6,8 @@ Paper section 3.4, eqs (36)-(37), friction law eq (33).
   ``delta > 0`` (penetration), else 0; ``ramp`` rises from 0 to 1 over
   ``delta in [0, pen]``.  Smooth: ``delta`` enters through a softplus of width
   ``w_delta``, the ramp is a smooth saturation (exactly 0 at zero depth), and
-  ``F_n`` is kept non-negative by ``x sigmoid(x / w_F)`` (an addition: the
-  ground cannot pull the footpad; exactly 0 when there is no contact).
+  ``F_n`` is kept non-negative by the C1 ramp of width ``w_F`` (an addition: the
+  ground cannot pull the footpad; exactly 0 out of contact, exact above ``w_F``).
 * eq (37) (reconstructed): the friction spring rate ``K_r = mu_c F_n / s_r0,g``,
   so the slip force is ``mu_c F_n`` at speed and ``(1 + a_r) mu_c F_n`` at
   break-away.  The threshold ``s_r0,g`` and the stick damping of the ground
@@ -24,7 +24,7 @@ def normal_force_N(penetration_m, penetration_rate_m_s, ground_stiffness, expone
     depth = smooth.positive_part(penetration_m, penetration_width_m)
     ramp = smooth.saturate(depth / ramp_depth_m, penetration_width_m / ramp_depth_m)
     raw = ground_stiffness * depth**exponent + max_damping_N_s_m * ramp * penetration_rate_m_s
-    return smooth.gated_positive(raw, force_width_N)
+    return smooth.ramp(raw, force_width_N)
 
 
 def friction_spring_rate_N_m(friction_coefficient, normal_force, threshold_m):

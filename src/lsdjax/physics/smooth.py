@@ -65,3 +65,14 @@ def gated_positive(x, width):
 def saturate(x, width):
     """Smooth ``min(x, 1)`` for ``x >= 0``: ``x - positive_part(x - 1)``; 0 at 0."""
     return x - positive_part(x - 1.0, width)
+
+
+def ramp(x, width):
+    """C1 ``max(x, 0)`` that is exact outside ``(0, width)``: 0 for ``x <= 0``, ``x`` for ``x >= width``.
+
+    In between the cubic ``2 x^2 / w - x^3 / w^2`` joins the two with matching
+    value and slope. Used for one-sided contacts (end stops, the ground's
+    non-negative normal force), where any force outside contact would be spurious.
+    """
+    inner = 2.0 * x * x / width - x**3 / width**2
+    return jnp.where(x <= 0.0, 0.0, jnp.where(x >= width, x, inner))
