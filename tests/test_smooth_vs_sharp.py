@@ -5,58 +5,62 @@ stick/slip, contact modes) in numpy/scipy (RK45, rtol 1e-8, terminal events and
 restarts), as the paper did with ode45 + events.  Agreement is measured as
 ``RRMS = sqrt(sum (smooth - sharp)^2 / sum sharp^2)`` per channel.
 
-Measured on this repository's default model and ``configs/paper.toml`` (mean
-damper); lsdjax at its default SolverConfig (tsit5, rtol 1e-6, atol 1e-8).
-"default" = the Smoothing widths users get; "w/10" = every switch width in
-``p.smoothing`` divided by 10 (the two scales ``cavitation_volume_scale_m3`` and
-``minimum_pressure_Pa`` kept).
+Measured with the default model (end stops and ground clamp on the exact C1
+``smooth.ramp``) and ``configs/paper.toml`` (mean damper).  "default" = the
+Smoothing widths users get, lsdjax at its default SolverConfig (tsit5, rtol
+1e-6, atol 1e-8); "w/10" = every switch width in ``p.smoothing`` divided by 10
+(the two scales ``cavitation_volume_scale_m3`` and ``minimum_pressure_Pa``
+kept), same solver; "w/100" = widths / 100 with the solver tightened to rtol
+1e-9 / atol 1e-11 (at rtol 1e-6 the solver's own error, ~2e-5 to 1e-3, would
+hide the last decade).
 
 (a) drop from 0.04 m, 0-0.5 s at 5 kHz (2501 samples)::
 
-    channel               default    w/10      ratio   limit (default)
-    stroke_m              2.79e-4    2.61e-5   10.7    1e-3
-    main_force_N          3.09e-3    7.08e-4    4.4    1e-2
-    aux_force_N           1.84e-3    2.27e-4    8.1    5e-3
-    accel_m_s2            1.12e-2    2.73e-3    4.1    3e-2
-    ground_normal_N       3.32e-3    3.64e-4    9.1    1e-2
-    p1_Pa                 3.24e-4    2.41e-5   13.4    1e-3
-    p2_Pa                 3.17e-4    3.63e-5    8.7    1e-3
-    vapor2_m3             7.88e-2    6.58e-3   12.0    0.2
-    friction_force_N      1.20e-2    4.27e-3    2.8    3e-2
-    ground_tangential_N   1.55e-2    3.85e-3    4.0    4e-2
+    channel               default   w/10      w/100     limit (default)
+    stroke_m              1.28e-4   2.14e-5   2.03e-6   4e-4
+    main_force_N          1.10e-3   4.43e-4   6.67e-5   3.5e-3
+    aux_force_N           9.23e-4   1.98e-4   2.89e-5   3e-3
+    accel_m_s2            3.52e-3   1.68e-3   2.80e-4   1e-2
+    ground_normal_N       1.27e-3   2.87e-4   4.42e-5   4e-3
+    p1_Pa                 1.44e-4   2.03e-5   2.53e-6   4.5e-4
+    p2_Pa                 1.50e-4   3.44e-5   6.19e-6   4.5e-4
+    vapor2_m3             7.54e-2   6.41e-3   6.20e-4   0.2
+    friction_force_N      1.17e-2   4.27e-3   5.35e-5   3.5e-2
+    ground_tangential_N   1.22e-2   3.51e-3   1.95e-4   3.5e-2
 
-  Chamber 1 never cavitates in either model (vapor1 = 0 exactly).  The 7.9 %
+  Chamber 1 never cavitates in either model (vapor1 = 0 exactly).  The 7.5 %
   on the chamber-2 vapour volume is the cavitation width: the smooth model holds
   the pressure ``w_P ln(V_v/eps_V)`` ~ 1.2 kPa below ``P_v``, where the
-  air-liquid mixture is very compliant; it falls 12x with the width.  About
-  two thirds of the main-force/accel disagreement at default widths comes from
-  the smooth end stops at touchdown (stroke < 50 um), which the sharp model omits:
-  without ``EndStops`` the main force RRMS is 1.1e-3 and accel 3.5e-3.  The
-  smooth solver's own error is negligible (rtol 1e-9 changes none of these in
-  the 3 digits shown); the reference's (rtol 1e-8 vs 1e-10) is below 2e-7.
+  air-liquid mixture is very compliant; it falls 12x per decade of width.  The
+  ~1.2 % on the two friction forces sits at the stick->slip instants
+  (0.21-0.24 s, 0.39-0.42 s), where the sharp force drops by ``K a_r s_r0`` ~ 65 N:
+  in slip the smooth state creeps ``~ w_s ln(v t / w_s)`` past ``s_r0``, which
+  moves the next switch by a fraction of a millisecond.  The smooth solver's own
+  error at default widths is negligible (rtol 1e-9 changes none of the default
+  column in the digits shown); the reference's (rtol 1e-8 vs 1e-10) is below 2e-7.
 
 (b) quasi-static test, last cycle 380-760 s at 30 Hz (11401 samples)::
 
     channel            default    w/10      w/100     limit (default)
-    damper_force_N     1.48e-3    3.66e-5   3.63e-5   4.5e-3
+    damper_force_N     4.59e-5    3.55e-5   3.53e-5   1.5e-4
     friction_force_N   7.71e-4    5.96e-4   5.93e-4   2.5e-3
     p1_Pa              4.2e-15    (the same algebraic pressure; limit 1e-10)
 
   without the 3 samples at the machine reversals (380, 570, 760 s)::
 
-    damper_force_N     1.48e-3    4.23e-6   3.96e-7
+    damper_force_N     2.93e-5    3.45e-6   3.96e-7
     friction_force_N   4.93e-4    5.79e-5   6.66e-6
+    max |force diff|   1.01 N     0.12 N    0.014 N     (limit 3 N at default)
 
   At a reversal instant the sharp friction force jumps (slip level
   ``K (1 + a_r e^{-|v|/b}) s_r0`` -> break-away level ``K (1 + a_r) s_r0``,
   about 12 N, because the machine speed reverses instantly); the reference
   reports the value after the jump, the smooth model the one before it.  That
   residual does not depend on the widths, so the convergence check leaves these
-  3 samples out.  At default widths the force RRMS is dominated by the smooth
-  end stops near full extension: ``EndStops`` adds up to +278 N (compression)
-  within ~50 um of ``s = 0`` (``gated_positive``'s dip of -0.28 w times the
-  1e8 N/m stop stiffness); without end stops the default-width RRMS is 4.6e-5.
-  See :func:`test_quasi_static_end_stop_artifact`.
+  3 samples out.  Before the end stops moved to ``smooth.ramp`` this comparison
+  showed +278 N within ~50 um of full extension (``gated_positive``'s dip of
+  -0.28 w times the 1e8 N/m stop stiffness; default force RRMS 1.48e-3, drop
+  main-force RRMS 3.1e-3); :func:`test_quasi_static_end_stop_artifact` guards it.
 
 Thresholds are about 3x the measured values (room for platform and
 library-version noise in adaptive step sequences, not for a change in physics).
@@ -98,19 +102,19 @@ QS_REVERSAL = np.isclose(np.mod(QS_TS + 1.0, 190.0), 1.0)  # 380, 570, 760 s
 
 # channel: (measured RRMS at default widths, limit)
 DROP_LIMITS = {
-    "stroke_m": (2.79e-4, 1e-3),
-    "main_force_N": (3.09e-3, 1e-2),
-    "aux_force_N": (1.84e-3, 5e-3),
-    "accel_m_s2": (1.12e-2, 3e-2),
-    "ground_normal_N": (3.32e-3, 1e-2),
-    "p1_Pa": (3.24e-4, 1e-3),
-    "p2_Pa": (3.17e-4, 1e-3),
-    "vapor2_m3": (7.88e-2, 0.2),
-    "friction_force_N": (1.20e-2, 3e-2),
-    "ground_tangential_N": (1.55e-2, 4e-2),
+    "stroke_m": (1.28e-4, 4e-4),
+    "main_force_N": (1.10e-3, 3.5e-3),
+    "aux_force_N": (9.23e-4, 3e-3),
+    "accel_m_s2": (3.52e-3, 1e-2),
+    "ground_normal_N": (1.27e-3, 4e-3),
+    "p1_Pa": (1.44e-4, 4.5e-4),
+    "p2_Pa": (1.50e-4, 4.5e-4),
+    "vapor2_m3": (7.54e-2, 0.2),
+    "friction_force_N": (1.17e-2, 3.5e-2),
+    "ground_tangential_N": (1.22e-2, 3.5e-2),
 }
 QS_LIMITS = {  # smooth output name, reference name, measured, limit
-    "damper_force_N": ("force_N", 1.48e-3, 4.5e-3),
+    "damper_force_N": ("force_N", 4.59e-5, 1.5e-4),
     "friction_force_N": ("friction_force_N", 7.71e-4, 2.5e-3),
     "p1_Pa": ("p1_Pa", 4.2e-15, 1e-10),
 }
@@ -142,6 +146,15 @@ def drop_run():
 
 
 @pytest.fixture(scope="module")
+def drop_run_tight():
+    """The same drop at rtol 1e-9 / atol 1e-11, for the narrowest widths."""
+    system = L.Landing()
+    ts = jnp.asarray(DROP_TS)
+    cfg = L.SolverConfig(rtol=1e-9, atol=1e-11, max_steps=100_000)
+    return jax.jit(lambda p, h: L.solve(system, p, system.initial_state(p, h), 0.0, 0.5, ts, cfg))
+
+
+@pytest.fixture(scope="module")
 def qs_run():
     system = L.QuasiStatic()
     ts = jnp.asarray(QS_TS)
@@ -155,9 +168,11 @@ def sharp_drop(params):
 
 
 @pytest.fixture(scope="module")
-def smooth_drops(drop_run, params):
-    return {fac: _np_outputs(L.check(drop_run(reduced_widths(params, fac) if fac != 1 else params, DROP_HEIGHT_M), f"drop, widths/{fac}"))
-            for fac in (1, 10)}
+def smooth_drops(drop_run, drop_run_tight, params):
+    out = {fac: _np_outputs(L.check(drop_run(reduced_widths(params, fac) if fac != 1 else params, DROP_HEIGHT_M), f"drop, widths/{fac}"))
+           for fac in (1, 10)}
+    out[100] = _np_outputs(L.check(drop_run_tight(reduced_widths(params, 100), DROP_HEIGHT_M), "drop, widths/100, rtol 1e-9"))
+    return out
 
 
 @pytest.fixture(scope="module")
@@ -204,11 +219,18 @@ def test_drop_cavitation_window_matches(smooth_drops, sharp_drop):
 
 
 def test_drop_disagreement_shrinks_with_widths(smooth_drops, sharp_drop):
-    """Widths / 10 cut every channel's RRMS at least 2x (measured 2.8x to 13x): the smooth model tends to the sharp one."""
+    """The smooth model tends to the sharp one as the widths shrink.
+
+    Widths / 10 (default solver): every channel's RRMS falls 2.1x (accel) to 12x
+    (vapour), required >= 1.5x.  Widths / 100 (rtol 1e-9): 12.6x (accel) to 220x
+    (seal friction) below the default-width RRMS, required >= 6x.
+    """
     for channel in DROP_LIMITS:
         e1 = S.rrms(smooth_drops[1][channel], sharp_drop[channel])
         e10 = S.rrms(smooth_drops[10][channel], sharp_drop[channel])
-        assert e10 < 0.5 * e1, f"{channel}: RRMS {e1:.2e} at default widths, {e10:.2e} at widths/10"
+        e100 = S.rrms(smooth_drops[100][channel], sharp_drop[channel])
+        assert e10 < e1 / 1.5, f"{channel}: RRMS {e1:.2e} at default widths, {e10:.2e} at widths/10"
+        assert e100 < e1 / 6.0, f"{channel}: RRMS {e1:.2e} at default widths, {e100:.2e} at widths/100"
 
 
 # ----------------------------------------------------------------------------- (b) quasi-static
@@ -223,7 +245,7 @@ def test_quasi_static_rrms_default_widths(channel, smooth_qs, sharp_qs):
 
 
 def test_quasi_static_force_converges_with_widths(smooth_qs, sharp_qs):
-    """Widths / 10: force RRMS 1.48e-3 -> 4.2e-6 and friction 4.9e-4 -> 5.8e-5 (reversal instants excluded)."""
+    """Widths / 10: force RRMS 2.9e-5 -> 3.5e-6, friction 4.9e-4 -> 5.8e-5 (8.5x each; reversal instants excluded), required 5x."""
     keep = ~QS_REVERSAL
     assert keep.sum() == QS_TS.size - 3
     for name, ref in (("damper_force_N", "force_N"), ("friction_force_N", "friction_force_N")):
@@ -234,7 +256,10 @@ def test_quasi_static_force_converges_with_widths(smooth_qs, sharp_qs):
 
 
 def test_quasi_static_end_stop_artifact(smooth_qs, sharp_qs):
-    """Regression for the end-stop artifact this comparison found (fixed with smooth.ramp). Pointwise, away from the reversal instants, the default-width force should be within 5 N of the sharp one."""
+    """Regression for the end-stop artifact this comparison found (+278 N near full extension, fixed with smooth.ramp).
+
+    Pointwise, away from the reversal instants, the default-width force is within 1.01 N of the sharp one (limit 3 N).
+    """
     keep = ~QS_REVERSAL
     diff = np.abs(smooth_qs[1]["damper_force_N"] - sharp_qs["force_N"])[keep]
-    assert diff.max() < 5.0, f"max |smooth - sharp| = {diff.max():.1f} N at stroke {sharp_qs['stroke_m'][keep][np.argmax(diff)] * 1e6:.1f} um"
+    assert diff.max() < 3.0, f"max |smooth - sharp| = {diff.max():.1f} N at stroke {sharp_qs['stroke_m'][keep][np.argmax(diff)] * 1e6:.1f} um"
