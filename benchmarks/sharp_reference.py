@@ -92,7 +92,7 @@ def constants_of(params) -> SimpleNamespace:
     c.max_stroke_m = c.lower_chamber_volume_m3 / c.A1
     c.air_ratio = c.air_content / (1.0 - c.air_content)  # V_air(Patm) per unit liquid volume
     c.fluid_mass = c.liquid_density_kg_m3 + c.air_density_kg_m3 * c.air_ratio  # eq 17
-    c.laminar = 8.0 * math.pi * c.orifice_length_m / c.orifice_area_m2**2  # times mu
+    c.laminar = 8.0 * math.pi * c.orifice_length_m * c.orifice_count / c.orifice_area_m2**2  # times mu
     c.turbulent = 1.0 / (2.0 * (c.discharge_coefficient * c.orifice_area_m2) ** 2)  # times rho
     c.inertance_per_rho = c.orifice_length_m / (c.contraction_coefficient * c.orifice_area_m2)
     c.Ka = c.aux_elastic_modulus_Pa * c.aux_effective_area_m2 / c.aux_strut_length_m
@@ -268,7 +268,7 @@ def _drop_rhs(c, t, y, mode, want=False):
         fn = max(_ground_raw(c, y, contact), 0.0)
     k_g = c.ground_friction_coefficient * fn / c.ground_friction_threshold_m
     dsrf, f_gf = _friction(k_g, y[SRF], y[VXF], ground, c.ground_friction_threshold_m, c.friction_stick_increase,
-                           c.ground_stick_damping_N_s_m, c.stribeck_velocity_m_s)
+                           c.ground_stick_damping_N_s_m if fn > 0.0 else 0.0, c.stribeck_velocity_m_s)
     ft = -f_gf
     # equations of motion (eqs 1, 3): tensions T = -F
     th, ta = -f_damper, -f_aux

@@ -65,6 +65,7 @@ class DamperConstants(eqx.Module):
     upper_chamber_volume_m3: jnp.ndarray = eqx.field(converter=_f, default=1.79e-6)
     orifice_length_m: jnp.ndarray = eqx.field(converter=_f, default=6.0e-3)
     orifice_area_m2: jnp.ndarray = eqx.field(converter=_f, default=18.0e-6)
+    orifice_count: jnp.ndarray = eqx.field(converter=_f, default=2.0)
     contraction_coefficient: jnp.ndarray = eqx.field(converter=_f, default=0.8)
     polytropic_exponent_dynamic: jnp.ndarray = eqx.field(converter=_f, default=1.1)
     polytropic_exponent_quasi_static: jnp.ndarray = eqx.field(converter=_f, default=1.0)
@@ -154,6 +155,7 @@ RANGES: dict[str, tuple[float, float, str]] = {
     "stick_damping_N_s_m": (0.0, 1.0e7, "stick-mode damping C_r"),
     "discharge_coefficient": (0.05, 1.0, "orifice discharge coefficient C_d"),
     "orifice_area_m2": (1.0e-8, 1.0e-3, "total orifice area A_o"),
+    "orifice_count": (1.0, 100.0, "number of identical parallel orifices sharing A_o"),
     "polytropic_exponent_dynamic": (1.0, 1.67, "polytropic exponent of the air"),
     "polytropic_exponent_quasi_static": (1.0, 1.67, "polytropic exponent of the air"),
     "upper_mass_kg": (1.0e-3, 1.0e6, "upper mass"),

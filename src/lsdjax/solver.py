@@ -3,8 +3,15 @@
 Systems are integrated in scaled coordinates ``z = y / scale`` (each system
 supplies characteristic magnitudes: MPa for pressures, cm^3 for vapour volumes,
 0.1 mm for friction states), so one scalar ``rtol``/``atol`` pair is meaningful
-for every state.  Outputs are computed at the save times by the system's own
-``rates`` (``SaveAt(fn=...)``), so saved forces are exactly the model's.
+for every state.  States are saved at the save times and the outputs (forces, pressures, ...)
+are then computed from them by the system's own ``rates``, vectorised over the
+save times with ``jax.vmap`` (measured faster than ``SaveAt(fn=...)`` inside
+the loop), so saved forces are exactly the model's.
+
+Step-size control: a PID controller with ``pcoeff = icoeff = 0.3``. The drop is
+limited by the explicit stability bound of the ~6 kHz fluid mode of the 1.8 cm^3
+rod-side chamber (about 3.9k Tsit5 steps whatever the tolerance); the PI terms
+cut the rejected steps from 1141 to about 400 (see benchmarks/RESULTS.md).
 """
 
 from __future__ import annotations
@@ -32,6 +39,8 @@ class SolverConfig(eqx.Module):
     atol: float = eqx.field(static=True, default=1e-8)
     dt0: float = eqx.field(static=True, default=1e-6)
     max_steps: int = eqx.field(static=True, default=200_000)
+    pcoeff: float = eqx.field(static=True, default=0.3)
+    icoeff: float = eqx.field(static=True, default=0.3)
     dtmax: Optional[float] = eqx.field(static=True, default=None)
 
 
@@ -61,13 +70,8 @@ def solve(system, params, y0, t0, t1, ts, config: SolverConfig = SolverConfig(),
         dy, _ = system.rates(t, unscale(z), args)
         return jax.tree_util.tree_map(lambda a, s: a / s, dy, scale)
 
-    def save_fn(t, z, args):
-        y = unscale(z)
-        _, out = system.rates(t, y, args)
-        return dict(out, state=y)
-
     z0 = jax.tree_util.tree_map(lambda a, s: a / s, y0, scale)
-    controller = diffrax.PIDController(rtol=config.rtol, atol=config.atol, dtmax=config.dtmax)
+    controller = diffrax.PIDController(rtol=config.rtol, atol=config.atol, dtmax=config.dtmax, pcoeff=config.pcoeff, icoeff=config.icoeff)
     if jump_ts is not None:
         controller = diffrax.ClipStepSizeController(controller, jump_ts=jnp.asarray(jump_ts, dtype=jnp.float64))
     sol = diffrax.diffeqsolve(
@@ -78,13 +82,15 @@ def solve(system, params, y0, t0, t1, ts, config: SolverConfig = SolverConfig(),
         dt0=config.dt0,
         y0=z0,
         args=params,
-        saveat=diffrax.SaveAt(ts=ts, fn=save_fn),
+        saveat=diffrax.SaveAt(ts=ts),
         stepsize_controller=controller,
         max_steps=config.max_steps,
         adjoint=adjoint if adjoint is not None else diffrax.RecursiveCheckpointAdjoint(),
         throw=False,
     )
-    return Solution(jnp.asarray(ts), sol.ys, sol.result, sol.stats["num_steps"], sol.stats["num_rejected_steps"])
+    ys = unscale(sol.ys)
+    outputs = jax.vmap(lambda t, y: system.rates(t, y, params)[1])(jnp.asarray(ts), ys)
+    return Solution(jnp.asarray(ts), dict(outputs, state=ys), sol.result, sol.stats["num_steps"], sol.stats["num_rejected_steps"])
 
 
 def check(solution: Solution, what: str) -> Solution:

@@ -12,9 +12,13 @@ Paper section 3.4, eqs (36)-(37), friction law eq (33).
   so the slip force is ``mu_c F_n`` at speed and ``(1 + a_r) mu_c F_n`` at
   break-away.  The threshold ``s_r0,g`` and the stick damping of the ground
   contact are not given in the paper; they are parameters here (see configs).
+  The stick damping is switched off out of contact (scaled by ``min(F_n / w_F, 1)``),
+  so an airborne footpad feels no tangential force.
 """
 
 from __future__ import annotations
+
+import jax.numpy as jnp
 
 from . import smooth
 
@@ -70,9 +74,12 @@ class GroundFriction(Effect):
         s, vel = state[0], ctx["footpad_vx_m_s"]
         s0 = v.ground_friction_threshold_m
         rate = _friction.state_rate(s, vel, s0, w.friction_displacement_width_m, w.friction_velocity_width_m_s)
-        k = friction_spring_rate_N_m(v.ground_friction_coefficient, ctx["ground_normal_N"], s0)
+        fn = ctx["ground_normal_N"]
+        k = friction_spring_rate_N_m(v.ground_friction_coefficient, fn, s0)
+        # the stick damping acts only in contact (exactly 0 when airborne, full above w_F)
+        damping = v.ground_stick_damping_N_s_m * jnp.minimum(fn / w.contact_force_width_N, 1.0)
         f = _friction.force_N(
-            s, vel, rate, k, c.friction_stick_increase, v.ground_stick_damping_N_s_m, c.stribeck_velocity_m_s,
+            s, vel, rate, k, c.friction_stick_increase, damping, c.stribeck_velocity_m_s,
             s0, w.friction_displacement_width_m, w.friction_velocity_width_m_s,
         )
         return {"ground_tangential_N": -f}, rate[None]

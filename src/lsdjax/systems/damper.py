@@ -89,7 +89,9 @@ def damper_rates(model: DamperModel, params, hyd, effect_states, stroke_m, veloc
     f2 = chamber_fluid(p2, vv2, v2, params, polytropic_exponent)
     rho12 = 0.5 * (f1.density_kg_m3 + f2.density_kg_m3)
     mu = 0.5 * (f1.viscosity_Pa_s + f2.viscosity_Pa_s)
-    loss = orifice.pressure_loss_Pa(q, rho12, mu, c.orifice_length_m, c.orifice_area_m2, params.damper.discharge_coefficient, w.flow_width_m3_s)
+    loss = orifice.pressure_loss_Pa(
+        q, rho12, mu, c.orifice_length_m, c.orifice_area_m2, params.damper.discharge_coefficient, w.flow_width_m3_s, c.orifice_count
+    )
     inertance = orifice.inertance_kg_m4(rho12, c.orifice_length_m, c.orifice_area_m2, c.contraction_coefficient)
     dq = orifice.flow_rate_derivative(p1 - p2, loss, inertance)
     cv1 = model.cavitation.compliance(p1, params)
