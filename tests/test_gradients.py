@@ -15,7 +15,7 @@ import pytest
 import lsdjax as L
 
 NAMES = [f.name for f in dataclasses.fields(L.DamperParams)]
-TIGHT = L.SolverConfig(rtol=1e-10, atol=1e-12, max_steps=400_000)
+TIGHT = L.SolverConfig(rtol=1e-10, atol=1e-12, max_steps=50_000)
 
 
 def _bump(d, name, dx):

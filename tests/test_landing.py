@@ -33,7 +33,8 @@ def test_static_equilibrium_matches_truss_ratios(mean_params):
     system = L.Landing(effects=(AuxStrut(), GroundContact()))
     ts = jnp.linspace(2.5, 3.0, 11)
     p = mean_params.replace(stick_damping_N_s_m=3e4)
-    sol = L.check(jax.jit(lambda p: L.solve(system, p, system.initial_state(p, 0.005), 0.0, 3.0, ts))(p), "settle")
+    cfg = L.SolverConfig(max_steps=100_000)
+    sol = L.check(jax.jit(lambda p: L.solve(system, p, system.initial_state(p, 0.005), 0.0, 3.0, ts, cfg))(p), "settle")
     o = {k: np.asarray(v)[-1] for k, v in sol.outputs.items() if k != "state"}
     v = mean_params.vehicle
     weight = float((v.upper_mass_kg + v.lower_mass_kg) * v.gravity_m_s2)

@@ -20,9 +20,9 @@ import numpy as np
 from . import __version__
 from ._errors import LsdjaxError
 from .params import load_parameter_set, default_config_path
-from .simulation import Simulation, headline_numbers
+from .simulation import headline_numbers
+from .synth import CONDITIONS, simulate_campaign
 
-CONDITIONS = {1: 0.04, 2: 0.10}
 PAPER = {  # the paper's numbers, for side-by-side printing (section 5; Fig 9 measured values)
     1: {"touchdown_time_s": 0.0903, "main_force_touchdown_valley_N": -2059.4, "main_force_at_0.097s_N": -1035.7,
         "main_force_peak_N": -3263.2, "main_force_peak_time_s": 0.216, "aux_force_peak_N": 1403.5,
@@ -48,38 +48,15 @@ def _parse_dampers(text: str, available: list[int]) -> list:
 
 
 def build_campaign(pset, dampers: list, conditions: list[int], quasi_static: bool):
-    """Simulate and return (tests, drops-by-condition for the first leg, qs-of-first-leg, headline numbers)."""
-    from .data import DropTest, QuasiStaticTest
-
-    legs = [1, 2, 3, 4] if dampers == ["mean"] else list(dampers)
-    sets = {leg: pset.parameters("mean" if dampers == ["mean"] else leg) for leg in legs}
-    sims = {leg: Simulation(sets[leg], name=f"damper {'mean' if dampers == ['mean'] else leg}") for leg in legs}
-    tests, first_drops, heads = [], {}, {}
-    for cond in conditions:
-        h = CONDITIONS[cond]
-        runs = {leg: sims[leg].drop(h) for leg in legs}
-        first = runs[legs[0]]
-        first_drops[cond] = first
-        heads[cond] = headline_numbers(first)
-        tests.append(DropTest.new(
-            f"drop-c{cond}", cond, h, first["time_s"],
-            {leg: r["stroke_m"] for leg, r in runs.items()}, sample_rate_hz=5000.0,
-            main_force_N={leg: r["main_force_N"] for leg, r in runs.items()},
-            aux_force_N={leg: r["aux_force_N"] for leg, r in runs.items()},
-            accel_m_s2=np.mean([r["accel_m_s2"] for r in runs.values()], axis=0),
-            file=f"drop_c{cond}.csv", notes="SYNTHETIC: lsdjax.simulate, noise-free",
-        ))
-    qs_first = None
-    if quasi_static:
-        for leg in legs:
-            q = sims[leg].quasi_static()
-            qs_first = q if qs_first is None else qs_first
-            tests.append(QuasiStaticTest.new(
-                f"qs-d{leg}", leg, q["time_s"], q["stroke_m"], -q["damper_force_N"], speed_m_s=2.0e-4,
-                sample_rate_hz=30.0, file=f"qs_d{leg}.csv", notes="SYNTHETIC: lsdjax.simulate, noise-free",
-            ))
+    """Simulate; return (tests, drops-by-condition of the first leg, its quasi-static run, headline numbers)."""
+    legs = ["mean"] * 4 if dampers == ["mean"] else list(dampers)
+    tests, raw = simulate_campaign(pset, legs, conditions=conditions, quasi_static=quasi_static)
+    drops = {c: raw[f"drop-c{c}"] for c in conditions}
+    heads: dict = {c: headline_numbers(d) for c, d in drops.items()}
+    qs_first = next((raw[t.id] for t in tests if t.kind == "quasi_static"), None)
+    if qs_first is not None:
         heads["qs_force_at_38mm_N"] = float(-qs_first["damper_force_N"][int(np.argmax(qs_first["stroke_m"]))])
-    return tests, first_drops, qs_first, heads
+    return tests, drops, qs_first, heads
 
 
 def format_headlines(heads: dict) -> str:
@@ -105,6 +82,8 @@ def main(argv=None) -> int:
     ap.add_argument("--quasi-static", action="store_true", help="also simulate each damper's quasi-static test")
     ap.add_argument("--overwrite", action="store_true")
     args = ap.parse_args(argv)
+    from .data import RecordingError
+
     try:
         from .data import write_dataset
         from .plots import drop_overview
@@ -126,7 +105,7 @@ def main(argv=None) -> int:
             tests, synthetic=True, overwrite=args.overwrite, extra_manifest={"generator": f"lsdjax.simulate {__version__}"},
         )
         png = drop_overview(drops, qs, Path(out) / "overview.png")
-    except (LsdjaxError, OSError, ValueError) as err:
+    except (LsdjaxError, RecordingError, OSError, ValueError) as err:
         print(f"lsdjax.simulate: error: {err}", file=sys.stderr)
         return 2
     print(format_headlines(heads))

@@ -12,6 +12,12 @@ Step-size control: a PID controller with ``pcoeff = icoeff = 0.3``. The drop is
 limited by the explicit stability bound of the ~6 kHz fluid mode of the 1.8 cm^3
 rod-side chamber (about 3.9k Tsit5 steps whatever the tolerance); the PI terms
 cut the rejected steps from 1141 to about 400 (see benchmarks/RESULTS.md).
+
+Reverse-mode gradients use ``RecursiveCheckpointAdjoint`` with one checkpoint per
+step (``checkpoints = max_steps``): the states are small, and storing every step
+avoids recomputation (gradient 4.7x the forward cost, against 10.8x with
+diffrax's default schedule).  Hence the modest default ``max_steps`` (20k; a
+drop takes about 4k); raise both for long horizons.
 """
 
 from __future__ import annotations
@@ -38,7 +44,8 @@ class SolverConfig(eqx.Module):
     rtol: float = eqx.field(static=True, default=1e-6)
     atol: float = eqx.field(static=True, default=1e-8)
     dt0: float = eqx.field(static=True, default=1e-6)
-    max_steps: int = eqx.field(static=True, default=200_000)
+    max_steps: int = eqx.field(static=True, default=20_000)
+    checkpoints: Optional[int] = eqx.field(static=True, default=None)  # None: one per step (max_steps)
     pcoeff: float = eqx.field(static=True, default=0.3)
     icoeff: float = eqx.field(static=True, default=0.3)
     dtmax: Optional[float] = eqx.field(static=True, default=None)
@@ -85,7 +92,7 @@ def solve(system, params, y0, t0, t1, ts, config: SolverConfig = SolverConfig(),
         saveat=diffrax.SaveAt(ts=ts),
         stepsize_controller=controller,
         max_steps=config.max_steps,
-        adjoint=adjoint if adjoint is not None else diffrax.RecursiveCheckpointAdjoint(),
+        adjoint=adjoint if adjoint is not None else diffrax.RecursiveCheckpointAdjoint(checkpoints=config.checkpoints or config.max_steps),
         throw=False,
     )
     ys = unscale(sol.ys)

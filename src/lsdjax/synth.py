@@ -1,0 +1,209 @@
+"""Synthetic test campaigns: simulate every test of a campaign, add sensor noise, write it.
+
+``python -m lsdjax.synth --out DIR [--config ...] [--noise ...] [--seed N]`` writes, in the
+exchange format of ``shared/DATA_FORMAT.md``:
+
+* the quasi-static test of each damper (the last of two 0 -> 38 mm -> 0 cycles at
+  0.2 mm/s, 30 Hz), with that damper's parameters;
+* drops from 0.04 m (condition 1) and 0.10 m (condition 2), 0-0.5 s at 5 kHz, all four
+  legs, each leg with its own damper's parameters (the symmetric 3-DOF model run once per
+  leg; the body acceleration is the mean of the four quarter-vehicle models);
+* white Gaussian sensor noise (defaults: stroke 0.05 mm, forces 10 N, acceleration
+  0.5 m/s^2, quasi-static force 5 N, all rms), seeded;
+* ``truth.toml``: every parameter, effect, noise level and the seed that made it.
+
+The manifest says ``synthetic = true`` and the description starts with "SYNTHETIC".
+The same seed and inputs give the same bytes.
+
+Extension point: :func:`simulate_campaign` takes extra effects for the damper and the
+landing (any :class:`lsdjax.physics.Effect`); they are simulated and recorded in
+``truth.toml`` under ``[effects]`` with their parameters, so later work can conceal a
+physical effect in a campaign without touching this module.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from . import __version__
+from ._errors import LsdjaxError
+from .params import ParameterSet, default_config_path, load_parameter_set, parameter_set_to_toml
+from .physics._effect import Effect
+
+CONDITIONS = {1: 0.04, 2: 0.10}
+DEFAULT_NOISE = {"stroke_m": 5.0e-5, "force_N": 10.0, "accel_m_s2": 0.5, "qs_force_N": 5.0}
+
+
+def parse_noise(text: str) -> dict[str, float]:
+    """``default``, ``none``, or ``key=value`` pairs (keys of :data:`DEFAULT_NOISE`), comma separated."""
+    if text in ("", "default"):
+        return dict(DEFAULT_NOISE)
+    if text == "none":
+        return {k: 0.0 for k in DEFAULT_NOISE}
+    out = dict(DEFAULT_NOISE)
+    for item in text.split(","):
+        key, sep, value = item.partition("=")
+        key = key.strip()
+        if not sep or key not in DEFAULT_NOISE:
+            raise LsdjaxError(f"--noise {text!r}: expected default, none or key=value with keys {sorted(DEFAULT_NOISE)}")
+        try:
+            v = float(value)
+        except ValueError:
+            raise LsdjaxError(f"--noise {text!r}: {key} = {value!r} is not a number") from None
+        if not (np.isfinite(v) and v >= 0):
+            raise LsdjaxError(f"--noise {text!r}: {key} must be a finite rms >= 0")
+        out[key] = v
+    return out
+
+
+def _effect_record(effect: Effect) -> dict:
+    """Name, equations and scalar parameters of an effect, for truth.toml."""
+    params = {}
+    for f in dataclasses.fields(effect):
+        v = getattr(effect, f.name)
+        if isinstance(v, (int, float)) or (hasattr(v, "shape") and np.ndim(v) == 0):
+            params[f.name] = float(v)
+    return {"name": effect.name, "equations": effect.equations, "parameters": params}
+
+
+def simulate_campaign(pset: ParameterSet, legs: Sequence, *, conditions: Sequence[int] = (1, 2), quasi_static: bool = True,
+                      damper_effects: Sequence[Effect] = (), landing_effects: Sequence[Effect] = ()):
+    """Noise-free records of a campaign.
+
+    ``legs`` lists, per leg, the damper table to use (``"mean"`` or a number); leg ``k``
+    is recorded as damper ``k`` (1-based) when ``legs == ["mean"]*4``, else as the damper
+    number itself. Returns ``(tests, raw)`` where ``raw`` maps test id to the full
+    simulator outputs of the first leg (for plots and headline numbers).
+    """
+    from .data import DropTest, QuasiStaticTest
+    from .simulation import Simulation
+    from .systems import DamperModel, Landing
+
+    damper = DamperModel()
+    damper = DamperModel(cavitation=damper.cavitation, effects=damper.effects + tuple(damper_effects))
+    landing = Landing(damper=damper)
+    landing = Landing(damper=damper, effects=landing.effects + tuple(landing_effects))
+    numbers = list(range(1, len(legs) + 1)) if all(l == "mean" for l in legs) else [int(l) for l in legs]
+    sims = {n: Simulation(pset.parameters(which), damper=damper, landing=landing, name=f"damper {which}")
+            for n, which in zip(numbers, legs)}
+    tests, raw = [], {}
+    for cond in conditions:
+        h = CONDITIONS[cond]
+        runs = {n: sims[n].drop(h) for n in numbers}
+        first = runs[numbers[0]]
+        tid = f"drop-c{cond}"
+        raw[tid] = first
+        tests.append(DropTest.new(
+            tid, cond, h, first["time_s"], {n: r["stroke_m"] for n, r in runs.items()}, sample_rate_hz=5000.0,
+            main_force_N={n: r["main_force_N"] for n, r in runs.items()},
+            aux_force_N={n: r["aux_force_N"] for n, r in runs.items()},
+            accel_m_s2=np.mean([r["accel_m_s2"] for r in runs.values()], axis=0),
+            file=f"drop_c{cond}.csv",
+        ))
+    if quasi_static:
+        for n in numbers:
+            q = sims[n].quasi_static()
+            tid = f"qs-d{n}"
+            raw[tid] = q
+            tests.append(QuasiStaticTest.new(tid, n, q["time_s"], q["stroke_m"], -q["damper_force_N"], speed_m_s=2.0e-4,
+                                             sample_rate_hz=30.0, file=f"qs_d{n}.csv"))
+    return tests, raw
+
+
+def add_noise(tests, noise: dict[str, float], seed: int):
+    """Copies of ``tests`` with white Gaussian noise of the given rms per channel (seeded, deterministic).
+
+    Drop strokes get ``stroke_m``, main and aux forces ``force_N``, acceleration
+    ``accel_m_s2``; quasi-static forces ``qs_force_N`` (the machine's stroke is exact).
+    Noise never pushes a stroke below the format's -1 mm limit (it is 0.05 mm rms).
+    """
+    from .data import DropTest, QuasiStaticTest
+
+    rng = np.random.Generator(np.random.PCG64(seed))
+
+    def noisy(x, rms):
+        x = np.asarray(x, dtype=np.float64)
+        return x + rms * rng.standard_normal(x.shape) if rms > 0 else x.copy()
+
+    out = []
+    for t in tests:
+        if isinstance(t, QuasiStaticTest):
+            out.append(dataclasses.replace(t, force_N=noisy(t.force_N, noise["qs_force_N"])))
+        elif isinstance(t, DropTest):
+            out.append(dataclasses.replace(
+                t,
+                stroke_m={k: noisy(v, noise["stroke_m"]) for k, v in t.stroke_m.items()},
+                main_force_N={k: noisy(v, noise["force_N"]) for k, v in t.main_force_N.items()},
+                aux_force_N={k: noisy(v, noise["force_N"]) for k, v in t.aux_force_N.items()},
+                accel_m_s2=None if t.accel_m_s2 is None else noisy(t.accel_m_s2, noise["accel_m_s2"]),
+            ))
+        else:  # pragma: no cover - no other record kinds exist
+            raise TypeError(type(t))
+    return out
+
+
+def truth_document(pset: ParameterSet, legs, noise, seed, conditions, effects: Sequence[Effect], config: str) -> dict:
+    """What ``truth.toml`` holds: the parameter set (lsd-params/1 layout), noise, seed, effects."""
+    doc = parameter_set_to_toml(pset)
+    doc.pop("format")
+    return {
+        "format": "lsd-truth/1",
+        "generator": f"lsdjax.synth {__version__}",
+        "config": config,
+        "seed": int(seed),
+        "legs": [str(l) for l in legs],
+        "conditions": {str(c): {"drop_height_m": CONDITIONS[c]} for c in conditions},
+        "noise_rms": dict(noise),
+        "effects": [_effect_record(e) for e in effects],
+        "parameters": doc,
+    }
+
+
+def make_campaign(out_dir, *, config=None, noise=None, seed: int = 0, damper_effects=(), landing_effects=(),
+                  name: str = "lsdjax-synthetic-campaign", overwrite: bool = False, description: str = ""):
+    """Simulate, add noise and write a full synthetic campaign; return its path."""
+    from .data import write_dataset
+
+    cfg = Path(config) if config else default_config_path()
+    pset = load_parameter_set(cfg)
+    legs = sorted(pset.dampers) or ["mean"] * 4
+    noise = dict(DEFAULT_NOISE) if noise is None else noise
+    tests, _ = simulate_campaign(pset, legs, damper_effects=damper_effects, landing_effects=landing_effects)
+    noisy = add_noise(tests, noise, seed)
+    effects = list(damper_effects) + list(landing_effects)
+    desc = ("SYNTHETIC test campaign made by lsdjax.synth: quasi-static tests of dampers "
+            f"{', '.join(map(str, legs))} and drops from 0.04 m and 0.10 m with each leg's own damper, "
+            f"sensor noise {noise}, seed {seed}. Not a measurement. " + description).strip()
+    cfg_label = cfg.name if cfg == default_config_path() else str(cfg)
+    return write_dataset(out_dir, name, desc, noisy, synthetic=True, overwrite=overwrite,
+                         truth=truth_document(pset, legs, noise, seed, (1, 2), effects, cfg_label),
+                         extra_manifest={"generator": f"lsdjax.synth {__version__}"})
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m lsdjax.synth", description="Write a synthetic test campaign in the exchange format.")
+    ap.add_argument("--out", required=True, help="output dataset folder")
+    ap.add_argument("--config", default=None, help="parameter file (lsd-params/1), default configs/paper.toml")
+    ap.add_argument("--noise", default="default", help="default | none | e.g. stroke_m=5e-5,force_N=10,accel_m_s2=0.5,qs_force_N=5")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--overwrite", action="store_true")
+    args = ap.parse_args(argv)
+    from .data import RecordingError
+
+    try:
+        path = make_campaign(args.out, config=args.config, noise=parse_noise(args.noise), seed=args.seed, overwrite=args.overwrite)
+    except (LsdjaxError, RecordingError, OSError, ValueError) as err:
+        print(f"lsdjax.synth: error: {err}", file=sys.stderr)
+        return 2
+    print(f"wrote SYNTHETIC campaign {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
