@@ -1,0 +1,230 @@
+"""The identification stages: quasi-static, drop (Cd), validation.
+
+Follow one recording: :func:`lsdjax.data.load_dataset` -> stacked stage data
+(:mod:`._problems`) -> residuals in unconstrained coordinates (:mod:`._transforms`) ->
+batched Levenberg-Marquardt (:mod:`._optimize`) -> physical parameters with
+Gauss-Newton standard errors -> :mod:`._report`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Callable, Optional
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..data import Dataset, rrms
+from ..params import IDENTIFIED, DamperParams, Parameters
+from ..simulation import Simulation
+from ..systems import DamperModel
+from . import _problems as P
+from . import _transforms as T
+from ._optimize import gauss_newton_covariance, levenberg_marquardt
+
+# A weak Gaussian prior on the unconstrained coordinates, centred on the start vector:
+# its weight is far below the data's curvature for every identifiable parameter (the data
+# cost is ~1e-6 at the noise floor, the prior's 1e-8 per unit of u squared), but it stops
+# Gauss-Newton from wandering along directions the test does not see (the stick damping
+# C_r in a 0.2 mm/s test, where C_r v is ~0.03 N). Standard errors use the data alone.
+PRIOR_WEIGHT = 1.0e-4
+
+
+def _with_prior(data_residual):
+    def residual(u, a):
+        u_start = a[-1]
+        return jnp.concatenate([data_residual(u, a[:-1]), PRIOR_WEIGHT * (u - u_start)])
+
+    return residual
+
+
+def _covariances(data_residual, names, u, args, n_eff):
+    """Relative (log) covariance per batch member and the standard errors in physical units."""
+    def one(uu, a, n):
+        dlog = jnp.stack([jax.grad(lambda x, k=k: jnp.log(T.to_physical(k, x)))(uu[i]) for i, k in enumerate(names)])
+        return gauss_newton_covariance(data_residual, uu, a, n, dlog)
+
+    return np.asarray(jax.jit(jax.vmap(one))(jnp.asarray(u), args, jnp.asarray(n_eff)))
+
+
+@dataclasses.dataclass
+class StageResult:
+    """Per damper: fitted parameters, standard errors, RRMS, convergence, loss history."""
+
+    stage: str
+    names: tuple
+    dampers: list
+    params: dict  # damper -> {name: value}
+    std_error: dict  # damper -> {name: se}
+    rrms: dict  # damper -> {test label: rrms}
+    rrms_start: dict  # damper -> {test label: rrms at the start vector}
+    converged: dict
+    iterations: int
+    starts_reaching_best: dict  # damper -> count
+    n_starts: int
+    history: np.ndarray  # (iterations + 1, dampers) best cost per damper
+    skipped: dict  # damper -> reason
+
+
+def _stack_params(ds: list[DamperParams]) -> DamperParams:
+    return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *ds)
+
+
+def _best_of_starts(res, n_d, n_s):
+    cost = res.cost.reshape(n_d, n_s)
+    cost = np.where(np.isfinite(cost), cost, np.inf)
+    best = np.argmin(cost, axis=1)
+    reach = (cost <= cost[np.arange(n_d), best][:, None] * (1 + 1e-4) + 1e-14).sum(axis=1)
+    u = res.u.reshape(n_d, n_s, -1)[np.arange(n_d), best]
+    hist = res.history.reshape(res.history.shape[0], n_d, n_s)
+    hist = np.where(np.isfinite(hist), hist, np.inf).min(axis=2)
+    return u, cost[np.arange(n_d), best], reach, best, hist
+
+
+def qs_stage(dataset: Dataset, dampers: list[int], base: Parameters, *, starts: int = 1, seed: int = 0,
+             progress: Optional[Callable] = None, checkpoint=None, resume=None, model: DamperModel = DamperModel()) -> StageResult:
+    """Compressibility and friction parameters of each damper from its quasi-static test (one vmapped problem)."""
+    tests = {t.damper: t for t in dataset.quasi_static() if t.damper in dampers}
+    skipped = {d: "no quasi-static test in the dataset" for d in dampers if d not in tests}
+    fit_d = [d for d in dampers if d in tests]
+    names = T.QS_NAMES
+    if not fit_d:
+        return StageResult("qs", names, dampers, {}, {}, {}, {}, {}, 0, {}, starts, np.zeros((1, 0)), skipped)
+    system = P.qs_motion([tests[d] for d in fit_d])
+    system = dataclasses.replace(system, model=model)
+    data = P.qs_data([tests[d] for d in fit_d], system)
+    n_d = len(fit_d)
+    u_starts = T.perturbed_starts(names, starts, seed)  # (starts, p)
+    u0 = np.tile(u_starts[None], (n_d, 1, 1)).reshape(n_d * starts, -1)
+    rep = lambda tree: jax.tree_util.tree_map(lambda x: jnp.repeat(x, starts, axis=0), tree)
+    start_d = T.start(names)
+    bases = _stack_params([start_d] * (n_d * starts))
+    args = (bases, rep(data))
+
+    def data_residual(u, a):
+        d0, dat = a
+        return P.qs_residual(base.replace(damper=T.unpack(u, names, d0)), system, dat)
+
+    args = args + (jnp.asarray(u0),)
+    res = levenberg_marquardt(_with_prior(data_residual), u0, args, progress=progress, checkpoint=checkpoint, state=resume)
+    u, cost, reach, _, hist = _best_of_starts(res, n_d, starts)
+    args_best = (_stack_params([start_d] * n_d), data)
+    n_eff = np.asarray(jnp.sum(data.weight, axis=1))
+    cov = _covariances(data_residual, names, u, args_best, n_eff)
+    out = _collect(names, fit_d, u, cov)
+    cost = np.asarray(jax.jit(jax.vmap(lambda uu, a: jnp.sum(data_residual(uu, a) ** 2)))(jnp.asarray(u), args_best))
+    r0 = np.sqrt(hist[0])
+    conv = res.converged.reshape(n_d, starts).any(axis=1) & ~res.failed.reshape(n_d, starts).all(axis=1)
+    return StageResult("qs", names, dampers, out[0], out[1],
+                       {d: {f"qs-d{d}": float(np.sqrt(c))} for d, c in zip(fit_d, cost)},
+                       {d: {f"qs-d{d}": float(x)} for d, x in zip(fit_d, r0)},
+                       {d: bool(c) for d, c in zip(fit_d, conv)}, res.iterations,
+                       {d: int(k) for d, k in zip(fit_d, reach)}, starts, hist, skipped)
+
+
+def _collect(names, dampers, u, cov):
+    """Physical values and standard errors (``theta * sqrt(var log theta)``) per damper."""
+    params, se = {}, {}
+    for i, d in enumerate(dampers):
+        uu = jnp.asarray(u[i])
+        params[d] = {n: float(T.to_physical(n, uu[k])) for k, n in enumerate(names)}
+        se[d] = {n: float(params[d][n] * np.sqrt(max(cov[i][k, k], 0.0))) for k, n in enumerate(names)}
+    return params, se
+
+
+def drop_stage(dataset: Dataset, dampers: list[int], base: Parameters, qs: StageResult, *, window: int = 31, starts: int = 1,
+               seed: int = 0, progress=None, checkpoint=None, resume=None, model: DamperModel = DamperModel()) -> StageResult:
+    """Each damper's discharge coefficient from every drop condition at once (local damper model)."""
+    tests = sorted(dataset.drops(), key=lambda t: t.condition)
+    names = T.DROP_NAMES
+    if not tests:
+        return StageResult("drop", names, dampers, {}, {}, {}, {}, {}, 0, {}, starts, np.zeros((1, 0)), {d: "no drop test" for d in dampers})
+    data, available = P.drop_data(tests, dampers, model, window)
+    skipped = {d: "no drop test records both its stroke and main-strut force" for d in dampers if not any(available[d].values())}
+    # each damper's compressibility/friction: from the quasi-static stage, else the mean of those fitted, else the start vector
+    fitted = qs.params
+    mean_qs = {n: float(np.mean([fitted[d][n] for d in fitted])) for n in T.QS_NAMES} if fitted else {}
+    bases = []
+    for d in dampers:
+        vals = dict(T.PAPER_START)
+        vals.update(mean_qs)
+        vals.update(fitted.get(d, {}))
+        bases.append(DamperParams(**vals))
+    n_d = len(dampers)
+    u_starts = T.perturbed_starts(names, starts, seed + 1)
+    u0 = np.tile(u_starts[None], (n_d, 1, 1)).reshape(n_d * starts, -1)
+    rep = lambda tree: jax.tree_util.tree_map(lambda x: jnp.repeat(x, starts, axis=0), tree)
+    args = (rep(_stack_params(bases)), rep(data))
+
+    def residual(u, a):
+        d0, dat = a
+        return P.drop_residual(base.replace(damper=T.unpack(u, names, d0)), dat)
+
+    args = args + (jnp.asarray(u0),)
+    res = levenberg_marquardt(_with_prior(residual), u0, args, progress=progress, checkpoint=checkpoint, state=resume)
+    u, cost, reach, _, hist = _best_of_starts(res, n_d, starts)
+    args_best = (_stack_params(bases), data)
+    n_eff = np.asarray(jnp.sum(data.weight, axis=(1, 2)))
+    cov = _covariances(residual, names, u, args_best, n_eff)
+    params, se = _collect(names, dampers, u, cov)
+    # per-condition RRMS at the optimum and at the start
+    per_c = jax.jit(jax.vmap(lambda uu, a: residual(uu, a).reshape(len(tests), -1)))
+    r_opt = np.asarray(per_c(jnp.asarray(u), args_best))
+    r_start = np.asarray(per_c(jnp.asarray(u_starts[0:1].repeat(n_d, 0)), args_best))
+    rr, rr0 = {}, {}
+    for i, d in enumerate(dampers):
+        rr[d] = {f"drop-c{t.condition}": float(np.sqrt(np.sum(r_opt[i, k] ** 2))) for k, t in enumerate(tests) if available[d][t.condition]}
+        rr0[d] = {f"drop-c{t.condition}": float(np.sqrt(np.sum(r_start[i, k] ** 2))) for k, t in enumerate(tests) if available[d][t.condition]}
+    for d in skipped:
+        params.pop(d, None), se.pop(d, None)
+    conv = res.converged.reshape(n_d, starts).any(axis=1) & ~res.failed.reshape(n_d, starts).all(axis=1)
+    return StageResult("drop", names, dampers, params, se, rr, rr0, {d: bool(c) for d, c in zip(dampers, conv) if d not in skipped},
+                       res.iterations, {d: int(k) for d, k in zip(dampers, reach)}, starts, hist, skipped)
+
+
+def combine(dampers, qs: StageResult, drop: Optional[StageResult]):
+    """Per-damper identified sets (start vector where a stage could not identify) and the mean/std."""
+    sets, se = {}, {}
+    for d in dampers:
+        vals = dict(T.PAPER_START)
+        vals.update(qs.params.get(d, {}))
+        errs = dict(qs.std_error.get(d, {}))
+        if drop is not None:
+            vals.update(drop.params.get(d, {}))
+            errs.update(drop.std_error.get(d, {}))
+        sets[d], se[d] = vals, errs
+    ident = [d for d in dampers if d in qs.params]
+    mean = {}
+    for n in IDENTIFIED:
+        src = [sets[d][n] for d in dampers if (d in qs.params if n in T.QS_NAMES else (drop is not None and d in drop.params))]
+        mean[n] = float(np.mean(src)) if src else T.PAPER_START[n]
+    std = {n: float(np.std([sets[d][n] for d in ident], ddof=1)) if len(ident) > 1 else float("nan") for n in IDENTIFIED}
+    return sets, se, mean, std
+
+
+def validate(dataset: Dataset, base: Parameters, mean: dict, model: DamperModel = DamperModel()):
+    """The 3-DOF model with the mean set against every drop: Table 6 RRMS per channel (legs averaged).
+
+    Returns ``(table, sims)`` where ``table[condition][channel]`` is an RRMS fraction or a
+    reason string when the channel is missing, and ``sims[condition]`` the simulated outputs.
+    """
+    sim = Simulation(base.replace(damper=DamperParams(**mean)), damper=model, name="validation (mean set)")
+    table, sims = {}, {}
+    for t in sorted(dataset.drops(), key=lambda t: t.condition):
+        n = len(t.time_s)
+        out = sim.drop(t.drop_height_m, t_end_s=float(t.time_s[-1]), sample_rate_hz=t.sample_rate_hz)
+        sims[t.condition] = out
+        row = {}
+        def mean_of(ch):
+            return np.mean([v for v in ch.values()], axis=0) if ch else None
+        meas = {"stroke_m": mean_of(t.stroke_m), "main_force_N": mean_of(t.main_force_N), "aux_force_N": mean_of(t.aux_force_N),
+                "accel_m_s2": t.accel_m_s2}
+        for ch, m in meas.items():
+            if m is None:
+                row[ch] = "not recorded"
+            else:
+                model_ch = np.interp(t.time_s, out["time_s"], out[ch])
+                row[ch] = float(rrms(model_ch[:n], m))
+        table[t.condition] = row
+    return table, sims
