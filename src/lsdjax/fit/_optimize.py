@@ -57,7 +57,8 @@ def _make_step(residual: Callable, ftol: float):
         c_new = cost_of(u_new, args)
         better = c_new < cost
         predicted = cost - jnp.sum((r + jac @ delta) ** 2)  # decrease the linear model promises
-        small = (better & (cost - c_new <= ftol * cost)) | (predicted <= ftol * cost)
+        tiny_step = jnp.max(jnp.abs(delta)) <= 1e-7 * (1.0 + jnp.max(jnp.abs(u)))
+        small = (better & (cost - c_new <= ftol * cost)) | (predicted <= ftol * cost) | tiny_step
         u_out = jnp.where(better & ~done, u_new, u)
         c_out = jnp.where(better & ~done, c_new, cost)
         lam_out = jnp.where(better, lam / 3.0, lam * 4.0)
@@ -67,7 +68,7 @@ def _make_step(residual: Callable, ftol: float):
     return jax.jit(jax.vmap(step)), jax.jit(jax.vmap(cost_of))
 
 
-def levenberg_marquardt(residual: Callable, u0, args, *, max_iterations: int = 40, ftol: float = 1e-8,
+def levenberg_marquardt(residual: Callable, u0, args, *, max_iterations: int = 40, ftol: float = 1e-7,
                         progress: Optional[Callable[[int, np.ndarray], None]] = None, state: Optional[dict] = None,
                         checkpoint: Optional[Callable[[dict], None]] = None) -> FitResult:
     """Minimise ``sum residual(u, args)**2`` for each batch member.

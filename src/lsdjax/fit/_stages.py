@@ -228,3 +228,36 @@ def validate(dataset: Dataset, base: Parameters, mean: dict, model: DamperModel 
                 row[ch] = float(rrms(model_ch[:n], m))
         table[t.condition] = row
     return table, sims
+
+
+def qs_curves(dataset: Dataset, dampers, base: Parameters, sets: dict, model: DamperModel = DamperModel()):
+    """Quasi-static model forces at the fitted sets, for overlays: ``{damper: (stroke, measured, model)}``."""
+    tests = [t for t in dataset.quasi_static() if t.damper in dampers]
+    if not tests:
+        return {}
+    system = dataclasses.replace(P.qs_motion(tests), model=model)
+    data = P.qs_data(tests, system)
+    params = _stack_params([DamperParams(**sets[t.damper]) for t in tests])
+    force = jax.jit(jax.vmap(lambda d, ts: P.qs_model_force(base.replace(damper=d), system, ts)[0]))(params, data.ts)
+    return {t.damper: (t.stroke_m, t.force_N, np.asarray(force[i])[: t.n_samples]) for i, t in enumerate(tests)}
+
+
+def local_curves(dataset: Dataset, dampers, base: Parameters, sets: dict, window: int = 31, model: DamperModel = DamperModel()):
+    """Local damper model forces at the fitted sets: ``{(damper, condition): (t, measured, model)}``."""
+    tests = sorted(dataset.drops(), key=lambda t: t.condition)
+    if not tests:
+        return {}
+    data, available = P.drop_data(tests, dampers, model, window)
+    params = _stack_params([DamperParams(**sets[d]) for d in dampers])
+
+    def per_damper(d, dat):
+        return jax.vmap(lambda s, ts, t0: P.local_force(base.replace(damper=d), s, ts, t0)[0])(dat.system, dat.ts, dat.t_start)
+
+    force = np.asarray(jax.jit(jax.vmap(per_damper))(params, data))
+    out = {}
+    for i, d in enumerate(dampers):
+        for k, t in enumerate(tests):
+            if available[d][t.condition]:
+                n = len(t.time_s)
+                out[(d, t.condition)] = (t.time_s, t.main_force_N[d], force[i, k, :n])
+    return out

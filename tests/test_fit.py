@@ -1,0 +1,144 @@
+"""`python -m lsdjax.fit` on the bundled synthetic campaign: recovery of the truth, RRMS, outputs, resume, bad input."""
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+import lsdjax as L
+from lsdjax.data import load_dataset, load_truth, rrms, write_dataset
+
+from conftest import ROOT
+
+BUNDLED = ROOT / "data" / "synthetic-campaign"
+ENV = dict(os.environ, LSDJAX_JAX_CACHE=str(ROOT / ".jax_cache"))
+
+
+def run_fit(*args, timeout=900):
+    return subprocess.run([sys.executable, "-m", "lsdjax.fit", *map(str, args)], capture_output=True, text=True, cwd=ROOT,
+                          timeout=timeout, env=ENV)
+
+
+@pytest.fixture(scope="session")
+def fitted(tmp_path_factory):
+    out = tmp_path_factory.mktemp("fit") / "out"
+    r = run_fit("--dampers", "all", "--out", out)
+    assert r.returncode == 0, r.stderr[-3000:]
+    return out, r
+
+
+def test_recovers_the_truth(fitted):
+    out, _ = fitted
+    truth = load_truth(BUNDLED)["parameters"]["damper"]
+    got = L.load_parameter_set(out / "params.toml")
+    for d in range(1, 5):
+        t, g, se = truth[str(d)], got.dampers[d], got.std_error[d]
+        for name, tol in (("air_content", 0.03), ("liquid_bulk_modulus_Pa", 0.03), ("bulk_modulus_slope", 0.03),
+                          ("discharge_coefficient", 0.02), ("friction_rate_N_m", 0.30), ("friction_rate_slope_N_m_Pa", 0.30),
+                          ("friction_threshold_m", 0.30)):
+            assert abs(float(getattr(g, name)) / t[name] - 1) < tol, (d, name, float(getattr(g, name)), t[name])
+        # the stick damping is not identifiable at 0.2 mm/s: a large standard error that covers the truth
+        c_fit, c_se = float(g.stick_damping_N_s_m), se["stick_damping_N_s_m"]
+        assert c_se > 5 * c_fit and abs(c_fit - t["stick_damping_N_s_m"]) < 2 * c_se
+
+
+def test_rrms_and_report(fitted):
+    out, r = fitted
+    report = (out / "report.md").read_text()
+    assert "Table 4" in report and "Table 5" in report and "Table 6" in report and "SYNTHETIC" in report
+    assert "stick_damping_N_s_m is not identifiable" in report
+    for png in ("fig7_quasi_static.png", "fig10_local_damper.png", "fig11-14_validation_force.png",
+                "fig11-14_validation_aux.png", "fig11-14_validation_accel.png", "fig11-14_validation_force_stroke.png",
+                "loss_curves.png"):
+        assert (out / png).stat().st_size > 10_000, png
+    # quasi-static RRMS after fitting below 1 % for every damper (Table 5 rows)
+    rows = [line for line in report.splitlines() if line.startswith("| 1 |") or line.startswith("| 2 |") or
+            line.startswith("| 3 |") or line.startswith("| 4 |")]
+    qs = [float(line.split("|")[2].split()[0]) for line in rows if "(" in line.split("|")[2]]
+    assert len(qs) == 4 and max(qs) < 1.0
+
+
+def test_drop_rrms_at_the_noise_floor(fitted):
+    """The fitted local-damper RRMS is no worse than that of the true parameters through the same pipeline
+    (filtered noisy strokes in, noisy force out): the floor set by the data, not by the fit."""
+    from lsdjax.fit._stages import local_curves
+
+    out, _ = fitted
+    ds = load_dataset(BUNDLED)
+    base = L.load_parameter_set(ROOT / "configs" / "paper.toml").parameters("mean")
+    truth = load_truth(BUNDLED)["parameters"]["damper"]
+    fit = L.load_parameter_set(out / "params.toml")
+    true_sets = {d: truth[str(d)] for d in range(1, 5)}
+    fit_sets = {d: {n: float(getattr(fit.dampers[d], n)) for n in L.IDENTIFIED} for d in range(1, 5)}
+    floor = local_curves(ds, [1, 2, 3, 4], base, true_sets)
+    got = local_curves(ds, [1, 2, 3, 4], base, fit_sets)
+    for key in floor:
+        t, meas, model_true = floor[key]
+        _, _, model_fit = got[key]
+        r_true, r_fit = rrms(model_true, meas), rrms(model_fit, meas)
+        assert r_fit <= r_true * 1.0001 + 1e-6, (key, r_fit, r_true)
+
+
+def test_params_toml_drives_simulate(fitted, tmp_path):
+    out, _ = fitted
+    r = subprocess.run([sys.executable, "-m", "lsdjax.simulate", "--out", str(tmp_path / "sim"), "--config", str(out / "params.toml"),
+                        "--conditions", "1", "--damper", "2"], capture_output=True, text=True, cwd=ROOT, timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert load_dataset(tmp_path / "sim").drops()[0].dampers == (2,)
+
+
+def test_resume_after_kill_gives_the_same_result(fitted, tmp_path):
+    out_ref, _ = fitted
+    out = tmp_path / "killed"
+    proc = subprocess.Popen([sys.executable, "-m", "lsdjax.fit", "--dampers", "all", "--out", str(out)], cwd=ROOT, env=ENV,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 600
+    while not (out / ".checkpoints" / "drop_lm.npz").exists() and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert not (out / "params.toml").exists()  # an interrupted run leaves no params.toml
+    assert (out / ".checkpoints" / "qs.pkl").exists()
+    r = run_fit("--dampers", "all", "--out", out, "--resume")
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "loaded from checkpoint" in r.stderr
+    a, b = L.load_parameter_set(out / "params.toml"), L.load_parameter_set(out_ref / "params.toml")
+    for d in range(1, 5):
+        for n in L.IDENTIFIED:
+            assert float(getattr(a.dampers[d], n)) == pytest.approx(float(getattr(b.dampers[d], n)), rel=1e-6), (d, n)
+
+
+def test_partial_campaign_fits_what_it_can(tmp_path):
+    """No aux force, no accelerometer, one drop condition, no quasi-static test for damper 2."""
+    ds = load_dataset(BUNDLED)
+    import dataclasses
+
+    drop = [t for t in ds.drops() if t.condition == 1][0]
+    drop = dataclasses.replace(drop, aux_force_N={}, accel_m_s2=None,
+                               stroke_m={k: v for k, v in drop.stroke_m.items() if k in (1, 2)},
+                               main_force_N={k: v for k, v in drop.main_force_N.items() if k in (1, 2)}, dampers=(1, 2))
+    qs = [t for t in ds.quasi_static() if t.damper == 1]
+    write_dataset(tmp_path / "partial", "partial", "SYNTHETIC partial campaign", [drop, *qs], synthetic=True)
+    r = run_fit("--dampers", "all", "--data", tmp_path / "partial", "--out", tmp_path / "out")
+    assert r.returncode == 0, r.stderr[-3000:]
+    report = (tmp_path / "out" / "report.md").read_text()
+    assert "damper 2: qs stage could not identify" in report
+    assert "aux_force_N was not recorded" in report and "accel_m_s2 was not recorded" in report
+    pset = L.load_parameter_set(tmp_path / "out" / "params.toml")
+    assert sorted(pset.dampers) == [1, 2]
+
+
+def test_bad_data_is_a_clear_error(tmp_path):
+    shutil.copytree(BUNDLED, tmp_path / "bad")
+    text = (tmp_path / "bad" / "qs_d3.csv").read_text().splitlines()
+    text[5] = text[5].split(",")[0] + ",abc," + text[5].split(",")[2]
+    (tmp_path / "bad" / "qs_d3.csv").write_text("\n".join(text) + "\n")
+    r = run_fit("--data", tmp_path / "bad", "--out", tmp_path / "out", timeout=300)
+    assert r.returncode == 2
+    assert "qs_d3.csv" in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "out" / "params.toml").exists()
