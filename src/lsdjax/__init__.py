@@ -2,10 +2,16 @@
 
 The JAX-based parts are imported lazily, so ``lsdjax.data`` (the exchange
 format, numpy only) can be used without loading JAX.  Any JAX-based module
-enables float64 on import (``lsdjax._x64``).
+enables float64 on import (``lsdjax._x64``).  Importing lsdjax sets ``EQX_ON_ERROR=nan``
+unless it is already set, so that compiled solves can be stored in JAX's persistent
+compilation cache (see ``lsdjax._x64``).
 """
 
+import os
 from importlib import import_module
+
+# Before equinox is imported anywhere: see lsdjax/_x64.py (persistent compilation cache).
+os.environ.setdefault("EQX_ON_ERROR", "nan")
 
 from ._errors import LsdjaxError, ParameterError, SolverError
 
@@ -19,7 +25,7 @@ _LAZY = {
     "DamperModel": "systems", "Landing": "systems", "LocalDamper": "systems", "QuasiStatic": "systems",
     "Simulation": "simulation", "headline_numbers": "simulation",
 }
-_SUBMODULES = {"physics", "systems", "params", "solver", "simulation", "data", "plots"}
+_SUBMODULES = {"physics", "systems", "params", "solver", "simulation", "data", "plots", "fit", "synth"}
 
 __all__ = ["LsdjaxError", "ParameterError", "SolverError", *_LAZY, *sorted(_SUBMODULES)]
 

@@ -58,7 +58,9 @@ def _make_step(residual: Callable, ftol: float):
         better = c_new < cost
         predicted = cost - jnp.sum((r + jac @ delta) ** 2)  # decrease the linear model promises
         tiny_step = jnp.max(jnp.abs(delta)) <= 1e-7 * (1.0 + jnp.max(jnp.abs(u)))
-        small = (better & (cost - c_new <= ftol * cost)) | (predicted <= ftol * cost) | tiny_step
+        # stop when an accepted step gains < ftol, or when the local model promises < 100 ftol (relative):
+        # at the noise floor the remaining promise is below the cost's own solver-level roughness
+        small = (better & (cost - c_new <= ftol * cost)) | (predicted <= 100.0 * ftol * cost) | tiny_step
         u_out = jnp.where(better & ~done, u_new, u)
         c_out = jnp.where(better & ~done, c_new, cost)
         lam_out = jnp.where(better, lam / 3.0, lam * 4.0)
