@@ -6,7 +6,7 @@ Problems (bundled synthetic campaign, damper 1, paper's start vector):
   * drop stage: Cd, loss = sum over both conditions of RRMS^2 of the local damper force.
 Optimisers, all on the same unconstrained coordinates and the same loss:
   * lsdjax Levenberg-Marquardt (forward-mode Jacobian through diffrax);
-  * optax Adam (reverse-mode gradient through diffrax), 150 iterations, learning rate 0.05;
+  * optax Adam (reverse-mode gradient through diffrax), 150 iterations (30 for the drop), learning rate 0.05;
   * scipy Nelder-Mead (as MATLAB's fminsearch, which the paper used), default tolerances, 3000 evaluations at most.
 Reported: loss reached (as RRMS), function evaluations (Jacobian/gradient evaluations counted separately), wall time.
 """
@@ -60,7 +60,7 @@ def problem_drop():
     return "drop, Cd (1 parameter)", names, np.asarray(T.pack(d0, names)), residual
 
 
-for make in (problem_qs, problem_drop):
+for make, adam_steps in ((problem_qs, 150), (problem_drop, 30)):
     label, names, u0, residual = make()
     loss = jax.jit(lambda u: jnp.sum(residual(u) ** 2))
     loss(jnp.asarray(u0)).block_until_ready()  # compile
@@ -75,8 +75,8 @@ for make in (problem_qs, problem_drop):
     ad_res = lambda a, b: residual(a, "reverse")
     adam(ad_res, u0[None], jnp.zeros(1), iterations=2)
     t = time.perf_counter()
-    ra = adam(ad_res, u0[None], jnp.zeros(1), iterations=150)
-    rows.append((label, "optax Adam, 150 steps", np.sqrt(ra.cost[0]), "150 value+gradient", time.perf_counter() - t))
+    ra = adam(ad_res, u0[None], jnp.zeros(1), iterations=adam_steps)
+    rows.append((label, f"optax Adam, {adam_steps} steps", np.sqrt(ra.cost[0]), f"{adam_steps} value+gradient", time.perf_counter() - t))
     # Nelder-Mead (fminsearch)
     count = {"n": 0}
 

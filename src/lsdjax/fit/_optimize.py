@@ -13,6 +13,7 @@ starts - and stop each member on its own criterion.
 
 from __future__ import annotations
 
+import functools
 from typing import Callable, NamedTuple, Optional
 
 import equinox as eqx
@@ -39,6 +40,7 @@ class FitResult(NamedTuple):
     history: np.ndarray  # (iterations + 1, batch) cost
 
 
+@functools.lru_cache(maxsize=32)  # one compiled step per residual function: repeated runs do not recompile
 def _make_step(residual: Callable, ftol: float):
     def cost_of(u, args):
         r = residual(u, args)
@@ -105,16 +107,20 @@ def levenberg_marquardt(residual: Callable, u0, args, *, max_iterations: int = 4
     return FitResult(np.asarray(u), np.asarray(cost), it, np.asarray(done), np.asarray(failed), np.asarray(history))
 
 
-def adam(residual: Callable, u0, args, *, iterations: int = 200, learning_rate: float = 0.05,
-         progress: Optional[Callable[[int, np.ndarray], None]] = None) -> FitResult:
-    """optax Adam on ``sum residual**2`` per member (reverse-mode gradients through diffrax)."""
-    opt = optax.adam(learning_rate)
-
+@functools.lru_cache(maxsize=32)
+def _value_and_grad(residual: Callable):
     def loss(u, a):
         r = residual(u, a)
         return jnp.sum(r * r)
 
-    vg = jax.jit(jax.vmap(jax.value_and_grad(loss)))
+    return jax.jit(jax.vmap(jax.value_and_grad(loss)))
+
+
+def adam(residual: Callable, u0, args, *, iterations: int = 200, learning_rate: float = 0.05,
+         progress: Optional[Callable[[int, np.ndarray], None]] = None) -> FitResult:
+    """optax Adam on ``sum residual**2`` per member (reverse-mode gradients through diffrax)."""
+    opt = optax.adam(learning_rate)
+    vg = _value_and_grad(residual)
     u = jnp.asarray(u0)
     st = jax.vmap(opt.init)(u)
     upd = jax.jit(jax.vmap(lambda g, s, p: opt.update(g, s, p)))
