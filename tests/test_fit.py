@@ -142,3 +142,14 @@ def test_bad_data_is_a_clear_error(tmp_path):
     assert r.returncode == 2
     assert "qs_d3.csv" in r.stderr and "Traceback" not in r.stderr
     assert not (tmp_path / "out" / "params.toml").exists()
+
+
+def test_joint_refit_lowers_the_combined_cost(tmp_path):
+    """--joint refits all 8 parameters on every test; the combined RRMS falls below the two-stage result."""
+    r = run_fit("--dampers", "1", "--joint", "--out", tmp_path / "j")
+    assert r.returncode == 0, r.stderr[-3000:]
+    report = (tmp_path / "j" / "report.md").read_text()
+    line = [x for x in report.splitlines() if "joint refit of all 8 parameters" in x][0]
+    after, before = (float(v.split("%")[0]) for v in line.split("combined RRMS ")[1].split("(from "))
+    assert after < before
+    assert float(L.load_parameter_set(tmp_path / "j" / "params.toml").dampers[1].stick_damping_N_s_m) > 0

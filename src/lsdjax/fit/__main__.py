@@ -93,6 +93,7 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--window", type=int, default=31, help="Savitzky-Golay window for the drop strokes")
     ap.add_argument("--resume", action="store_true", help="continue an interrupted run from its checkpoints")
+    ap.add_argument("--joint", action="store_true", help="after the two stages, refit all 8 parameters on all tests at once")
     args = ap.parse_args(argv)
     progress = Progress()
     try:
@@ -147,7 +148,7 @@ def _run(args, progress: Progress) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     ck = out / ".checkpoints"
-    fingerprint = hashlib.sha256(json.dumps([str(data_dir.resolve()), dampers, stages, args.starts, args.seed, args.window,
+    fingerprint = hashlib.sha256(json.dumps([str(data_dir.resolve()), dampers, stages, args.starts, args.seed, args.window, args.joint,
                                              str(cfg.resolve()), __version__]).encode()).hexdigest()
     if args.resume and (ck / "meta.json").exists():
         if json.loads((ck / "meta.json").read_text()).get("fingerprint") != fingerprint:
@@ -166,7 +167,8 @@ def _run(args, progress: Progress) -> int:
         lm = ck / f"{name}_lm.npz"
         state = dict(np.load(lm)) if (args.resume and lm.exists()) else None
         t = time.perf_counter()
-        res = fn(progress=lambda i, c: progress(name, dampers if name != "qs" else qs_d, i, c),
+        batch = {"qs": qs_d, "joint": [d for d in dampers if d in qs_d]}.get(name, dampers)
+        res = fn(progress=lambda i, c: progress(name, batch, i, c),
                  checkpoint=lambda s: np.savez(lm.with_suffix(".tmp.npz"), **s) or os.replace(lm.with_suffix(".tmp.npz"), lm),
                  resume=state)
         timings[f"{name} stage"] = time.perf_counter() - t
@@ -187,7 +189,14 @@ def _run(args, progress: Progress) -> int:
     if "drop" in stages:
         drop = stage_run("drop", lambda **kw: drop_stage(dataset, dampers, base, qs, window=args.window, starts=args.starts,
                                                          seed=args.seed, **kw))
-    for stage in (qs, drop):
+    joint = None
+    if args.joint:
+        if qs is None or drop is None or "drop" not in stages or "qs" not in stages:
+            raise LsdjaxError("--joint needs both the qs and the drop stages")
+        from ._stages import joint_stage
+
+        joint = stage_run("joint", lambda **kw: joint_stage(dataset, dampers, base, qs, drop, window=args.window, **kw))
+    for stage in (qs, drop, joint):
         if stage is None:
             continue
         for d, why in stage.skipped.items():
@@ -199,13 +208,17 @@ def _run(args, progress: Progress) -> int:
         if args.starts > 1:
             for d, k in stage.starts_reaching_best.items():
                 notes.append(f"damper {d}, {stage.stage} stage: {k} of {args.starts} starts reached the best optimum.")
+    if joint is not None:
+        for d, r in joint.rrms.items():
+            notes.append(f"damper {d}: joint refit of all 8 parameters, combined RRMS {100 * r['joint']:.3f} % "
+                         f"(from {100 * joint.rrms_start[d]['joint']:.3f} % after the two stages); its values are the ones reported.")
     for d, errs in qs.std_error.items():
         for n, e in errs.items():
             v = qs.params[d][n]
             if e > 0.5 * abs(v):
                 notes.append(f"damper {d}: {n} is not identifiable from the quasi-static test (standard error "
                              f"{e:.3g} against a value of {v:.3g}); it stays near its start value under the fit's weak prior.")
-    sets, se, mean, std = combine(dampers, qs, drop)
+    sets, se, mean, std = combine(dampers, qs, drop, joint)
     validation, sims = {}, {}
     if "validate" in stages:
         t = time.perf_counter()
@@ -235,8 +248,8 @@ def _run(args, progress: Progress) -> int:
                                  "measured": {"stroke_m": meanof(t.stroke_m), "main_force_N": meanof(t.main_force_N),
                                               "aux_force_N": meanof(t.aux_force_N), "accel_m_s2": t.accel_m_s2}}
         figures += plots.validation_overlays(rows, out / "fig11-14_validation")
-    hist = {s.stage: (s.dampers if s.stage != "qs" else [d for d in dampers if d in s.params], s.history)
-            for s in (qs, drop) if s is not None and s.history.size}
+    hist = {s.stage: (s.dampers if s.stage == "drop" else [d for d in dampers if d in s.params], s.history)
+            for s in (qs, drop, joint) if s is not None and s.history.size}
     if hist:
         figures.append(plots.loss_curves(hist, out / "loss_curves.png"))
 
@@ -245,7 +258,8 @@ def _run(args, progress: Progress) -> int:
         dampers={d: DamperParams(**sets[d]) for d in dampers}, mean=DamperParams(**mean), std_error=std_err,
         constants=pset.constants, vehicle=pset.vehicle, smoothing=pset.smoothing,
         extra={"source": f"lsdjax.fit {__version__} on {data_dir}", "lsdjax": {"mean_std_dev": std,
-               "fit": {"dataset": str(data_dir), "dampers": dampers, "stages": stages, "starts": args.starts}}},
+               "fit": {"dataset": str(data_dir), "dampers": dampers, "stages": stages, "starts": args.starts,
+                                         "joint": args.joint}}},
     )
     save_parameter_set(result, out / "params.toml")
     timings["total"] = time.perf_counter() - t_all

@@ -183,16 +183,17 @@ def drop_stage(dataset: Dataset, dampers: list[int], base: Parameters, qs: Stage
                        res.iterations, {d: int(k) for d, k in zip(dampers, reach)}, starts, hist, skipped)
 
 
-def combine(dampers, qs: StageResult, drop: Optional[StageResult]):
+def combine(dampers, qs: StageResult, drop: Optional[StageResult], joint: Optional[StageResult] = None):
     """Per-damper identified sets (start vector where a stage could not identify) and the mean/std."""
     sets, se = {}, {}
     for d in dampers:
         vals = dict(T.PAPER_START)
         vals.update(qs.params.get(d, {}))
         errs = dict(qs.std_error.get(d, {}))
-        if drop is not None:
-            vals.update(drop.params.get(d, {}))
-            errs.update(drop.std_error.get(d, {}))
+        for stage in (drop, joint):
+            if stage is not None:
+                vals.update(stage.params.get(d, {}))
+                errs.update(stage.std_error.get(d, {}))
         sets[d], se[d] = vals, errs
     ident = [d for d in dampers if d in qs.params]
     mean = {}
@@ -261,3 +262,43 @@ def local_curves(dataset: Dataset, dampers, base: Parameters, sets: dict, window
                 n = len(t.time_s)
                 out[(d, t.condition)] = (t.time_s, t.main_force_N[d], force[i, k, :n])
     return out
+
+
+def joint_stage(dataset: Dataset, dampers: list[int], base: Parameters, qs: StageResult, drop: StageResult, *, window: int = 31,
+                progress=None, checkpoint=None, resume=None, model: DamperModel = DamperModel()) -> StageResult:
+    """All eight parameters of each damper at once from its quasi-static test and every drop (``--joint``).
+
+    Starts from the two stages' results; the cost is the sum of the quasi-static RRMS^2 and the
+    drop RRMS^2 of every condition, so the drops (RRMS ~5 %, dominated by the filtered inputs)
+    weigh far more than the quasi-static test (~0.1 %): expect the compressibility parameters
+    to move towards what the drops prefer.  Only dampers with both kinds of test take part.
+    """
+    names = IDENTIFIED
+    both = [d for d in dampers if d in qs.params and d in drop.params]
+    skipped = {d: "needs both a quasi-static and a drop test" for d in dampers if d not in both}
+    if not both:
+        return StageResult("joint", names, dampers, {}, {}, {}, {}, {}, 0, {}, 1, np.zeros((1, 0)), skipped)
+    qtests = {t.damper: t for t in dataset.quasi_static()}
+    system = dataclasses.replace(P.qs_motion([qtests[d] for d in both]), model=model)
+    qdata = P.qs_data([qtests[d] for d in both], system)
+    ddata, _ = P.drop_data(sorted(dataset.drops(), key=lambda t: t.condition), both, model, window)
+    start_sets = [DamperParams(**{**T.PAPER_START, **qs.params[d], **drop.params[d]}) for d in both]
+    u0 = np.stack([np.asarray(T.pack(s, names)) for s in start_sets])
+    d0 = _stack_params(start_sets)
+
+    def data_residual(u, a):
+        dd, qd, dr = a
+        p = base.replace(damper=T.unpack(u, names, dd))
+        return jnp.concatenate([P.qs_residual(p, system, qd), P.drop_residual(p, dr)])
+
+    args = (d0, qdata, ddata, jnp.asarray(u0))
+    res = levenberg_marquardt(_with_prior(data_residual), u0, args, progress=progress, checkpoint=checkpoint, state=resume,
+                              max_iterations=15)
+    n_eff = np.asarray(jnp.sum(qdata.weight, axis=1) + jnp.sum(ddata.weight, axis=(1, 2)))
+    cov = _covariances(data_residual, names, res.u, (d0, qdata, ddata), n_eff)
+    params, se = _collect(names, both, res.u, cov)
+    cost = np.sqrt(res.cost)
+    return StageResult("joint", names, dampers, params, se, {d: {"joint": float(c)} for d, c in zip(both, cost)},
+                       {d: {"joint": float(np.sqrt(res.history[0][i]))} for i, d in enumerate(both)},
+                       {d: bool(c) for d, c in zip(both, res.converged)}, res.iterations, {d: 1 for d in both}, 1,
+                       res.history, skipped)
