@@ -46,3 +46,18 @@ def describe(effect: Effect) -> str:
     ports = ", ".join(effect.ports) or "-"
     states = ", ".join(effect.state_names) or "-"
     return f"{effect.name}: eqs {effect.equations}; ports {ports}; states {states}"
+
+
+def apply_effects(effects, ctx: dict, states: Mapping[str, jnp.ndarray], params) -> tuple[dict, dict]:
+    """Evaluate ``effects`` in order; each one's port contributions are added into ``ctx``.
+
+    Returns ``(ctx, rates)`` with ``rates[effect.name]`` the derivative of its own states.
+    """
+    ctx = dict(ctx)
+    rates = {}
+    for effect in effects:
+        contrib, rate = effect(ctx, states[effect.name], params)
+        for port, value in contrib.items():
+            ctx[port] = ctx.get(port, 0.0) + value  # ports are additive
+        rates[effect.name] = rate
+    return ctx, rates

@@ -17,7 +17,7 @@ import equinox as eqx
 import jax.numpy as jnp
 
 from ..physics import chambers, fluid, orifice
-from ..physics._effect import Effect
+from ..physics._effect import Effect, apply_effects
 from ..physics.cavitation import EquilibriumVapor, vapor_per_liquid
 from ..physics.end_stops import EndStops
 from ..physics.seal_friction import ResetIntegralSealFriction
@@ -103,12 +103,7 @@ def damper_rates(model: DamperModel, params, hyd, effect_states, stroke_m, veloc
         "stroke_m": stroke_m, "velocity_m_s": velocity_m_s, "p1_Pa": p1, "p2_Pa": p2,
         "max_stroke_m": c.lower_chamber_volume_m3 / a1, "damper_force_N": pressure_force,
     }
-    d_effects = {}
-    for effect in model.effects:
-        contrib, rate = effect(ctx, effect_states[effect.name], params)
-        for port, value in contrib.items():
-            ctx[port] = ctx.get(port, 0.0) + value  # ports are additive
-        d_effects[effect.name] = rate
+    ctx, d_effects = apply_effects(model.effects, ctx, effect_states, params)
     dhyd = jnp.stack([dp1, dp2, dvv1, dvv2, dq])
     outputs = {
         "damper_force_N": ctx["damper_force_N"],

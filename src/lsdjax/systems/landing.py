@@ -25,7 +25,7 @@ import equinox as eqx
 import jax.numpy as jnp
 
 from ..physics import geometry
-from ..physics._effect import Effect
+from ..physics._effect import Effect, apply_effects
 from ..physics.aux_strut import AuxStrut
 from ..physics.ground import GroundContact, GroundFriction
 from .damper import HYDRAULIC_SCALE, DamperModel, damper_rates
@@ -78,11 +78,8 @@ class Landing(eqx.Module):
             "aux_force_N": jnp.zeros(()), "ground_normal_N": jnp.zeros(()), "ground_tangential_N": jnp.zeros(()),
             "body_force_N": jnp.zeros(()),
         }
-        for effect in self.effects:
-            contrib, rate = effect(ctx, eff_states[effect.name], params)
-            for port, value in contrib.items():
-                ctx[port] = ctx.get(port, 0.0) + value
-            d_eff[effect.name] = rate
+        ctx, d_land = apply_effects(self.effects, ctx, eff_states, params)
+        d_eff = {**d_eff, **d_land}
         t_main = -out["damper_force_N"]
         t_aux = -ctx["aux_force_N"]
         sa, ca = jnp.sin(main.angle_rad), jnp.cos(main.angle_rad)

@@ -21,6 +21,7 @@ import jax
 import jax.numpy as jnp
 
 from ..physics import chambers, fluid
+from ..physics._effect import apply_effects
 from .damper import DamperModel
 
 QS_SPEED_M_S = 2.0e-4
@@ -91,12 +92,7 @@ class QuasiStatic(eqx.Module):
         pressure_force = (a1 - a2) * (p - c.atmospheric_pressure_Pa)
         ctx = {"stroke_m": s, "velocity_m_s": v, "p1_Pa": p, "p2_Pa": p, "max_stroke_m": c.lower_chamber_volume_m3 / a1,
                "damper_force_N": pressure_force}
-        d_eff = {}
-        for effect in self.model.effects:
-            contrib, rate = effect(ctx, y["effects"][effect.name], params)
-            for port, value in contrib.items():
-                ctx[port] = ctx.get(port, 0.0) + value
-            d_eff[effect.name] = rate
+        ctx, d_eff = apply_effects(self.model.effects, ctx, y["effects"], params)
         out = {"stroke_m": s, "velocity_m_s": v, "p1_Pa": p, "damper_force_N": ctx["damper_force_N"],
                "pressure_force_N": pressure_force, "friction_force_N": ctx.get("friction_force_N", jnp.zeros(()))}
         return {"effects": d_eff}, out
