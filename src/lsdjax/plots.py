@@ -137,3 +137,37 @@ def loss_curves(histories: dict, path: Path) -> Path:
     fig.savefig(path, dpi=100)
     plt.close(fig)
     return Path(path)
+
+
+def sweep_figures(outputs, names, envelopes, t, sens, out_dir: Path) -> list[Path]:
+    """Histograms of each output, quantile envelopes of force and stroke, sensitivity bars."""
+    out_dir = Path(out_dir)
+    paths = []
+    fig, axes = _grid(5, 3.6, 2.6)
+    for j, ax in enumerate(axes):
+        ax.hist(outputs[:, j], bins=40, color="C0")
+        ax.set_xlabel(names[j])
+        ax.set_ylabel("samples")
+    fig.savefig(out_dir / "histograms.png", dpi=100)
+    plt.close(fig)
+    paths.append(out_dir / "histograms.png")
+    if len(envelopes):
+        fig, axes = _grid(2, 5, 3)
+        for k, (ax, label) in enumerate(zip(axes, ("main strut force [N]", "stroke [m]"))):
+            q = np.quantile(envelopes[:, k, :], [0.01, 0.5, 0.99], axis=0)
+            ax.fill_between(t, q[0], q[2], alpha=0.3, label="1-99 %")
+            ax.plot(t, q[1], label="median")
+            ax.set_xlabel("time from 1 mm above ground [s]")
+            ax.set_ylabel(label)
+            ax.legend(fontsize=7)
+        fig.savefig(out_dir / "envelopes.png", dpi=100)
+        plt.close(fig)
+        paths.append(out_dir / "envelopes.png")
+    fig, ax = plt.subplots(figsize=(6, 3.5), constrained_layout=True)
+    items = sorted(sens["peak_main_force_N"].items(), key=lambda kv: abs(kv[1]))
+    ax.barh([k for k, _ in items], [v for _, v in items])
+    ax.set_xlabel("d log(peak main force) / d log(parameter)")
+    fig.savefig(out_dir / "sensitivity.png", dpi=100)
+    plt.close(fig)
+    paths.append(out_dir / "sensitivity.png")
+    return paths

@@ -39,7 +39,9 @@ class Landing(eqx.Module):
     damper: DamperModel = DamperModel()
     effects: tuple[Effect, ...] = (AuxStrut(), GroundContact(), GroundFriction())
 
-    def initial_state(self, params, drop_height_m):
+    def initial_state(self, params, drop_height_m, velocity_m_s=0.0):
+        """At rest at full extension, footpad ``drop_height_m`` above ground, moving down at ``velocity_m_s``
+        (0: released from rest, as in the drop tests; > 0: the last instant of a free fall, for sweeps)."""
         v = params.vehicle
         xf, yf_rel = geometry.footpad_position(
             v.main_attach_depth_m, v.main_attach_offset_m, v.aux_attach_depth_m, v.aux_attach_offset_m,
@@ -47,7 +49,8 @@ class Landing(eqx.Module):
         )
         h = jnp.asarray(drop_height_m, dtype=jnp.float64)
         zero = jnp.zeros(())
-        mech = jnp.stack([h - yf_rel, zero, xf, zero, h, zero])
+        vel = -jnp.asarray(velocity_m_s, dtype=jnp.float64)
+        mech = jnp.stack([h - yf_rel, vel, xf, zero, h, vel])
         hyd, deff = self.damper.initial_state(params)
         ctx = {}
         eff = {e.name: e.initial_state(params, ctx) for e in self.effects}

@@ -1,0 +1,117 @@
+"""`python -m lsdjax.sweep`: statistics, sensitivities, devices, resume, failures."""
+
+import os
+import subprocess
+import sys
+import tomllib
+
+import numpy as np
+import pytest
+
+from lsdjax import sweep
+
+from conftest import ROOT
+
+ENV = dict(os.environ, LSDJAX_JAX_CACHE=str(ROOT / ".jax_cache"))
+ARGS = ["--n", "24", "--batch", "8", "--velocity", "0.8:2.5", "--limit", "force_N=6000", "--seed", "3"]
+
+
+def run_sweep(out, *extra, env=ENV):
+    r = subprocess.run([sys.executable, "-m", "lsdjax.sweep", *ARGS, "--out", str(out), *extra], capture_output=True, text=True,
+                       cwd=ROOT, timeout=900, env=env)
+    assert r.returncode == 0, r.stderr[-3000:]
+    return r
+
+
+@pytest.fixture(scope="module")
+def one_device(tmp_path_factory):
+    out = tmp_path_factory.mktemp("sweep") / "one"
+    run_sweep(out)
+    return out
+
+
+def test_summary_matches_samples(one_device):
+    summary = tomllib.loads((one_device / "summary.toml").read_text())
+    data = np.load(one_device / "samples.npz")
+    assert summary["n"] == 24 and summary["failed"] == 0 and data["ok"].all()
+    j = list(data["output_names"]).index("peak_main_force_N")
+    x = data["outputs"][:, j]
+    assert summary["statistics"]["peak_main_force_N"]["mean"] == pytest.approx(float(np.mean(x)), rel=1e-12)
+    assert summary["exceedance"]["force_N"]["count"] == int(np.sum(x > 6000))
+    assert np.all(data["velocity_m_s"] >= 0.8) and np.all(data["velocity_m_s"] <= 2.5)
+    for png in ("histograms.png", "envelopes.png", "sensitivity.png"):
+        assert (one_device / png).stat().st_size > 5000
+
+
+def test_sensitivities_agree_with_the_samples(one_device):
+    """Autodiff sensitivities at the mean and regression on the samples agree in sign for the main drivers.
+
+    (They are different quantities: the local elasticity at the middle velocity, 1.28, and the
+    average slope over 0.8-2.5 m/s from 24 samples, 0.94; the force grows faster than a power law.)
+    """
+    summary = tomllib.loads((one_device / "summary.toml").read_text())
+    sens, reg = summary["sensitivity_dlog_dlog"]["peak_main_force_N"], summary["regression_dlog_dlog"]["peak_main_force_N"]
+    assert sens["velocity_m_s"] > 0.5 and reg["velocity_m_s"] > 0.5
+    assert sens["discharge_coefficient"] < 0
+
+
+def test_sensitivity_matches_finite_differences(paper_set):
+    """d log(peak main force) / d log(velocity) and / d log(Cd) by autodiff against central differences."""
+    import jax.numpy as jnp
+
+    from lsdjax.systems import Landing
+
+    base = paper_set.parameters("mean")
+    sens = sweep.sensitivities(base, 1.65, 44.5)["peak_main_force_N"]
+    fn, _ = sweep._batch_fn(base, Landing())
+    cd = float(base.damper.discharge_coefficient)
+
+    def peak(v=1.65, c=cd):
+        d = {k: jnp.asarray([float(getattr(base.damper, k))]) for k in sweep.SPREAD_PARAMS}
+        d["discharge_coefficient"] = jnp.asarray([c])
+        return float(fn(d, jnp.asarray([v]), jnp.asarray([44.5]))[0][0, 0])
+
+    h = 1e-3
+    fd_v = (np.log(peak(v=1.65 * (1 + h))) - np.log(peak(v=1.65 * (1 - h)))) / (np.log1p(h) - np.log1p(-h))
+    fd_c = (np.log(peak(c=cd * (1 + h))) - np.log(peak(c=cd * (1 - h)))) / (np.log1p(h) - np.log1p(-h))
+    assert sens["velocity_m_s"] == pytest.approx(fd_v, rel=0.02)
+    assert sens["discharge_coefficient"] == pytest.approx(fd_c, rel=0.02)
+
+
+def test_two_devices_give_identical_results(one_device, tmp_path):
+    env = dict(ENV, XLA_FLAGS="--xla_force_host_platform_device_count=2")
+    r = run_sweep(tmp_path / "two", env=env)
+    assert "on 2 device(s)" in r.stdout
+    a, b = np.load(one_device / "samples.npz"), np.load(tmp_path / "two" / "samples.npz")
+    assert np.array_equal(a["outputs"], b["outputs"])  # to the last bit
+    sa = tomllib.loads((one_device / "summary.toml").read_text())["statistics"]
+    sb = tomllib.loads((tmp_path / "two" / "summary.toml").read_text())["statistics"]
+    assert sa == sb
+
+
+def test_resume_reuses_finished_batches(one_device, tmp_path):
+    import shutil
+
+    out = tmp_path / "resumed"
+    shutil.copytree(one_device, out)
+    batches = sorted((out / ".batches").glob("batch_*.npz"))
+    assert len(batches) == 3  # 24 samples, 8 per batch on one device
+    batches[1].unlink()
+    kept = {p.name: p.stat().st_mtime_ns for p in (batches[0], batches[2])}
+    run_sweep(out, "--resume")
+    assert {p.name: p.stat().st_mtime_ns for p in (batches[0], batches[2])} == kept
+    assert np.array_equal(np.load(out / "samples.npz")["outputs"], np.load(one_device / "samples.npz")["outputs"])
+
+
+def test_failed_samples_are_counted_not_averaged():
+    outputs = np.array([[1.0] * 7, [np.nan] * 7, [3.0] * 7])
+    ok = np.array([True, False, True])
+    stats, exceed = sweep.statistics(outputs, ok, {"force_N": 2.0})
+    assert stats["peak_main_force_N"]["mean"] == 2.0
+    assert exceed["force_N"]["count"] == 1 and exceed["force_N"]["probability"] == 0.5
+
+
+def test_bad_arguments_are_clear():
+    r = subprocess.run([sys.executable, "-m", "lsdjax.sweep", "--velocity", "3:1", "--out", "/tmp/never"], capture_output=True,
+                       text=True, cwd=ROOT, timeout=120)
+    assert r.returncode == 2 and "--velocity" in r.stderr and "Traceback" not in r.stderr
