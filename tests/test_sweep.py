@@ -63,13 +63,12 @@ def test_sensitivity_matches_finite_differences(paper_set):
 
     base = paper_set.parameters("mean")
     sens = sweep.sensitivities(base, 1.65, 44.5)["peak_main_force_N"]
-    fn, _ = sweep._batch_fn(base, Landing())
     cd = float(base.damper.discharge_coefficient)
 
     def peak(v=1.65, c=cd):
         d = {k: jnp.asarray([float(getattr(base.damper, k))]) for k in sweep.SPREAD_PARAMS}
         d["discharge_coefficient"] = jnp.asarray([c])
-        return float(fn(d, jnp.asarray([v]), jnp.asarray([44.5]))[0][0, 0])
+        return float(sweep._simulate_batch(Landing(), base, d, jnp.asarray([v]), jnp.asarray([44.5]))[0][0, 0])
 
     h = 1e-3
     fd_v = (np.log(peak(v=1.65 * (1 + h))) - np.log(peak(v=1.65 * (1 - h)))) / (np.log1p(h) - np.log1p(-h))

@@ -104,10 +104,9 @@ def draw_samples(pset, n: int, seed: int, velocity, mass, dispersion: str = "cov
     return Samples(damper, v, m)
 
 
-def _batch_fn(base, landing, forward_mode: bool = False):
-    """jit(vmap) of one sample -> (outputs vector, result ok, envelope series)."""
+def _one_landing(landing, base, dvals, velocity, mass, forward_mode: bool = False):
+    """One sample: ``(outputs vector, ok, envelope series)``; ``dvals`` maps damper parameter names to scalars."""
     import diffrax
-    import jax
     import jax.numpy as jnp
 
     from .params import DamperParams, VehicleParams
@@ -115,29 +114,41 @@ def _batch_fn(base, landing, forward_mode: bool = False):
     from .systems import max_stroke_m
 
     ts = jnp.linspace(0.0, HORIZON_S, int(HORIZON_S * SAVE_HZ) + 1)
-    cfg = SolverConfig(max_steps=20_000)
+    d = DamperParams(**{**{f.name: getattr(base.damper, f.name) for f in dataclasses.fields(DamperParams)}, **dvals})
     vfields = {f.name: getattr(base.vehicle, f.name) for f in dataclasses.fields(VehicleParams)}
+    p = base.replace(damper=d, vehicle=VehicleParams(**{**vfields, "upper_mass_kg": mass}))
+    sol = solve(landing, p, landing.initial_state(p, GAP_M, velocity), 0.0, HORIZON_S, ts, SolverConfig(max_steps=20_000),
+                adjoint=diffrax.ForwardMode() if forward_mode else None)
+    o = sol.outputs
+    s = o["stroke_m"]
+    i_max = jnp.argmax(s)
+    after = jnp.where(jnp.arange(s.shape[0]) >= i_max, s, jnp.inf)
+    outs = jnp.stack([
+        -jnp.min(o["main_force_N"]), jnp.max(o["aux_force_N"]), jnp.max(s), jnp.max(o["accel_m_s2"]),
+        s[i_max] - jnp.min(after),
+        (jnp.max(jnp.maximum(o["vapor1_m3"], o["vapor2_m3"])) > 1e-9).astype(jnp.float64),
+        (jnp.max(s) > max_stroke_m(p) - 1e-3).astype(jnp.float64),
+    ])
+    ok = (sol.result == diffrax.RESULTS.successful) & jnp.all(jnp.isfinite(outs))
+    return outs, ok, jnp.stack([o["main_force_N"][::4], s[::4]])
 
-    def one(dvals, velocity, mass):
-        d = DamperParams(**{**{f.name: getattr(base.damper, f.name) for f in dataclasses.fields(DamperParams)}, **dvals})
-        p = base.replace(damper=d, vehicle=VehicleParams(**{**vfields, "upper_mass_kg": mass}))
-        sol = solve(landing, p, landing.initial_state(p, GAP_M, velocity), 0.0, HORIZON_S, ts, cfg,
-                    adjoint=diffrax.ForwardMode() if forward_mode else None)
-        o = sol.outputs
-        s = o["stroke_m"]
-        i_max = jnp.argmax(s)
-        after = jnp.where(jnp.arange(s.shape[0]) >= i_max, s, jnp.inf)
-        outs = jnp.stack([
-            -jnp.min(o["main_force_N"]), jnp.max(o["aux_force_N"]), jnp.max(s), jnp.max(o["accel_m_s2"]),
-            s[i_max] - jnp.min(after),
-            (jnp.max(jnp.maximum(o["vapor1_m3"], o["vapor2_m3"])) > 1e-9).astype(jnp.float64),
-            (jnp.max(s) > max_stroke_m(p) - 1e-3).astype(jnp.float64),
-        ])
-        ok = (sol.result == diffrax.RESULTS.successful) & jnp.all(jnp.isfinite(outs))
-        series = jnp.stack([o["main_force_N"][::4], s[::4]])
-        return outs, ok, series
 
-    return jax.jit(jax.vmap(one)), np.asarray(ts[::4])
+def _simulate_batch(landing, base, dvals, velocity, mass):
+    """jit(vmap) over samples; compiled once per model and batch width (parameters are arguments)."""
+    import equinox as eqx
+    import jax
+
+    global _BATCH_JIT
+    if _BATCH_JIT is None:
+        _BATCH_JIT = eqx.filter_jit(lambda lnd, b, dv, v, m: jax.vmap(lambda x, y, z: _one_landing(lnd, b, x, y, z))(dv, v, m))
+    return _BATCH_JIT(landing, base, dvals, velocity, mass)
+
+
+_BATCH_JIT = None
+
+
+def envelope_times():
+    return np.linspace(0.0, HORIZON_S, int(HORIZON_S * SAVE_HZ) + 1)[::4]
 
 
 def run_batches(samples: Samples, base, *, batch: int, out_dir: Path, resume: bool, progress=None):
@@ -153,7 +164,11 @@ def run_batches(samples: Samples, base, *, batch: int, out_dir: Path, resume: bo
     # same samples it would get alone, so results match to the last bit whatever the device count
     # (XLA's vectorised code, and so the last ulp of a transcendental, can depend on batch width).
     batch = batch * len(devices)
-    fn, t_env = _batch_fn(base, Landing())
+    landing, t_env = Landing(), envelope_times()
+
+    def fn(dv, v, m):
+        return _simulate_batch(landing, base, dv, v, m)
+
     bdir = out_dir / ".batches"
     bdir.mkdir(parents=True, exist_ok=True)
     outputs = np.full((n, len(OUTPUTS)), np.nan)
@@ -217,15 +232,15 @@ def sensitivities(base, velocity_m_s: float, mass_kg: float):
 
     from .systems import Landing
 
-    fn, _ = _batch_fn(base, Landing(), forward_mode=True)
+    landing = Landing()
     names = SPREAD_PARAMS + ("velocity_m_s", "upper_mass_kg")
     x0 = jnp.asarray([float(getattr(base.damper, k)) for k in SPREAD_PARAMS] + [velocity_m_s, mass_kg])
 
     def outs(logx):
         x = jnp.exp(logx)
-        d = {k: x[i][None] for i, k in enumerate(SPREAD_PARAMS)}
-        o, _, _ = fn(d, x[-2][None], x[-1][None])
-        return jnp.log(o[0, :5])
+        d = {k: x[i] for i, k in enumerate(SPREAD_PARAMS)}
+        o, _, _ = _one_landing(landing, base, d, x[-2], x[-1], forward_mode=True)
+        return jnp.log(o[:5])
 
     jac = np.asarray(jax.jit(jax.jacfwd(outs))(jnp.log(x0)))
     return {OUTPUTS[j]: {names[i]: float(jac[j, i]) for i in range(len(names))} for j in range(5)}
