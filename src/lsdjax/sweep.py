@@ -173,34 +173,30 @@ def run_batches(samples: Samples, base, *, batch: int, out_dir: Path, resume: bo
     bdir.mkdir(parents=True, exist_ok=True)
     outputs = np.full((n, len(OUTPUTS)), np.nan)
     ok = np.zeros(n, bool)
-    env_idx = np.arange(min(n, ENVELOPE_SAMPLES))
-    env = np.zeros((len(env_idx), 2, len(t_env)))
+    n_env = min(n, ENVELOPE_SAMPLES)  # time histories kept: the first n_env samples
+    env = np.zeros((n_env, 2, len(t_env)))
+    per = batch // len(devices)
     for b0 in range(0, n, batch):
         path = bdir / f"batch_{b0:08d}_{batch}.npz"
         idx = np.arange(b0, min(b0 + batch, n))
         if resume and path.exists():
             data = np.load(path)
-            o, k, ser = data["outputs"], data["ok"], data["series"]
+            o, good, ser = data["outputs"], data["ok"], data["series"]
         else:
-            pad = batch - len(idx)
-            take = np.concatenate([idx, np.full(pad, idx[-1])])
-            per = batch // len(devices)
+            take = np.concatenate([idx, np.full(batch - len(idx), idx[-1])])  # pad the last batch
             futures = []
-            for k, dev in enumerate(devices):  # one block per device, dispatched asynchronously
-                blk = take[k * per:(k + 1) * per]
-                args = ({name: jax.device_put(jnp.asarray(v[blk]), dev) for name, v in samples.damper.items()},
-                        jax.device_put(jnp.asarray(samples.velocity_m_s[blk]), dev),
-                        jax.device_put(jnp.asarray(samples.upper_mass_kg[blk]), dev))
-                futures.append(fn(*args))
-            o, k, ser = (np.concatenate([np.asarray(f[i]) for f in futures])[: len(idx)] for i in range(3))
-            in_env = idx < len(env_idx)
+            for j, dev in enumerate(devices):  # one block per device, dispatched asynchronously
+                blk = take[j * per:(j + 1) * per]
+                futures.append(fn({name: jax.device_put(jnp.asarray(v[blk]), dev) for name, v in samples.damper.items()},
+                                  jax.device_put(jnp.asarray(samples.velocity_m_s[blk]), dev),
+                                  jax.device_put(jnp.asarray(samples.upper_mass_kg[blk]), dev)))
+            o, good, ser = (np.concatenate([np.asarray(f[i]) for f in futures])[: len(idx)] for i in range(3))
+            ser = ser[idx < n_env]
             tmp = path.with_name(path.stem + ".tmp.npz")
-            np.savez(tmp, outputs=o, ok=k, series=ser[in_env])
+            np.savez(tmp, outputs=o, ok=good, series=ser)
             os.replace(tmp, path)
-            ser = ser[in_env]
-        outputs[idx], ok[idx] = o, k
-        in_env = idx[idx < len(env_idx)]
-        env[in_env] = ser[: len(in_env)]
+        outputs[idx], ok[idx] = o, good
+        env[idx[idx < n_env]] = ser
         if progress:
             progress(min(b0 + batch, n), n, int(np.sum(~ok[: min(b0 + batch, n)])))
     return outputs, ok, env, t_env, len(devices)

@@ -85,10 +85,8 @@ def simulate_campaign(pset: ParameterSet, legs: Sequence, *, conditions: Sequenc
     from .simulation import Simulation
     from .systems import DamperModel, Landing
 
-    damper = DamperModel()
-    damper = DamperModel(cavitation=damper.cavitation, effects=damper.effects + tuple(damper_effects))
-    landing = Landing(damper=damper)
-    landing = Landing(damper=damper, effects=landing.effects + tuple(landing_effects))
+    damper = DamperModel(effects=DamperModel().effects + tuple(damper_effects))
+    landing = Landing(damper=damper, effects=Landing().effects + tuple(landing_effects))
     numbers = list(range(1, len(legs) + 1)) if all(l == "mean" for l in legs) else [int(l) for l in legs]
     sims = {n: Simulation(pset.parameters(which), damper=damper, landing=landing, name=f"damper {which}")
             for n, which in zip(numbers, legs)}

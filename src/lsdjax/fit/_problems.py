@@ -58,7 +58,8 @@ class DropData(eqx.Module):
     norm: jnp.ndarray  # (conditions,)
 
 
-def _stack(items):
+def stack(items):
+    """Stack pytrees (records, parameter sets) along a new leading axis."""
     return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *items)
 
 
@@ -86,7 +87,7 @@ def qs_data(tests: list[QuasiStaticTest], system: QuasiStatic) -> QSData:
         f = np.concatenate([t.force_N, np.zeros(pad)])
         w = np.concatenate([np.ones(t.n_samples), np.zeros(pad)])
         rows.append(QSData(jnp.asarray(ts), jnp.asarray(f), jnp.asarray(w), jnp.sqrt(jnp.sum(w * f * f))))
-    return _stack(rows)
+    return stack(rows)
 
 
 def qs_model_force(params, system: QuasiStatic, ts, mode: str = "forward") -> jnp.ndarray:
@@ -162,8 +163,8 @@ def drop_data(tests: list[DropTest], dampers: list[int], model, window: int = 31
             ws.append(jnp.asarray(w))
         fs_, ws_ = jnp.stack(fs), jnp.stack(ws)
         norm = jnp.sqrt(jnp.sum(ws_ * fs_ * fs_, axis=-1))
-        rows.append(DropData(_stack(systems), jnp.stack(tss), jnp.asarray(t0s), fs_, ws_, jnp.where(norm > 0, norm, 1.0)))
-    return _stack(rows), available
+        rows.append(DropData(stack(systems), jnp.stack(tss), jnp.asarray(t0s), fs_, ws_, jnp.where(norm > 0, norm, 1.0)))
+    return stack(rows), available
 
 
 def touchdown_time(time_s, stroke_m, threshold_m: float = 3e-4) -> float:

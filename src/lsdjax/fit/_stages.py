@@ -67,8 +67,7 @@ class StageResult:
     skipped: dict  # damper -> reason
 
 
-def _stack_params(ds: list[DamperParams]) -> DamperParams:
-    return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *ds)
+_stack_params = P.stack  # stack DamperParams (or any pytrees) along a new leading axis
 
 
 def _best_of_starts(res, n_d, n_s):
@@ -108,12 +107,13 @@ def qs_stage(dataset: Dataset, dampers: list[int], base: Parameters, *, starts: 
 
     args = args + (jnp.asarray(u0),)
     res = levenberg_marquardt(_with_prior(data_residual), u0, args, progress=progress, checkpoint=checkpoint, state=resume)
-    u, cost, reach, _, hist = _best_of_starts(res, n_d, starts)
+    u, cost, reach, best, hist = _best_of_starts(res, n_d, starts)
     args_best = (_stack_params([start_d] * n_d), data)
     n_eff = np.asarray(jnp.sum(data.weight, axis=1))
     cov = _covariances(data_residual, names, u, args_best, n_eff)
     out = _collect(names, fit_d, u, cov)
-    cost = np.asarray(jax.jit(jax.vmap(lambda uu, a: jnp.sum(data_residual(uu, a) ** 2)))(jnp.asarray(u), args_best))
+    u0_best = u0.reshape(n_d, starts, -1)[np.arange(n_d), best]
+    cost = cost - PRIOR_WEIGHT**2 * np.sum((u - u0_best) ** 2, axis=1)  # the data part of the optimum's cost
     r0 = np.sqrt(hist[0])
     conv = res.converged.reshape(n_d, starts).any(axis=1) & ~res.failed.reshape(n_d, starts).all(axis=1)
     return StageResult("qs", names, dampers, out[0], out[1],

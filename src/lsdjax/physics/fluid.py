@@ -81,6 +81,11 @@ def fluid_state(
     v_tot = v_liq + v_air
     rho = fluid_mass(air_content, liquid_density_kg_m3, air_density_kg_m3) / v_tot
     bulk = v_tot / (v_liq / b_liq + v_air / (polytropic_exponent * pressure_Pa))
-    gas = v_air + vapor_volume_per_liquid
-    mu = liquid_viscosity_Pa_s * (1.0 + viscosity_air_coefficient * gas / (gas + v_liq))
+    mu = viscosity(v_liq, v_air, vapor_volume_per_liquid, liquid_viscosity_Pa_s, viscosity_air_coefficient)
     return FluidState(rho, bulk, mu, v_liq, v_air)
+
+
+def viscosity(liquid_volume_, air_volume_, vapor_volume_per_liquid, liquid_viscosity_Pa_s, viscosity_air_coefficient):
+    """Eq (25), and eq (30) with vapour counted as entrained gas: ``mu_l (1 + K gas / (gas + V_liq))``."""
+    gas = air_volume_ + vapor_volume_per_liquid
+    return liquid_viscosity_Pa_s * (1.0 + viscosity_air_coefficient * gas / (gas + liquid_volume_))

@@ -67,9 +67,10 @@ def chamber_fluid(pressure_Pa, vapor_m3, volume_m3, params, polytropic_exponent)
         liquid_viscosity_Pa_s=c.liquid_viscosity_Pa_s, viscosity_air_coefficient=c.viscosity_air_coefficient,
         atmospheric_pressure_Pa=c.atmospheric_pressure_Pa,
     )
-    base = fluid.fluid_state(pressure_Pa, **kw)
-    vap = vapor_per_liquid(vapor_m3, volume_m3, base.liquid_volume, base.air_volume)
-    return fluid.fluid_state(pressure_Pa, vapor_volume_per_liquid=vap, **kw)
+    state = fluid.fluid_state(pressure_Pa, **kw)
+    vap = vapor_per_liquid(vapor_m3, volume_m3, state.liquid_volume, state.air_volume)
+    mu = fluid.viscosity(state.liquid_volume, state.air_volume, vap, c.liquid_viscosity_Pa_s, c.viscosity_air_coefficient)
+    return eqx.tree_at(lambda f: f.viscosity_Pa_s, state, mu)
 
 
 def damper_rates(model: DamperModel, params, hyd, effect_states, stroke_m, velocity_m_s, polytropic_exponent):
