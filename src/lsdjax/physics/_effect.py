@@ -7,7 +7,12 @@ An effect is a small ``eqx.Module`` that
 * reads the quantities the system has computed so far from a context mapping
   ``ctx`` (kinematics, pressures, forces of the effects evaluated before it),
 * returns additive contributions to named *ports* of the system (for example
-  ``"damper_force_N"``) and the time derivative of its own states.
+  ``"damper_force_N"``) and the time derivative of its own states,
+* optionally *modifies* the system's inputs before the system computes anything
+  (:meth:`Effect.modify`): additive contributions to input ports such as the main
+  strut's stroke, the aux strut's stroke, the ground penetration, a chamber's air
+  content scale.  Candidate missing effects (joint freeplay, strut compliance,
+  compliant ground, entrained-air release, ...) use this stage.
 
 Systems (``lsdjax.systems``) evaluate their effects in order, adding each
 effect's port contributions into the context, so a later effect can use an
@@ -31,14 +36,28 @@ class Effect(eqx.Module):
     equations: ClassVar[str] = ""  # the paper's equations, or "addition"
     ports: ClassVar[tuple[str, ...]] = ()  # ports the effect contributes to
     state_names: ClassVar[tuple[str, ...]] = ()
+    state_scales: ClassVar[tuple[float, ...]] = ()  # characteristic magnitudes (solver norm); 1e-4 when empty
 
     def initial_state(self, params, ctx: Mapping[str, jnp.ndarray]) -> jnp.ndarray:
         """Initial values of the effect's own states (zeros by default)."""
         return jnp.zeros((len(self.state_names),))
 
     def __call__(self, ctx: Mapping[str, jnp.ndarray], state: jnp.ndarray, params) -> tuple[dict[str, jnp.ndarray], jnp.ndarray]:
-        """Return ``(port contributions, d state / dt)``."""
-        raise NotImplementedError
+        """Return ``(port contributions, d state / dt)``; by default none and zero rates."""
+        return {}, jnp.zeros_like(state)
+
+    def modify(self, ctx: Mapping[str, jnp.ndarray], state: jnp.ndarray, params) -> dict[str, jnp.ndarray]:
+        """Additive contributions to the system's *input* ports, before it computes its forces (none by default).
+
+        Reads only what the system knows before evaluating its effects (kinematics, states).
+        """
+        return {}
+
+    def scale(self) -> jnp.ndarray:
+        """Characteristic magnitudes of the effect's states for the solver's error norm."""
+        if self.state_scales:
+            return jnp.asarray(self.state_scales, dtype=jnp.float64)
+        return jnp.full((len(self.state_names),), 1e-4)
 
 
 def describe(effect: Effect) -> str:
@@ -46,6 +65,17 @@ def describe(effect: Effect) -> str:
     ports = ", ".join(effect.ports) or "-"
     states = ", ".join(effect.state_names) or "-"
     return f"{effect.name}: eqs {effect.equations}; ports {ports}; states {states}"
+
+
+def apply_modifiers(effects, ctx: dict, states: Mapping[str, jnp.ndarray], params) -> dict:
+    """Add every effect's :meth:`Effect.modify` contributions into ``ctx`` (input ports are additive)."""
+    ctx = dict(ctx)
+    for effect in effects:
+        for port, value in effect.modify(ctx, states[effect.name], params).items():
+            if port not in ctx:
+                raise KeyError(f"effect {effect.name!r} modifies unknown input port {port!r}")
+            ctx[port] = ctx[port] + value
+    return ctx
 
 
 def apply_effects(effects, ctx: dict, states: Mapping[str, jnp.ndarray], params) -> tuple[dict, dict]:

@@ -38,10 +38,15 @@ def chamber_volumes(stroke_m, velocity_m_s, v01_m3, v02_m3, area1_m2, area2_m2):
     return v1, v2, -area1_m2 * velocity_m_s, area2_m2 * velocity_m_s
 
 
-def pressure_rate(volume_m3, volume_rate_m3_s, vapor_volume_m3, mass_inflow_kg_s, density_kg_m3, bulk_modulus_Pa, vapor_compliance_m3_Pa):
-    """Eq (10) with eq (15): returns ``(dP/dt, dV_v/dt)`` of one chamber."""
+def pressure_rate(volume_m3, volume_rate_m3_s, vapor_volume_m3, mass_inflow_kg_s, density_kg_m3, bulk_modulus_Pa, vapor_compliance_m3_Pa,
+                  extra_compliance_m3_Pa=0.0):
+    """Eq (10) with eq (15): returns ``(dP/dt, dV_v/dt)`` of one chamber.
+
+    ``extra_compliance_m3_Pa`` (addition, 0 in the paper): a further volume that grows with
+    pressure, ``dV/dP``, such as the cylinder wall's elastic expansion.
+    """
     r = mass_inflow_kg_s / density_kg_m3 - volume_rate_m3_s
-    compliance = (volume_m3 - vapor_volume_m3) / bulk_modulus_Pa + vapor_compliance_m3_Pa
+    compliance = (volume_m3 - vapor_volume_m3) / bulk_modulus_Pa + vapor_compliance_m3_Pa + extra_compliance_m3_Pa
     dp = r / compliance
     return dp, -vapor_compliance_m3_Pa * dp
 

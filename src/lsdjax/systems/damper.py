@@ -17,7 +17,7 @@ import equinox as eqx
 import jax.numpy as jnp
 
 from ..physics import chambers, fluid, orifice
-from ..physics._effect import Effect, apply_effects
+from ..physics._effect import Effect, apply_effects, apply_modifiers
 from ..physics.cavitation import EquilibriumVapor, vapor_per_liquid
 from ..physics.end_stops import EndStops
 from ..physics.seal_friction import ResetIntegralSealFriction
@@ -57,11 +57,15 @@ def max_stroke_m(params):
     return c.lower_chamber_volume_m3 / a1
 
 
-def chamber_fluid(pressure_Pa, vapor_m3, volume_m3, params, polytropic_exponent):
-    """Fluid state of one chamber (eqs 23-25/30) at its pressure."""
+def chamber_fluid(pressure_Pa, vapor_m3, volume_m3, params, polytropic_exponent, air_content_scale=1.0, viscosity_scale=1.0):
+    """Fluid state of one chamber (eqs 23-25/30) at its pressure.
+
+    ``air_content_scale`` and ``viscosity_scale`` (1: the paper's model) are the input
+    ports through which candidate effects change the free air or the oil's viscosity.
+    """
     d, c = params.damper, params.constants
     kw = dict(
-        air_content=d.air_content, liquid_bulk_modulus_Pa=d.liquid_bulk_modulus_Pa,
+        air_content=d.air_content * air_content_scale, liquid_bulk_modulus_Pa=d.liquid_bulk_modulus_Pa,
         bulk_modulus_slope=d.bulk_modulus_slope, polytropic_exponent=polytropic_exponent,
         liquid_density_kg_m3=c.liquid_density_kg_m3, air_density_kg_m3=c.air_density_kg_m3,
         liquid_viscosity_Pa_s=c.liquid_viscosity_Pa_s, viscosity_air_coefficient=c.viscosity_air_coefficient,
@@ -86,24 +90,32 @@ def damper_rates(model: DamperModel, params, hyd, effect_states, stroke_m, veloc
     p1 = jnp.maximum(hyd[0], w.minimum_pressure_Pa)
     p2 = jnp.maximum(hyd[1], w.minimum_pressure_Pa)
     vv1, vv2, q = hyd[2], hyd[3], hyd[4]
-    f1 = chamber_fluid(p1, vv1, v1, params, polytropic_exponent)
-    f2 = chamber_fluid(p2, vv2, v2, params, polytropic_exponent)
+    # input ports (defaults: the paper's model) that candidate effects may modify
+    ctx = apply_modifiers(model.effects, {
+        "stroke_m": stroke_m, "velocity_m_s": velocity_m_s, "p1_Pa": p1, "p2_Pa": p2, "v1_m3": v1, "v2_m3": v2, "flow_m3_s": q,
+        "air_content_scale1": 1.0, "air_content_scale2": 1.0, "viscosity_scale": 1.0,
+        "chamber_compliance1_m3_Pa": 0.0, "chamber_compliance2_m3_Pa": 0.0,
+        "discharge_coefficient_scale": 1.0, "orifice_linear_resistance_Pa_s_m3": 0.0,
+    }, effect_states, params)
+    f1 = chamber_fluid(p1, vv1, v1, params, polytropic_exponent, ctx["air_content_scale1"], ctx["viscosity_scale"])
+    f2 = chamber_fluid(p2, vv2, v2, params, polytropic_exponent, ctx["air_content_scale2"], ctx["viscosity_scale"])
     rho12 = 0.5 * (f1.density_kg_m3 + f2.density_kg_m3)
     mu = 0.5 * (f1.viscosity_Pa_s + f2.viscosity_Pa_s)
     loss = orifice.pressure_loss_Pa(
-        q, rho12, mu, c.orifice_length_m, c.orifice_area_m2, params.damper.discharge_coefficient, w.flow_width_m3_s, c.orifice_count
-    )
+        q, rho12, mu, c.orifice_length_m, c.orifice_area_m2, params.damper.discharge_coefficient * ctx["discharge_coefficient_scale"],
+        w.flow_width_m3_s, c.orifice_count,
+    ) + ctx["orifice_linear_resistance_Pa_s_m3"] * q
     inertance = orifice.inertance_kg_m4(rho12, c.orifice_length_m, c.orifice_area_m2, c.contraction_coefficient)
     dq = orifice.flow_rate_derivative(p1 - p2, loss, inertance)
     cv1 = model.cavitation.compliance(p1, params)
     cv2 = model.cavitation.compliance(p2, params)
-    dp1, dvv1 = chambers.pressure_rate(v1, dv1, vv1, -rho12 * q, f1.density_kg_m3, f1.bulk_modulus_Pa, cv1)
-    dp2, dvv2 = chambers.pressure_rate(v2, dv2, vv2, rho12 * q, f2.density_kg_m3, f2.bulk_modulus_Pa, cv2)
+    dp1, dvv1 = chambers.pressure_rate(v1, dv1, vv1, -rho12 * q, f1.density_kg_m3, f1.bulk_modulus_Pa, cv1, ctx["chamber_compliance1_m3_Pa"])
+    dp2, dvv2 = chambers.pressure_rate(v2, dv2, vv2, rho12 * q, f2.density_kg_m3, f2.bulk_modulus_Pa, cv2, ctx["chamber_compliance2_m3_Pa"])
     pressure_force = chambers.pressure_force_N(p1, p2, a1, a2, c.atmospheric_pressure_Pa)
-    ctx = {
-        "stroke_m": stroke_m, "velocity_m_s": velocity_m_s, "p1_Pa": p1, "p2_Pa": p2,
+    ctx.update({
         "max_stroke_m": c.lower_chamber_volume_m3 / a1, "damper_force_N": pressure_force,
-    }
+        "orifice_dissipation_W": q * loss, "viscosity_Pa_s": mu, "density_kg_m3": rho12,
+    })
     ctx, d_effects = apply_effects(model.effects, ctx, effect_states, params)
     dhyd = jnp.stack([dp1, dp2, dvv1, dvv2, dq])
     outputs = {

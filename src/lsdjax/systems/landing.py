@@ -5,7 +5,15 @@ Upper mass ``m_u`` (a quarter of the vehicle) moves vertically; the lower mass
 damper) and the auxiliary strut join them.  The state is eq (39):
 ``x_m = (y_c, v_c, x_f, v_xf, y_f, v_yf)``, the damper's hydraulic states
 ``(P1, P2, V_v1, V_v2, Q)``, and the friction states of the effects
-(``s_r`` seal, ``s_rf`` ground): 13 in all.
+(``s_r`` seal, ``s_rf`` ground): 13 in all, plus the states of any added effect.
+
+Effects see the system through ports: *input* ports (strokes and their rates,
+penetration, the body's position and velocity, the upper mass) that
+:meth:`Effect.modify` may change before the forces are computed, and *force*
+ports (``aux_force_N``, ``ground_normal_N``, ``ground_tangential_N``,
+``body_force_N``) that :meth:`Effect.__call__` adds to.  The recorded stroke
+(``stroke_m``) is the damper's own stroke, after any modifier; the geometric
+shortening of the strut is ``main_shortening_m``.
 
 Equations of motion (eqs 1 and 3, reconstructed; axial forces ``T`` tension
 positive, as in the recordings)::
@@ -25,7 +33,7 @@ import equinox as eqx
 import jax.numpy as jnp
 
 from ..physics import geometry
-from ..physics._effect import Effect, apply_effects
+from ..physics._effect import Effect, apply_effects, apply_modifiers
 from ..physics.aux_strut import AuxStrut
 from ..physics.ground import GroundContact, GroundFriction
 from .damper import HYDRAULIC_SCALE, DamperModel, damper_rates
@@ -52,16 +60,15 @@ class Landing(eqx.Module):
         vel = -jnp.asarray(velocity_m_s, dtype=jnp.float64)
         mech = jnp.stack([h - yf_rel, vel, xf, zero, h, vel])
         hyd, deff = self.damper.initial_state(params)
-        ctx = {}
+        ctx = {"body_y_m": mech[0], "body_v_m_s": mech[1]}
         eff = {e.name: e.initial_state(params, ctx) for e in self.effects}
         return {"mech": mech, "hyd": hyd, "effects": {**deff, **eff}}
 
     def scale(self, params, drop_height_m=0.0):
-        y0 = self.initial_state(params, drop_height_m)
         return {
             "mech": jnp.ones(6),
             "hyd": jnp.asarray(HYDRAULIC_SCALE),
-            "effects": {k: jnp.full(x.shape, 1e-4) for k, x in y0["effects"].items()},
+            "effects": {e.name: e.scale() for e in (*self.damper.effects, *self.effects)},
         }
 
     def rates(self, t, y, params):
@@ -70,17 +77,25 @@ class Landing(eqx.Module):
         main = geometry.strut_kinematics(yc, vc, xf, vxf, yf, vyf, v.main_attach_offset_m, v.main_attach_depth_m, v.main_strut_length_m)
         aux = geometry.strut_kinematics(yc, vc, xf, vxf, yf, vyf, v.aux_attach_offset_m, v.aux_attach_depth_m, v.aux_strut_length_m)
         eff_states = y["effects"]
-        dhyd, d_eff, out = damper_rates(
-            self.damper, params, y["hyd"], {e.name: eff_states[e.name] for e in self.damper.effects},
-            main.stroke_m, main.velocity_m_s, params.constants.polytropic_exponent_dynamic,
-        )
+        # input ports: what the geometry gives, before any effect modifies it (joint freeplay, strut
+        # compliance, compliant ground, a flexible body's modal mass); each port is additive
         ctx = {
+            "main_stroke_m": main.stroke_m, "main_velocity_m_s": main.velocity_m_s,
             "aux_stroke_m": aux.stroke_m, "aux_velocity_m_s": aux.velocity_m_s,
             "penetration_m": -yf, "penetration_rate_m_s": -vyf, "footpad_vx_m_s": vxf, "footpad_x_m": xf,
-            "main_stroke_m": main.stroke_m, "main_force_N": out["damper_force_N"],
+            "body_y_m": yc, "body_v_m_s": vc, "upper_mass_kg": v.upper_mass_kg,
+            "main_shortening_m": main.stroke_m, "main_shortening_rate_m_s": main.velocity_m_s,
+        }
+        ctx = apply_modifiers(self.effects, ctx, eff_states, params)
+        dhyd, d_eff, out = damper_rates(
+            self.damper, params, y["hyd"], {e.name: eff_states[e.name] for e in self.damper.effects},
+            ctx["main_stroke_m"], ctx["main_velocity_m_s"], params.constants.polytropic_exponent_dynamic,
+        )
+        ctx.update({
+            "main_force_N": out["damper_force_N"],
             "aux_force_N": jnp.zeros(()), "ground_normal_N": jnp.zeros(()), "ground_tangential_N": jnp.zeros(()),
             "body_force_N": jnp.zeros(()),
-        }
+        })
         ctx, d_land = apply_effects(self.effects, ctx, eff_states, params)
         d_eff = {**d_eff, **d_land}
         t_main = -out["damper_force_N"]
@@ -88,13 +103,13 @@ class Landing(eqx.Module):
         sa, ca = jnp.sin(main.angle_rad), jnp.cos(main.angle_rad)
         sb, cb = jnp.sin(aux.angle_rad), jnp.cos(aux.angle_rad)
         g = v.gravity_m_s2
-        ac = (-t_main * sa - t_aux * sb + ctx["body_force_N"]) / v.upper_mass_kg - g
+        ac = (-t_main * sa - t_aux * sb + ctx["body_force_N"]) / ctx["upper_mass_kg"] - g
         axf = (-t_main * ca - t_aux * cb + ctx["ground_tangential_N"]) / v.lower_mass_kg
         ayf = (t_main * sa + t_aux * sb + ctx["ground_normal_N"]) / v.lower_mass_kg - g
         dmech = jnp.stack([vc, ac, vxf, axf, vyf, ayf])
         out = dict(
             out,
-            stroke_m=main.stroke_m, velocity_m_s=main.velocity_m_s,
+            stroke_m=ctx["main_stroke_m"], velocity_m_s=ctx["main_velocity_m_s"], main_shortening_m=main.stroke_m,
             main_force_N=t_main, aux_force_N=t_aux, aux_stroke_m=aux.stroke_m,
             accel_m_s2=ac, ground_normal_N=ctx["ground_normal_N"], ground_tangential_N=ctx["ground_tangential_N"],
             main_angle_rad=main.angle_rad, aux_angle_rad=aux.angle_rad,

@@ -43,8 +43,7 @@ class LocalDamper(eqx.Module):
         return {"hyd": hyd, "effects": eff}
 
     def scale(self, params):
-        y0 = self.initial_state(params)
-        return {"hyd": jnp.asarray(HYDRAULIC_SCALE), "effects": {k: jnp.full(v.shape, 1e-4) for k, v in y0["effects"].items()}}
+        return {"hyd": jnp.asarray(HYDRAULIC_SCALE), "effects": {e.name: e.scale() for e in self.model.effects}}
 
     def rates(self, t, y, params):
         s, v = self.stroke.evaluate(t), self.velocity.evaluate(t)

@@ -81,8 +81,7 @@ class QuasiStatic(eqx.Module):
         return {"effects": eff}
 
     def scale(self, params):
-        y0 = self.initial_state(params)
-        return {"effects": {k: jnp.full(v.shape, 1e-4) for k, v in y0["effects"].items()}}
+        return {"effects": {e.name: e.scale() for e in self.model.effects}}
 
     def rates(self, t, y, params):
         c = params.constants
