@@ -15,10 +15,13 @@ exchange format of ``shared/DATA_FORMAT.md``:
 The manifest says ``synthetic = true`` and the description starts with "SYNTHETIC".
 The same seed and inputs give the same bytes.
 
-Extension point: :func:`simulate_campaign` takes extra effects for the damper and the
-landing (any :class:`lsdjax.physics.Effect`); they are simulated and recorded in
-``truth.toml`` under ``[effects]`` with their parameters, so later work can conceal a
-physical effect in a campaign without touching this module.
+Concealed effects: ``--conceal NAME[,NAME...]`` adds effects of the candidate catalogue
+(:mod:`lsdjax.catalogue`; ``python -m lsdjax.diagnose --list``) to the simulated physics,
+each with an amplitude drawn at random (seeded, from the documented range of each of its
+parameters) unless given as ``NAME:param=value;param=value``.  :func:`simulate_campaign` also
+takes any extra :class:`lsdjax.physics.Effect` for the damper and the landing.  Everything
+concealed is recorded in ``truth.toml`` (``[[effects]]`` with parameters) and nowhere else:
+the manifest says only that the campaign may carry concealed effects.
 """
 
 from __future__ import annotations
@@ -27,7 +30,7 @@ import argparse
 import dataclasses
 import sys
 from pathlib import Path
-from typing import Sequence
+from typing import Optional, Sequence
 
 import numpy as np
 
@@ -62,8 +65,14 @@ def parse_noise(text: str) -> dict[str, float]:
     return out
 
 
-def _effect_record(effect: Effect) -> dict:
+def _effect_record(effect) -> dict:
     """Name, equations and scalar parameters of an effect, for truth.toml."""
+    if isinstance(effect, tuple):  # (catalogue name, values) of a concealed candidate
+        from .catalogue import get
+
+        name, values = effect
+        cand = get(name)
+        return {"name": name, "equations": cand.module.equations, "catalogue": True, "parameters": dict(values)}
     params = {}
     for f in dataclasses.fields(effect):
         v = getattr(effect, f.name)
@@ -72,8 +81,35 @@ def _effect_record(effect: Effect) -> dict:
     return {"name": effect.name, "equations": effect.equations, "parameters": params}
 
 
+def parse_conceal(text: str, seed: int) -> dict[str, dict[str, float]]:
+    """``NAME[:p=v;p=v][,NAME...]`` -> catalogue name -> parameter values (missing ones drawn, seeded)."""
+    from .catalogue import get
+
+    out = {}
+    rng = np.random.Generator(np.random.PCG64([int(seed), 7]))  # a stream apart from the noise's
+    for item in [t.strip() for t in text.split(",") if t.strip()]:
+        name, _, rest = item.partition(":")
+        cand = get(name.strip())
+        vals = cand.draw(rng)
+        for kv in [x for x in rest.split(";") if x.strip()]:
+            k, sep, v = kv.partition("=")
+            k = k.strip()
+            if not sep or k not in cand.module.parameters:
+                raise LsdjaxError(f"--conceal {item!r}: expected param=value with params {sorted(cand.module.parameters)}")
+            try:
+                vals[k] = float(v)
+            except ValueError:
+                raise LsdjaxError(f"--conceal {item!r}: {k} = {v!r} is not a number") from None
+            lo, hi = cand.bounds(k)
+            if not lo <= vals[k] <= hi:
+                raise LsdjaxError(f"--conceal {item!r}: {k} = {vals[k]:g} outside the catalogue's range [{lo:g}, {hi:g}]")
+        out[cand.name] = vals
+    return out
+
+
 def simulate_campaign(pset: ParameterSet, legs: Sequence, *, conditions: Sequence[int] = (1, 2), quasi_static: bool = True,
-                      damper_effects: Sequence[Effect] = (), landing_effects: Sequence[Effect] = ()):
+                      damper_effects: Sequence[Effect] = (), landing_effects: Sequence[Effect] = (),
+                      conceal: Optional[dict] = None):
     """Noise-free records of a campaign.
 
     ``legs`` lists, per leg, the damper table to use (``"mean"`` or a number); leg ``k``
@@ -81,19 +117,33 @@ def simulate_campaign(pset: ParameterSet, legs: Sequence, *, conditions: Sequenc
     number itself. Returns ``(tests, raw)`` where ``raw`` maps test id to the full
     simulator outputs of the first leg (for plots and headline numbers).
     """
+    import jax.numpy as jnp
+
     from .data import DropTest, QuasiStaticTest
     from .simulation import Simulation
     from .systems import DamperModel, Landing
 
-    damper = DamperModel(effects=DamperModel().effects + tuple(damper_effects))
-    landing = Landing(damper=damper, effects=Landing().effects + tuple(landing_effects))
+    from .catalogue import build_variant
+
+    variant = build_variant(conceal or {}, base_damper=DamperModel(effects=DamperModel().effects + tuple(damper_effects)),
+                            base_landing_effects=Landing().effects + tuple(landing_effects))
+    damper, landing = variant.landing.damper, variant.landing
     numbers = list(range(1, len(legs) + 1)) if all(l == "mean" for l in legs) else [int(l) for l in legs]
     sims = {n: Simulation(pset.parameters(which), damper=damper, landing=landing, name=f"damper {which}")
             for n, which in zip(numbers, legs)}
+    offsets = ({n: float(variant.asymmetry.height_offsets_m(n)) for n in numbers} if variant.asymmetry is not None
+               else {n: 0.0 for n in numbers})
+
+    def observed(run):
+        if variant.sensors is None:
+            return run
+        seen = variant.sensors.observe(jnp.asarray(run["time_s"]), {k: jnp.asarray(v) for k, v in run.items()})
+        return {k: np.asarray(v) for k, v in seen.items()}
+
     tests, raw = [], {}
     for cond in conditions:
         h = CONDITIONS[cond]
-        runs = {n: sims[n].drop(h) for n in numbers}
+        runs = {n: observed(sims[n].drop(h + offsets[n])) for n in numbers}
         first = runs[numbers[0]]
         tid = f"drop-c{cond}"
         raw[tid] = first
@@ -164,7 +214,8 @@ def truth_document(pset: ParameterSet, legs, noise, seed, conditions, effects: S
 
 
 def make_campaign(out_dir, *, config=None, noise=None, seed: int = 0, damper_effects=(), landing_effects=(),
-                  name: str = "lsdjax-synthetic-campaign", overwrite: bool = False, description: str = ""):
+                  conceal: Optional[dict] = None, name: str = "lsdjax-synthetic-campaign", overwrite: bool = False,
+                  description: str = ""):
     """Simulate, add noise and write a full synthetic campaign; return its path."""
     from .data import write_dataset
 
@@ -172,9 +223,12 @@ def make_campaign(out_dir, *, config=None, noise=None, seed: int = 0, damper_eff
     pset = load_parameter_set(cfg)
     legs = sorted(pset.dampers) or ["mean"] * 4
     noise = dict(DEFAULT_NOISE) if noise is None else noise
-    tests, _ = simulate_campaign(pset, legs, damper_effects=damper_effects, landing_effects=landing_effects)
+    tests, _ = simulate_campaign(pset, legs, damper_effects=damper_effects, landing_effects=landing_effects, conceal=conceal)
     noisy = add_noise(tests, noise, seed)
-    effects = list(damper_effects) + list(landing_effects)
+    effects = list(damper_effects) + list(landing_effects) + list((conceal or {}).items())
+    if effects:
+        description = ("It may carry physical effects beyond the paper's model; what it carries is recorded in truth.toml "
+                       "only. " + description)
     desc = ("SYNTHETIC test campaign made by lsdjax.synth: quasi-static tests of dampers "
             f"{', '.join(map(str, legs))} and drops from 0.04 m and 0.10 m with each leg's own damper, "
             f"sensor noise {noise}, seed {seed}. Not a measurement. " + description).strip()
@@ -190,12 +244,16 @@ def main(argv=None) -> int:
     ap.add_argument("--config", default=None, help="parameter file (lsd-params/1), default configs/paper.toml")
     ap.add_argument("--noise", default="default", help="default | none | e.g. stroke_m=5e-5,force_N=10,accel_m_s2=0.5,qs_force_N=5")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--conceal", default="", help="catalogue effects to conceal: NAME[:param=value;...][,NAME...] "
+                    "(amplitudes not given are drawn from the catalogue's ranges with --seed)")
     ap.add_argument("--overwrite", action="store_true")
     args = ap.parse_args(argv)
     from .data import RecordingError
 
     try:
-        path = make_campaign(args.out, config=args.config, noise=parse_noise(args.noise), seed=args.seed, overwrite=args.overwrite)
+        conceal = parse_conceal(args.conceal, args.seed) if args.conceal else None
+        path = make_campaign(args.out, config=args.config, noise=parse_noise(args.noise), seed=args.seed, overwrite=args.overwrite,
+                             conceal=conceal)
     except (LsdjaxError, RecordingError, OSError, ValueError) as err:
         print(f"lsdjax.synth: error: {err}", file=sys.stderr)
         return 2

@@ -41,7 +41,7 @@ class FitResult(NamedTuple):
 
 
 @functools.lru_cache(maxsize=32)  # one compiled step per residual function: repeated runs do not recompile
-def _make_step(residual: Callable, ftol: float):
+def _make_step(residual: Callable, ftol: float, trials: tuple = (1.0,)):
     def cost_of(u, args):
         r = residual(u, args)
         c = jnp.sum(r * r)
@@ -54,9 +54,13 @@ def _make_step(residual: Callable, ftol: float):
         g = jac.T @ r
         h = jac.T @ jac
         d = jnp.diag(h) + 1e-12 * jnp.max(jnp.diag(h)) + 1e-30
-        delta = jnp.linalg.solve(h + lam * jnp.diag(d), -g)
+        # one Jacobian, several damping levels tried (``trials`` multiply lambda): a rejected step
+        # then costs a cost evaluation instead of a whole iteration with a new Jacobian
+        deltas = jnp.stack([jnp.linalg.solve(h + lam * m * jnp.diag(d), -g) for m in trials])
+        costs = jnp.stack([cost_of(u + dl, args) for dl in deltas])
+        best = jnp.argmin(costs)
+        delta, c_new, m_best = deltas[best], costs[best], jnp.asarray(trials)[best]
         u_new = u + delta
-        c_new = cost_of(u_new, args)
         better = c_new < cost
         predicted = cost - jnp.sum((r + jac @ delta) ** 2)  # decrease the linear model promises
         tiny_step = jnp.max(jnp.abs(delta)) <= 1e-7 * (1.0 + jnp.max(jnp.abs(u)))
@@ -65,23 +69,24 @@ def _make_step(residual: Callable, ftol: float):
         small = (better & (cost - c_new <= ftol * cost)) | (predicted <= 100.0 * ftol * cost) | tiny_step
         u_out = jnp.where(better & ~done, u_new, u)
         c_out = jnp.where(better & ~done, c_new, cost)
-        lam_out = jnp.where(better, lam / 3.0, lam * 4.0)
+        lam_out = jnp.where(better, lam * m_best / 3.0, lam * trials[-1] * 4.0)
         done_out = done | small | (lam_out > 1e12)
         return u_out, c_out, jnp.where(done, lam, lam_out), done_out, failed | ~jnp.isfinite(cost)
 
     return jax.jit(jax.vmap(step)), jax.jit(jax.vmap(cost_of))
 
 
-def levenberg_marquardt(residual: Callable, u0, args, *, max_iterations: int = 40, ftol: float = 1e-7,
+def levenberg_marquardt(residual: Callable, u0, args, *, max_iterations: int = 40, ftol: float = 1e-7, trials: tuple = (1.0,),
                         progress: Optional[Callable[[int, np.ndarray], None]] = None, state: Optional[dict] = None,
                         checkpoint: Optional[Callable[[dict], None]] = None) -> FitResult:
     """Minimise ``sum residual(u, args)**2`` for each batch member.
 
     ``residual(u, args) -> (n,)`` for one member; ``u0`` is ``(batch, p)`` and ``args`` a
     pytree batched on its leading axis.  ``state`` resumes from a checkpoint dict written
-    by ``checkpoint`` (called after every iteration).
+    by ``checkpoint`` (called after every iteration).  ``trials``: damping multipliers tried
+    per iteration with the same Jacobian (the best accepted), for strongly nonlinear problems.
     """
-    step, cost_fn = _make_step(residual, ftol)
+    step, cost_fn = _make_step(residual, ftol, tuple(float(t) for t in trials))
     if state is not None:
         u, cost, lam, done = (jnp.asarray(state[k]) for k in ("u", "cost", "lam", "done"))
         it, history = int(state["iteration"]), list(np.asarray(state["history"]))

@@ -14,6 +14,12 @@ ground              33, 36-37                   footpad contact and friction
 end_stops           addition                    top-out / bottom-out stops
 smooth              addition                    smooth switches and their widths
 ==================  ==========================  =======================================
+
+Candidate missing effects (additions; the catalogue is :mod:`lsdjax.catalogue`):
+body_flexibility, strut_compliance, joint_freeplay, ground_compliance,
+reynolds_discharge, air_release, wall_compliance, oil_heating,
+viscous_seal_friction, transducer (observation model), asymmetric_landing
+(initial condition); learned_residual (a small network on a port).
 """
 
 from .. import _x64  # noqa: F401  (float64)

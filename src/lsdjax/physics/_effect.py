@@ -29,6 +29,15 @@ import equinox as eqx
 import jax.numpy as jnp
 
 
+def _f64(x):
+    return jnp.asarray(x, dtype=jnp.float64)
+
+
+def parameter(default: float):
+    """A float64 parameter field of an effect (traceable, so candidate effects can be fitted and vmapped)."""
+    return eqx.field(converter=_f64, default=default)
+
+
 class Effect(eqx.Module):
     """Base class of physical effects. Subclasses set the class variables and ``__call__``."""
 

@@ -76,3 +76,18 @@ def ramp(x, width):
     """
     inner = 2.0 * x * x / width - x**3 / width**2
     return jnp.where(x <= 0.0, 0.0, jnp.where(x >= width, x, inner))
+
+
+def clip_symmetric(x, half_width, width):
+    """Smooth ``clip(x, -a, a)`` with ``a = half_width >= 0``: ``(sqrt((x+a)^2+w^2) - sqrt((x-a)^2+w^2)) / 2``.
+
+    Exactly 0 for every ``x`` when ``a = 0`` (so a freeplay of zero is exactly no freeplay);
+    within ``w^2 / (4 |x -+ a|)`` of the sharp clip away from the corners.
+    """
+    return 0.5 * (jnp.sqrt((x + half_width) ** 2 + width * width) - jnp.sqrt((x - half_width) ** 2 + width * width))
+
+
+def clip_symmetric_slope(x, half_width, width):
+    """``d clip_symmetric / dx`` (1 inside the band, 0 outside, smooth)."""
+    return 0.5 * ((x + half_width) / jnp.sqrt((x + half_width) ** 2 + width * width)
+                  - (x - half_width) / jnp.sqrt((x - half_width) ** 2 + width * width))

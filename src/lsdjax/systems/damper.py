@@ -64,35 +64,47 @@ def chamber_fluid(pressure_Pa, vapor_m3, volume_m3, params, polytropic_exponent,
     ports through which candidate effects change the free air or the oil's viscosity.
     """
     d, c = params.damper, params.constants
+    mu_liquid = c.liquid_viscosity_Pa_s * viscosity_scale
     kw = dict(
         air_content=d.air_content * air_content_scale, liquid_bulk_modulus_Pa=d.liquid_bulk_modulus_Pa,
         bulk_modulus_slope=d.bulk_modulus_slope, polytropic_exponent=polytropic_exponent,
         liquid_density_kg_m3=c.liquid_density_kg_m3, air_density_kg_m3=c.air_density_kg_m3,
-        liquid_viscosity_Pa_s=c.liquid_viscosity_Pa_s, viscosity_air_coefficient=c.viscosity_air_coefficient,
+        liquid_viscosity_Pa_s=mu_liquid, viscosity_air_coefficient=c.viscosity_air_coefficient,
         atmospheric_pressure_Pa=c.atmospheric_pressure_Pa,
     )
     state = fluid.fluid_state(pressure_Pa, **kw)
     vap = vapor_per_liquid(vapor_m3, volume_m3, state.liquid_volume, state.air_volume)
-    mu = fluid.viscosity(state.liquid_volume, state.air_volume, vap, c.liquid_viscosity_Pa_s, c.viscosity_air_coefficient)
+    mu = fluid.viscosity(state.liquid_volume, state.air_volume, vap, mu_liquid, c.viscosity_air_coefficient)
     return eqx.tree_at(lambda f: f.viscosity_Pa_s, state, mu)
 
 
-def damper_rates(model: DamperModel, params, hyd, effect_states, stroke_m, velocity_m_s, polytropic_exponent):
+def damper_rates(model: DamperModel, params, hyd, effect_states, stroke_m, velocity_m_s, polytropic_exponent,
+                 series_compliance_m_N=0.0):
     """Time derivatives of the damper states and its outputs.
 
     Returns ``(d hyd/dt, d effect_states/dt, outputs)``; ``outputs`` holds the
     damper force (``damper_force_N``, compression positive) and the internal
     quantities (pressures, vapour volumes, flow, dissipation) for reporting.
+
+    ``series_compliance_m_N`` (addition; 0 in the paper): a structural compliance ``c`` in
+    series with the damper (the candidate :mod:`lsdjax.physics.strut_compliance`).  The
+    strut then shortens by ``stroke_m`` while the damper strokes ``s_d = stroke_m - c F_p``
+    (``F_p`` the hydraulic force, from the pressure states).  Its rate follows exactly from
+    the pressure equations, which are linear in the damper velocity,
+    ``dF_p/dt = a + b v_d``, so ``v_d = (velocity_m_s - c a) / (1 + c b)``: the massless
+    series spring needs no extra state and adds no fast mode (it softens the fluid's).
     """
     c, w = params.constants, params.smoothing
     a1, a2 = chambers.piston_areas(c.cylinder_diameter_m, c.rod_diameter_m)
-    v1, v2, dv1, dv2 = chambers.chamber_volumes(stroke_m, velocity_m_s, c.lower_chamber_volume_m3, c.upper_chamber_volume_m3, a1, a2)
     p1 = jnp.maximum(hyd[0], w.minimum_pressure_Pa)
     p2 = jnp.maximum(hyd[1], w.minimum_pressure_Pa)
     vv1, vv2, q = hyd[2], hyd[3], hyd[4]
+    pressure_force = chambers.pressure_force_N(p1, p2, a1, a2, c.atmospheric_pressure_Pa)
+    stroke_d = stroke_m - series_compliance_m_N * pressure_force
+    v1, v2, _, _ = chambers.chamber_volumes(stroke_d, 0.0, c.lower_chamber_volume_m3, c.upper_chamber_volume_m3, a1, a2)
     # input ports (defaults: the paper's model) that candidate effects may modify
     ctx = apply_modifiers(model.effects, {
-        "stroke_m": stroke_m, "velocity_m_s": velocity_m_s, "p1_Pa": p1, "p2_Pa": p2, "v1_m3": v1, "v2_m3": v2, "flow_m3_s": q,
+        "stroke_m": stroke_d, "velocity_m_s": velocity_m_s, "p1_Pa": p1, "p2_Pa": p2, "v1_m3": v1, "v2_m3": v2, "flow_m3_s": q,
         "air_content_scale1": 1.0, "air_content_scale2": 1.0, "viscosity_scale": 1.0,
         "chamber_compliance1_m3_Pa": 0.0, "chamber_compliance2_m3_Pa": 0.0,
         "discharge_coefficient_scale": 1.0, "orifice_linear_resistance_Pa_s_m3": 0.0,
@@ -109,10 +121,16 @@ def damper_rates(model: DamperModel, params, hyd, effect_states, stroke_m, veloc
     dq = orifice.flow_rate_derivative(p1 - p2, loss, inertance)
     cv1 = model.cavitation.compliance(p1, params)
     cv2 = model.cavitation.compliance(p2, params)
+    comp1 = (v1 - vv1) / f1.bulk_modulus_Pa + cv1 + ctx["chamber_compliance1_m3_Pa"]
+    comp2 = (v2 - vv2) / f2.bulk_modulus_Pa + cv2 + ctx["chamber_compliance2_m3_Pa"]
+    rate_a = a1 * (-rho12 * q / f1.density_kg_m3) / comp1 - a2 * (rho12 * q / f2.density_kg_m3) / comp2
+    rate_b = a1 * a1 / comp1 + a2 * a2 / comp2
+    vel_d = (velocity_m_s - series_compliance_m_N * rate_a) / (1.0 + series_compliance_m_N * rate_b)
+    _, _, dv1, dv2 = chambers.chamber_volumes(stroke_d, vel_d, c.lower_chamber_volume_m3, c.upper_chamber_volume_m3, a1, a2)
     dp1, dvv1 = chambers.pressure_rate(v1, dv1, vv1, -rho12 * q, f1.density_kg_m3, f1.bulk_modulus_Pa, cv1, ctx["chamber_compliance1_m3_Pa"])
     dp2, dvv2 = chambers.pressure_rate(v2, dv2, vv2, rho12 * q, f2.density_kg_m3, f2.bulk_modulus_Pa, cv2, ctx["chamber_compliance2_m3_Pa"])
-    pressure_force = chambers.pressure_force_N(p1, p2, a1, a2, c.atmospheric_pressure_Pa)
     ctx.update({
+        "velocity_m_s": vel_d,
         "max_stroke_m": c.lower_chamber_volume_m3 / a1, "damper_force_N": pressure_force,
         "orifice_dissipation_W": q * loss, "viscosity_Pa_s": mu, "density_kg_m3": rho12,
     })
@@ -125,5 +143,6 @@ def damper_rates(model: DamperModel, params, hyd, effect_states, stroke_m, veloc
         "p1_Pa": p1, "p2_Pa": p2, "vapor1_m3": vv1, "vapor2_m3": vv2, "flow_m3_s": q,
         "orifice_dissipation_W": q * loss,
         "mass1_kg": f1.density_kg_m3 * (v1 - vv1), "mass2_kg": f2.density_kg_m3 * (v2 - vv2),
+        "damper_stroke_m": stroke_d, "damper_velocity_m_s": vel_d,
     }
     return dhyd, d_effects, outputs

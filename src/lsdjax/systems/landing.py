@@ -11,9 +11,10 @@ Effects see the system through ports: *input* ports (strokes and their rates,
 penetration, the body's position and velocity, the upper mass) that
 :meth:`Effect.modify` may change before the forces are computed, and *force*
 ports (``aux_force_N``, ``ground_normal_N``, ``ground_tangential_N``,
-``body_force_N``) that :meth:`Effect.__call__` adds to.  The recorded stroke
-(``stroke_m``) is the damper's own stroke, after any modifier; the geometric
-shortening of the strut is ``main_shortening_m``.
+``body_force_N``) that :meth:`Effect.__call__` adds to; ``main_series_compliance_m_N``
+is a structural compliance in series with the damper (see :func:`damper_rates`).  The
+recorded stroke (``stroke_m``) is the damper's own stroke, after any modifier; the
+geometric shortening of the strut is ``main_shortening_m``.
 
 Equations of motion (eqs 1 and 3, reconstructed; axial forces ``T`` tension
 positive, as in the recordings)::
@@ -85,11 +86,13 @@ class Landing(eqx.Module):
             "penetration_m": -yf, "penetration_rate_m_s": -vyf, "footpad_vx_m_s": vxf, "footpad_x_m": xf,
             "body_y_m": yc, "body_v_m_s": vc, "upper_mass_kg": v.upper_mass_kg,
             "main_shortening_m": main.stroke_m, "main_shortening_rate_m_s": main.velocity_m_s,
+            "main_series_compliance_m_N": jnp.zeros(()),
         }
         ctx = apply_modifiers(self.effects, ctx, eff_states, params)
         dhyd, d_eff, out = damper_rates(
             self.damper, params, y["hyd"], {e.name: eff_states[e.name] for e in self.damper.effects},
             ctx["main_stroke_m"], ctx["main_velocity_m_s"], params.constants.polytropic_exponent_dynamic,
+            ctx["main_series_compliance_m_N"],
         )
         ctx.update({
             "main_force_N": out["damper_force_N"],
@@ -109,7 +112,7 @@ class Landing(eqx.Module):
         dmech = jnp.stack([vc, ac, vxf, axf, vyf, ayf])
         out = dict(
             out,
-            stroke_m=ctx["main_stroke_m"], velocity_m_s=ctx["main_velocity_m_s"], main_shortening_m=main.stroke_m,
+            stroke_m=out["damper_stroke_m"], velocity_m_s=out["damper_velocity_m_s"], main_shortening_m=main.stroke_m,
             main_force_N=t_main, aux_force_N=t_aux, aux_stroke_m=aux.stroke_m,
             accel_m_s2=ac, ground_normal_N=ctx["ground_normal_N"], ground_tangential_N=ctx["ground_tangential_N"],
             main_angle_rad=main.angle_rad, aux_angle_rad=aux.angle_rad,

@@ -1,0 +1,251 @@
+"""The catalogue of candidate missing effects, and model variants built from it.
+
+Each candidate is one physics module (``lsdjax.physics.<module>``) behind the shared
+:class:`lsdjax.physics.Effect` interface (or, for sensors and initial conditions, a small
+module of the same style), with a handful of parameters, their bounds and neutral values
+(the value at which the candidate is exactly the paper's model), a documented signature (how
+it shows in recordings), and the range from which :mod:`lsdjax.synth` draws an amplitude
+when it conceals the effect in a campaign.
+
+:class:`ModelVariant` is the paper's model plus any set of candidates.  Used by
+:mod:`lsdjax.synth` (to conceal effects) and :mod:`lsdjax.diagnose` (to fit them).
+
+``python -m lsdjax.diagnose --list`` prints this catalogue.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Mapping, Optional, Sequence
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import _x64  # noqa: F401
+from ._errors import ParameterError
+from .physics.asymmetric_landing import AsymmetricLanding
+from .physics.body_flexibility import BodyMode
+from .physics.ground_compliance import CompliantGround
+from .physics.joint_freeplay import AuxJointFreeplay, MainJointFreeplay
+from .physics.strut_compliance import StrutCompliance
+from .physics.transducer import TransducerDynamics
+from .solver import SolverConfig, solve
+from .systems import DamperModel, Landing
+
+
+@dataclasses.dataclass(frozen=True)
+class Candidate:
+    """One catalogue entry.
+
+    ``where``: ``"landing"`` (an effect of the 3-DOF system), ``"damper"`` (an effect of the
+    damper, so also of the local and quasi-static models), ``"sensors"`` (observation model)
+    or ``"initial"`` (initial conditions).  ``fit`` names the parameters a diagnosis fits
+    (the others stay at their class defaults); ``log`` those fitted on a log scale;
+    ``conceal`` the uniform range per parameter that :mod:`lsdjax.synth` draws from;
+    ``start`` the fit's start values.
+    """
+
+    name: str
+    title: str
+    module: Any
+    where: str
+    fit: tuple[str, ...]
+    conceal: Mapping[str, tuple[float, float]]
+    start: Mapping[str, float]
+    log: tuple[str, ...] = ()
+
+    @property
+    def signature(self) -> str:
+        return self.module.signature
+
+    def bounds(self, p: str) -> tuple[float, float]:
+        lo, hi, _, _ = self.module.parameters[p]
+        return float(lo), float(hi)
+
+    def neutral(self, p: str) -> float:
+        return float(self.module.parameters[p][2])
+
+    def unit(self, p: str) -> str:
+        return self.module.parameters[p][3]
+
+    def make(self, values: Optional[Mapping[str, Any]] = None):
+        """The effect module with ``values`` (others at their defaults)."""
+        values = dict(values or {})
+        unknown = set(values) - set(self.module.parameters)
+        if unknown:
+            raise ParameterError(f"candidate {self.name}: unknown parameter(s) {sorted(unknown)}; it has {sorted(self.module.parameters)}")
+        return self.module(**values)
+
+    def draw(self, rng: np.random.Generator) -> dict[str, float]:
+        """Random concealed amplitude: each parameter uniform in its ``conceal`` range."""
+        return {p: float(rng.uniform(lo, hi)) for p, (lo, hi) in self.conceal.items()}
+
+    def describe(self) -> str:
+        lines = [f"{self.name}: {self.title} [{self.where}; module lsdjax.physics.{self.module.__module__.rsplit('.', 1)[-1]}]"]
+        for p in self.fit:
+            lo, hi = self.bounds(p)
+            lines.append(f"    {p} in [{lo:g}, {hi:g}] {self.unit(p)}, neutral {self.neutral(p):g}")
+        lines.append(f"    signature: {self.signature}")
+        return "\n".join(lines)
+
+
+def _damper_candidates() -> list[Candidate]:
+    """The damper-side candidates (separate modules; imported here so a missing one fails loudly)."""
+    from .physics.air_release import AirRelease
+    from .physics.oil_heating import OilHeating
+    from .physics.reynolds_discharge import ReynoldsDischarge
+    from .physics.viscous_seal_friction import ViscousSealFriction
+    from .physics.wall_compliance import WallCompliance
+
+    return [
+        Candidate("reynolds_discharge", "Reynolds-dependent discharge coefficient (laminar-turbulent transition)",
+                  ReynoldsDischarge, "damper", ("transition_reynolds",), {"transition_reynolds": (800.0, 3000.0)},
+                  {"transition_reynolds": 300.0}),
+        Candidate("air_release", "entrained-air dissolution and release", AirRelease, "damper", ("rate_per_s",),
+                  {"rate_per_s": (30.0, 150.0)}, {"rate_per_s": 10.0}),
+        Candidate("wall_compliance", "cylinder wall compliance", WallCompliance, "damper", ("wall_compliance_per_Pa",),
+                  {"wall_compliance_per_Pa": (4.0e-10, 1.2e-9)}, {"wall_compliance_per_Pa": 1.0e-10}),
+        Candidate("oil_heating", "oil heating and viscosity change", OilHeating, "damper",
+                  ("viscosity_temperature_coefficient_per_K",), {"viscosity_temperature_coefficient_per_K": (0.03, 0.08)},
+                  {"viscosity_temperature_coefficient_per_K": 0.01}),
+        Candidate("viscous_seal_friction", "viscous seal friction (another seal-friction law)", ViscousSealFriction, "damper",
+                  ("viscous_coefficient_N_s_m",), {"viscous_coefficient_N_s_m": (300.0, 1000.0)},
+                  {"viscous_coefficient_N_s_m": 50.0}),
+    ]
+
+
+def _build_catalogue() -> dict[str, Candidate]:
+    cands = [
+        Candidate("body_flexibility", "main-body flexibility (one structural mode)", BodyMode, "landing",
+                  ("mass_fraction", "frequency_hz", "damping_ratio"),
+                  {"mass_fraction": (0.15, 0.35), "frequency_hz": (18.0, 40.0), "damping_ratio": (0.02, 0.08)},
+                  {"mass_fraction": 0.05, "frequency_hz": 30.0, "damping_ratio": 0.05}, log=("frequency_hz", "damping_ratio")),
+        Candidate("strut_compliance", "leg/strut bending compliance in series with the damper", StrutCompliance, "landing",
+                  ("compliance_m_N",), {"compliance_m_N": (3.0e-7, 1.0e-6)}, {"compliance_m_N": 5.0e-8}),
+        Candidate("main_joint_freeplay", "freeplay in the main strut joints", MainJointFreeplay, "landing", ("gap_m",),
+                  {"gap_m": (0.7e-3, 2.0e-3)}, {"gap_m": 2.0e-4}),
+        Candidate("aux_joint_freeplay", "freeplay in the aux strut joints", AuxJointFreeplay, "landing", ("gap_m",),
+                  {"gap_m": (1.0e-3, 3.0e-3)}, {"gap_m": 3.0e-4}),
+        Candidate("compliant_ground", "compliant ground", CompliantGround, "landing", ("stiffness_factor",),
+                  {"stiffness_factor": (0.01, 0.1)}, {"stiffness_factor": 0.5}, log=("stiffness_factor",)),
+        *_damper_candidates(),
+        Candidate("transducer_dynamics", "transducer dynamics (low-pass and delay per sensor)", TransducerDynamics, "sensors",
+                  ("stroke_lag_s", "force_lag_s", "accel_lag_s", "delay_s"),
+                  {"force_lag_s": (0.7e-3, 2.0e-3), "accel_lag_s": (0.7e-3, 2.0e-3), "delay_s": (0.2e-3, 0.8e-3)},
+                  {"stroke_lag_s": 1.0e-4, "force_lag_s": 1.0e-4, "accel_lag_s": 1.0e-4, "delay_s": 5.0e-5}),
+        Candidate("asymmetric_landing", "asymmetric landing (tilted vehicle)", AsymmetricLanding, "initial",
+                  ("tilt_x_m", "tilt_y_m"), {"tilt_x_m": (-0.012, 0.012), "tilt_y_m": (-0.012, 0.012)},
+                  {"tilt_x_m": 5.0e-4, "tilt_y_m": -5.0e-4}),
+    ]
+    return {c.name: c for c in cands}
+
+
+CATALOGUE: dict[str, Candidate] = _build_catalogue()
+
+
+def get(name: str) -> Candidate:
+    if name not in CATALOGUE:
+        raise ParameterError(f"unknown candidate effect {name!r}; the catalogue has: {', '.join(CATALOGUE)}")
+    return CATALOGUE[name]
+
+
+def parse_effects(text: str) -> list[str]:
+    """``all`` or comma-separated catalogue names (validated)."""
+    if text.strip() == "all":
+        return list(CATALOGUE)
+    names = [t.strip() for t in text.split(",") if t.strip()]
+    if not names:
+        raise ParameterError(f"--effects {text!r}: expected 'all' or catalogue names")
+    for n in names:
+        get(n)
+    return names
+
+
+class ModelVariant(eqx.Module):
+    """The paper's model plus candidate effects: a landing system, a sensor model, initial tilt."""
+
+    landing: Landing
+    sensors: Optional[TransducerDynamics] = None
+    asymmetry: Optional[AsymmetricLanding] = None
+
+
+def build_variant(values: Mapping[str, Mapping[str, Any]], base_damper: DamperModel = DamperModel(),
+                  base_landing_effects: Optional[Sequence] = None) -> ModelVariant:
+    """A :class:`ModelVariant` with each named candidate at the given parameter values.
+
+    Values may be tracers (the variant is built inside jit/vmap when a diagnosis fits it).
+    """
+    d_eff, l_eff, sensors, asym = [], [], None, None
+    for name, vals in values.items():
+        cand = get(name)
+        mod = cand.make(vals)
+        if cand.where == "damper":
+            d_eff.append(mod)
+        elif cand.where == "landing":
+            l_eff.append(mod)
+        elif cand.where == "sensors":
+            sensors = mod
+        else:
+            asym = mod
+    damper = DamperModel(cavitation=base_damper.cavitation, effects=tuple(base_damper.effects) + tuple(d_eff))
+    base_l = Landing().effects if base_landing_effects is None else tuple(base_landing_effects)
+    return ModelVariant(Landing(damper=damper, effects=tuple(base_l) + tuple(l_eff)), sensors, asym)
+
+
+DROP_CONFIG = SolverConfig(max_steps=8_000)  # a landing from the free-fall start takes ~3.3k steps
+CHANNELS = ("stroke_m", "main_force_N", "aux_force_N", "accel_m_s2")
+LEAD_S = 5.0e-3  # the landing is integrated from this long before the free-fall touchdown
+
+
+def free_fall_start(drop_height_m, gravity_m_s2):
+    """Start time, height and speed of the integration: free fall (exact) up to ``LEAD_S`` before touchdown."""
+    t_td = jnp.sqrt(2.0 * drop_height_m / gravity_m_s2)
+    t0 = jnp.maximum(t_td - LEAD_S, 0.0)
+    return t0, drop_height_m - 0.5 * gravity_m_s2 * t0 * t0, gravity_m_s2 * t0
+
+
+def drop_channels(variant: ModelVariant, params, drop_height_m, leg, ts, adjoint=None):
+    """One leg's recorded channels (after the sensor model) for a drop from rest at ``drop_height_m``.
+
+    The released vehicle is in free fall with no strut load until its footpad touches the ground,
+    so the integration starts ``LEAD_S`` before the free-fall touchdown from the exact free-fall
+    state (samples before that take the start's values: zero stroke and load, ``-g``).  Returns
+    ``(channels dict, solver result)``.
+    """
+    h = drop_height_m
+    if variant.asymmetry is not None:
+        h = h + variant.asymmetry.height_offsets_m(leg)
+    t0, h0, v0 = free_fall_start(h, params.vehicle.gravity_m_s2)
+    ts_eff = jnp.maximum(ts, t0)
+    sol = solve(variant.landing, params, variant.landing.initial_state(params, h0, v0), t0, ts_eff[-1], ts_eff, DROP_CONFIG,
+                adjoint=adjoint)
+    out = {k: sol.outputs[k] for k in CHANNELS}
+    if variant.sensors is not None:
+        out = variant.sensors.observe(ts, out)
+    return out, sol.result
+
+
+@eqx.filter_jit
+def _campaign_drops(variant, params_legs, legs, heights, ts):
+    def one(p, leg, h):
+        return drop_channels(variant, p, h, leg, ts)
+
+    return jax.vmap(one)(params_legs, legs, heights)
+
+
+def simulate_drops(variant: ModelVariant, params_by_leg: Mapping[int, Any], drop_height_m: float, ts) -> dict[int, dict]:
+    """Every leg's channels (numpy) for one drop condition; raises on solver failure."""
+    import diffrax
+
+    from ._errors import SolverError
+
+    legs = sorted(params_by_leg)
+    stacked = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *[params_by_leg[k] for k in legs])
+    out, result = _campaign_drops(variant, stacked, jnp.asarray(legs, dtype=jnp.float64),
+                                  jnp.full(len(legs), drop_height_m, dtype=jnp.float64), jnp.asarray(ts))
+    ok = np.asarray(result == diffrax.RESULTS.successful)
+    if not ok.all():
+        raise SolverError(f"drop from {drop_height_m} m: the solver failed for leg(s) {[l for l, o in zip(legs, ok) if not o]}")
+    return {leg: {k: np.asarray(v[i]) for k, v in out.items()} for i, leg in enumerate(legs)}

@@ -1,0 +1,133 @@
+"""``python -m lsdjax.diagnose``: find the physics the model is missing.
+
+``python -m lsdjax.diagnose [--data DIR] [--out DIR] [--effects all|name,...] [--resume]``
+fits the paper's model to a campaign (the stages of ``lsdjax.fit``), locates where its 3-DOF
+predictions and the recordings disagree, fits every candidate effect of the catalogue
+(``--list`` prints it), scores them by an information criterion and by held-out prediction,
+and writes ``report.md``, ``diagnosis.toml`` and figures to ``--out`` (default
+``out/diagnose``).  It never reads ``truth.toml``.  Stages are checkpointed:
+``--resume`` continues an interrupted run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+import pickle
+import shutil
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .. import __version__
+from .._errors import LsdjaxError
+
+
+class Progress:
+    def __init__(self, stream=sys.stderr):
+        self.stream, self.t0 = stream, time.perf_counter()
+
+    def __call__(self, stage, iteration, cost):
+        c = np.asarray(cost)
+        self.stream.write(f"[{time.perf_counter() - self.t0:6.1f} s] {stage:12s} iteration {iteration:3d}  "
+                          f"best cost {np.nanmin(c):.4g}  members {c.size}\n")
+        self.stream.flush()
+
+    def message(self, text):
+        self.stream.write(text + "\n")
+        self.stream.flush()
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m lsdjax.diagnose", description="Locate, name and model missing physics.")
+    ap.add_argument("--data", default=None, help="dataset folder (default: the bundled data/synthetic-campaign)")
+    ap.add_argument("--out", default="out/diagnose", help="output folder")
+    ap.add_argument("--effects", default="all", help="all | catalogue names, comma separated")
+    ap.add_argument("--config", default=None, help="fixed parameters (lsd-params/1), default configs/paper.toml")
+    ap.add_argument("--resume", action="store_true", help="continue an interrupted run from its checkpoints")
+    ap.add_argument("--list", action="store_true", help="print the catalogue of candidate effects and exit")
+    ap.add_argument("--max-iterations", type=int, default=10, help="Levenberg-Marquardt iterations per fit")
+    args = ap.parse_args(argv)
+    progress = Progress()
+    try:
+        if args.list:
+            from ..catalogue import CATALOGUE
+
+            for cand in CATALOGUE.values():
+                print(cand.describe())
+            return 0
+        return _run(args, progress)
+    except KeyboardInterrupt:
+        progress.message("interrupted: rerun with --resume to continue from the last checkpoint")
+        return 130
+    except LsdjaxError as err:
+        progress.message(f"lsdjax.diagnose: error: {err}")
+        return 2
+    except Exception as err:
+        from ..data import RecordingError
+
+        if isinstance(err, (RecordingError, OSError)):
+            progress.message(f"lsdjax.diagnose: error: {err}")
+            return 2
+        raise
+
+
+def _run(args, progress) -> int:
+    from ..fit.__main__ import default_data_path, enable_compilation_cache
+
+    enable_compilation_cache()
+    from ..catalogue import parse_effects
+    from ..data import load_dataset
+    from ..params import default_config_path, load_parameter_set
+    from ._report import write_outputs
+    from ._run import diagnose
+
+    effects = parse_effects(args.effects)
+    if args.max_iterations < 1:
+        raise LsdjaxError("--max-iterations must be at least 1")
+    data_dir = Path(args.data) if args.data else default_data_path()
+    dataset = load_dataset(data_dir)  # the records only: truth.toml is never opened
+    cfg = Path(args.config) if args.config else default_config_path()
+    base = load_parameter_set(cfg).parameters("mean")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    ck = out / ".checkpoints"
+    fingerprint = hashlib.sha256(json.dumps([str(data_dir.resolve()), effects, str(cfg.resolve()), args.max_iterations,
+                                             __version__]).encode()).hexdigest()
+    if args.resume and (ck / "meta.json").exists():
+        if json.loads((ck / "meta.json").read_text()).get("fingerprint") != fingerprint:
+            raise LsdjaxError(f"--resume: the checkpoints in {ck} belong to a run with other data or options")
+        progress.message(f"resuming from {ck}")
+    else:
+        shutil.rmtree(ck, ignore_errors=True)
+    ck.mkdir(exist_ok=True)
+    (ck / "meta.json").write_text(json.dumps({"fingerprint": fingerprint}))
+
+    def stage_cache(name, fn):
+        path = ck / f"{name}.pkl"
+        if path.exists():
+            progress.message(f"{name}: loaded from checkpoint")
+            return pickle.loads(path.read_bytes())
+        progress.message(f"{name}: running")
+        res = fn()
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_bytes(pickle.dumps(res))
+        os.replace(tmp, path)
+        return res
+
+    diag = diagnose(dataset, base, effects, progress=progress, message=progress.message, stage_cache=stage_cache,
+                    max_iterations=args.max_iterations)
+    files = write_outputs(out, diag, dataset=dataset, data_dir=data_dir, effects=effects)
+    progress.message(f"finding: {diag.finding}")
+    for line in diag.located_before.findings[:3]:
+        progress.message(f"located: {line}")
+    progress.message(f"wrote {', '.join(str(f) for f in files)} ({diag.timings['total']:.0f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

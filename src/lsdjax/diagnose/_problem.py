@@ -1,0 +1,213 @@
+"""The diagnosis's least-squares problem: the 3-DOF model of every leg and drop against the recordings.
+
+Follow the data: :func:`drop_records` stacks the drops of a :class:`lsdjax.data.Dataset`
+(conditions x legs x samples per channel) with a noise level per channel estimated from
+the recording itself (:func:`lsdjax.diagnose._locate.noise_rms`).  :class:`Layout` places
+the parameters of a set of catalogue candidates in one vector; a *member* of a batched fit is
+one candidate (or the baseline, or a pair) and frees only its own entries of that vector, so
+every candidate is fitted by the same compiled program (``jax.vmap`` over members).
+
+Residuals are ``(model - measured) / sigma`` per sample, so the cost is a chi-square under
+the estimated white-noise model.  Every member also frees one scale factor on all legs'
+discharge coefficients (the drops' most sensitive damper parameter, whose estimate from the
+local damper stage carries a filter bias of ~2 %): without it, a candidate could win by
+absorbing that bias.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Optional, Sequence
+
+import diffrax
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..catalogue import CATALOGUE, CHANNELS, build_variant, drop_channels
+from ..fit._problems import FitError, stack
+from ._locate import noise_rms
+
+LEG_CHANNELS = ("stroke_m", "main_force_N", "aux_force_N")
+CD_SCALE_BOUNDS = (0.8, 1.25)
+
+
+@dataclasses.dataclass
+class DropRecords:
+    """Drops stacked as arrays: ``measured[ch]`` is ``(conditions, legs, n)`` for the leg channels and
+    ``(conditions, n)`` for the body acceleration; ``sigma`` the matching noise rms; ``weight`` 0 where missing."""
+
+    conditions: list
+    heights_m: np.ndarray
+    legs: list
+    time_s: np.ndarray
+    measured: dict
+    sigma: dict
+    weight: dict
+
+    def subset(self, conditions: Sequence[int]) -> "DropRecords":
+        idx = [self.conditions.index(c) for c in conditions]
+        return DropRecords([self.conditions[i] for i in idx], self.heights_m[idx], self.legs, self.time_s,
+                           {k: v[idx] for k, v in self.measured.items()}, {k: v[idx] for k, v in self.sigma.items()},
+                           {k: v[idx] for k, v in self.weight.items()})
+
+    @property
+    def n_residuals(self) -> int:
+        return int(sum(np.sum(w > 0) * len(self.time_s) for w in self.weight.values()))
+
+
+def drop_records(dataset, legs: Sequence[int]) -> DropRecords:
+    """Stack the dataset's drops; every drop must share one time base (as the bundled campaigns do)."""
+    drops = sorted(dataset.drops(), key=lambda t: t.condition)
+    if not drops:
+        raise FitError("diagnosis: the dataset has no drop tests; the 3-DOF model has nothing to be compared with")
+    t0 = np.asarray(drops[0].time_s)
+    for t in drops[1:]:
+        if len(t.time_s) != len(t0) or not np.allclose(t.time_s, t0, atol=1e-9):
+            raise FitError(f"diagnosis: drop {t.id} has another time base than {drops[0].test_id}; resample them to one")
+    n, c, l = len(t0), len(drops), len(legs)
+    meas, sig, w = {}, {}, {}
+    for ch in LEG_CHANNELS:
+        m = np.zeros((c, l, n))
+        s = np.ones((c, l))
+        ww = np.zeros((c, l))
+        for i, t in enumerate(drops):
+            rec = getattr(t, ch)
+            for j, leg in enumerate(legs):
+                if leg in rec:
+                    m[i, j] = rec[leg]
+                    s[i, j] = max(noise_rms(rec[leg]), 1e-12)
+                    ww[i, j] = 1.0
+        meas[ch], sig[ch], w[ch] = m, s, ww
+    m = np.zeros((c, n))
+    s = np.ones(c)
+    ww = np.zeros(c)
+    for i, t in enumerate(drops):
+        if t.accel_m_s2 is not None:
+            m[i], s[i], ww[i] = t.accel_m_s2, max(noise_rms(t.accel_m_s2), 1e-12), 1.0
+    meas["accel_m_s2"], sig["accel_m_s2"], w["accel_m_s2"] = m, s, ww
+    return DropRecords([t.condition for t in drops], np.asarray([t.drop_height_m for t in drops]), list(legs), t0, meas, sig, w)
+
+
+@dataclasses.dataclass(frozen=True)
+class Layout:
+    """Where each (candidate, parameter) sits in the full parameter vector; entry 0 is the Cd scale."""
+
+    candidates: tuple
+    entries: tuple  # ((candidate, parameter), ...) after the Cd scale
+
+    @classmethod
+    def of(cls, names: Sequence[str]) -> "Layout":
+        entries = tuple((n, p) for n in names for p in CATALOGUE[n].fit)
+        return cls(tuple(names), entries)
+
+    @property
+    def size(self) -> int:
+        return 1 + len(self.entries)
+
+    def neutral(self) -> np.ndarray:
+        return np.asarray([1.0] + [CATALOGUE[n].neutral(p) for n, p in self.entries])
+
+    def bounds(self, i: int):
+        if i == 0:
+            return (*CD_SCALE_BOUNDS, True)
+        n, p = self.entries[i - 1]
+        lo, hi = CATALOGUE[n].bounds(p)
+        return lo, hi, p in CATALOGUE[n].log
+
+    def values(self, theta) -> dict:
+        out = {n: {} for n in self.candidates}
+        for i, (n, p) in enumerate(self.entries):
+            out[n][p] = theta[i + 1]
+        return out
+
+    def member(self, names: Sequence[str], width: int, start: Optional[dict] = None):
+        """Index, bounds and start (unconstrained) of a member freeing ``names`` (plus the Cd scale), padded to ``width``."""
+        idx = [0] + [1 + self.entries.index((n, p)) for n in names for p in CATALOGUE[n].fit]
+        if len(idx) > width:
+            raise ValueError(f"member {names} has {len(idx)} parameters, more than the batch width {width}")
+        lo, hi, lg, u0 = [], [], [], []
+        for i in idx:
+            a, b, is_log = self.bounds(i)
+            if i == 0:
+                x = (start or {}).get("cd_scale", 1.0)
+            else:
+                n, p = self.entries[i - 1]
+                x = (start or {}).get(f"{n}.{p}", CATALOGUE[n].start.get(p, CATALOGUE[n].neutral(p)))
+            lo.append(a), hi.append(b), lg.append(is_log), u0.append(to_unconstrained(x, a, b, is_log))
+        pad = width - len(idx)
+        sink = self.size  # a slot past the end: padded entries change nothing
+        return (np.asarray(idx + [sink] * pad), np.asarray(lo + [0.0] * pad), np.asarray(hi + [1.0] * pad),
+                np.asarray(lg + [False] * pad), np.asarray(u0 + [0.0] * pad), len(idx))
+
+
+def to_unconstrained(x, lo, hi, log):
+    if log:
+        x, lo, hi = np.log(x), np.log(lo), np.log(hi)
+    f = np.clip((x - lo) / (hi - lo), 1e-6, 1 - 1e-6)
+    return float(np.log(f / (1 - f)))
+
+
+def to_physical(u, lo, hi, log):
+    s = jax.nn.sigmoid(u)
+    lin = lo + (hi - lo) * s
+    lg = jnp.exp(jnp.log(jnp.where(log, lo, 1.0)) + (jnp.log(jnp.where(log, hi, 2.0)) - jnp.log(jnp.where(log, lo, 1.0))) * s)
+    return jnp.where(log, lg, lin)
+
+
+class Member(eqx.Module):
+    idx: jnp.ndarray
+    lo: jnp.ndarray
+    hi: jnp.ndarray
+    log: jnp.ndarray
+
+
+class Data(eqx.Module):
+    params_legs: object  # stacked Parameters, one per leg
+    heights_m: jnp.ndarray
+    legs: jnp.ndarray
+    ts: jnp.ndarray
+    measured: dict
+    sigma: dict
+    weight: dict
+
+
+def make_data(records: DropRecords, params_by_leg: dict) -> Data:
+    j = lambda d: {k: jnp.asarray(v) for k, v in d.items()}
+    return Data(stack([params_by_leg[l] for l in records.legs]), jnp.asarray(records.heights_m),
+                jnp.asarray(records.legs, dtype=jnp.float64), jnp.asarray(records.time_s), j(records.measured),
+                j(records.sigma), j(records.weight))
+
+
+def full_theta(layout: Layout, u, member: Member):
+    theta = jnp.concatenate([jnp.asarray(layout.neutral()), jnp.zeros(1)])
+    return theta.at[member.idx].set(to_physical(u, member.lo, member.hi, member.log))[:-1]
+
+
+def model_channels(layout: Layout, theta, data: Data, mode: str = "forward"):
+    """Channels of every (condition, leg) for the full parameter vector ``theta``; and the solver results."""
+    variant = build_variant(layout.values(theta))
+    scale = theta[0]
+    adjoint = diffrax.ForwardMode() if mode == "forward" else None
+
+    def leg(p, leg_no, h):
+        p = p.replace(discharge_coefficient=p.damper.discharge_coefficient * scale)
+        return drop_channels(variant, p, h, leg_no, data.ts, adjoint=adjoint)
+
+    per_cond = lambda h: jax.vmap(lambda p, l: leg(p, l, h))(data.params_legs, data.legs)
+    return jax.vmap(per_cond)(data.heights_m)
+
+
+def residual(layout: Layout, u, member: Member, data: Data):
+    """Noise-normalised residuals of one member over every channel, leg and condition (NaN on solver failure)."""
+    out, result = model_channels(layout, full_theta(layout, u, member), data)
+    parts = []
+    for ch in LEG_CHANNELS:
+        r = (out[ch] - data.measured[ch]) / data.sigma[ch][..., None] * data.weight[ch][..., None]
+        parts.append(r.reshape(-1))
+    acc = jnp.mean(out["accel_m_s2"], axis=1)  # the body: the mean of the legs' quarter-vehicle models
+    parts.append(((acc - data.measured["accel_m_s2"]) / data.sigma["accel_m_s2"][:, None] * data.weight["accel_m_s2"][:, None]).reshape(-1))
+    r = jnp.concatenate(parts)
+    ok = jnp.all(result == diffrax.RESULTS.successful)
+    return jnp.where(ok, r, jnp.nan)

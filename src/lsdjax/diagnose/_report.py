@@ -1,0 +1,194 @@
+"""``report.md``, ``diagnosis.toml`` and figures of a diagnosis (written atomically)."""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+
+from .. import __version__
+from ..catalogue import CATALOGUE
+from . import _locate as L
+
+CH_LABEL = {"stroke_m": "stroke", "main_force_N": "main force", "aux_force_N": "aux force", "accel_m_s2": "acceleration"}
+
+
+def _finite(x, default="inf"):
+    return float(x) if np.isfinite(x) else default
+
+
+def ranking_rows(diag) -> list[dict]:
+    rows = []
+    for s in diag.ranking:
+        row = {"label": s.label, "k": s.k, "chi2_per_sample": s.chi2 / diag.n_residuals, "delta_chi2": _finite(s.delta_chi2),
+               "delta_bic": _finite(s.delta_bic), "significant": s.significant, "failed": s.failed, "converged": s.converged,
+               "parameters": {k: float(v) for k, v in s.values.items()}}
+        for key, g in s.heldout_gain.items():
+            if np.isfinite(g):
+                row[f"heldout_gain_{key.replace('->', '_to_')}"] = float(g)
+        if s.failed:
+            row["status"] = "failed to integrate or converge"
+        rows.append(row)
+    return rows
+
+
+def toml_document(diag, data_dir, effects) -> dict:
+    doc = {
+        "format": "lsd-diagnosis/1",
+        "generator": f"lsdjax.diagnose {__version__}",
+        "dataset": str(data_dir),
+        "effects_tested": list(effects),
+        "finding": diag.finding,
+        "n_residuals": diag.n_residuals,
+        "ranking": ranking_rows(diag),
+        "located": {"findings": list(diag.located_before.findings), **diag.located_before.to_dict()},
+        "rrms_before": {f"c{c}": row for c, row in diag.rrms_before.items()},
+        "failed": list(diag.failed),
+        "timings_s": {k: float(v) for k, v in diag.timings.items()},
+        "notes": list(diag.notes),
+    }
+    if diag.finding != "none":
+        doc["model"] = {
+            "effect": diag.finding,
+            "parameters": {k: float(v) for k, v in diag.winner_values.items()},
+            "std_error": {k: float(v) for k, v in diag.winner_std_error.items()},
+            "dampers": {str(d): {k: float(v) for k, v in vals.items()} for d, vals in diag.damper_sets.items()},
+        }
+        doc["rrms_after"] = {f"c{c}": row for c, row in diag.rrms_after.items()}
+        if diag.located_after is not None:
+            doc["located_after"] = {"findings": list(diag.located_after.findings)}
+    return _clean(doc)
+
+
+def _clean(x):
+    if isinstance(x, dict):
+        return {str(k): _clean(v) for k, v in x.items() if v is not None}
+    if isinstance(x, (list, tuple)):
+        return [_clean(v) for v in x if v is not None]
+    if isinstance(x, (np.floating, float)):
+        return float(x) if math.isfinite(float(x)) else ("inf" if float(x) > 0 else "-inf" if float(x) < 0 else "nan")
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    if isinstance(x, np.bool_):
+        return bool(x)
+    return x
+
+
+def _atomic_write(path: Path, text: str | bytes):
+    tmp = path.with_name(path.name + ".tmp")
+    (tmp.write_bytes if isinstance(text, bytes) else tmp.write_text)(text)
+    os.replace(tmp, path)
+
+
+def _overlay_figure(diag, path: Path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    chans = ["main_force_N", "aux_force_N", "stroke_m", "accel_m_s2"]
+    before = {(r.condition, r.damper, r.channel): r for r in diag.residuals_before}
+    after = {(r.condition, r.damper, r.channel): r for r in diag.residuals_after}
+    conds = sorted({k[0] for k in before})
+    fig, axes = plt.subplots(len(chans), len(conds), figsize=(6 * len(conds), 2.6 * len(chans)), squeeze=False)
+    for j, c in enumerate(conds):
+        for i, ch in enumerate(chans):
+            key = (c, None if ch == "accel_m_s2" else min(k[1] for k in before if k[1] is not None), ch)
+            ax = axes[i, j]
+            if key not in before:
+                ax.set_visible(False)
+                continue
+            r = before[key]
+            ax.plot(r.time_s, r.measured, color="0.6", lw=0.6, label="recorded")
+            ax.plot(r.time_s, r.model, color="C0", lw=1.0, label="paper's model (fitted)")
+            if key in after:
+                ax.plot(r.time_s, after[key].model, color="C3", lw=1.0, ls="--", label=f"with {diag.finding}")
+            ax.set_title(f"drop c{c} {CH_LABEL[ch]}" + ("" if key[1] is None else f" (leg {key[1]})"), fontsize=9)
+            ax.set_xlim(0.05, 0.5)
+            if i == 0 and j == 0:
+                ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _table6(before: dict, after: dict) -> list[str]:
+    lines = ["| condition | channel | RRMS before | RRMS after |", "|---|---|---|---|"]
+    for c, row in sorted(before.items()):
+        for ch, v in row.items():
+            a = after.get(c, {}).get(ch)
+            lines.append(f"| {c} | {CH_LABEL[ch]} | {100 * v:.2f} % | " + (f"{100 * a:.2f} %" if a is not None else "-") + " |")
+    return lines
+
+
+def write_outputs(out: Path, diag, *, dataset, data_dir, effects) -> list[Path]:
+    """Write figures, diagnosis.toml and report.md into ``out``; returns the paths."""
+    import tomli_w
+
+    out = Path(out)
+    figs = [L.mismatch_map_figure(diag.located_before, out / "mismatch_map.png")]
+    if diag.residuals_after:
+        figs.append(L.spectra_figure(diag.residuals_before, diag.residuals_after, out / "residual_spectra.png",
+                                     labels=("paper's model", f"with {diag.finding}")))
+    figs.append(_overlay_figure(diag, out / "overlays.png"))
+    doc = toml_document(diag, data_dir, effects)
+    _atomic_write(out / "diagnosis.toml", tomli_w.dumps(doc))
+    n = diag.n_residuals
+    lines = [f"# Diagnosis of {data_dir}", "",
+             f"lsdjax.diagnose {__version__}; {len(effects)} candidate effects tested; {n} residual samples "
+             f"(3-DOF model of every leg and drop against stroke, main force, aux force and body acceleration, "
+             "each normalised by its noise rms estimated from the recording).", ""]
+    if getattr(dataset, "synthetic", False):
+        lines += ["**The dataset is SYNTHETIC** (its manifest says so).", ""]
+    lines += ["## Finding", ""]
+    if diag.finding == "none":
+        lines += ["**No missing physics found**: no candidate lowers the information criterion by more than the threshold "
+                  "and improves the held-out prediction both ways.", ""]
+    else:
+        w = diag.ranking[[s.label for s in diag.ranking].index(diag.finding)] if diag.finding in [s.label for s in diag.ranking] else None
+        lines += [f"**{diag.finding}**" + (f" ({CATALOGUE[diag.finding].title})" if diag.finding in CATALOGUE else ""), ""]
+        if w is not None:
+            lines.append(f"* criterion: delta BIC {w.delta_bic:.0f} against the paper's model (chi2/N {diag.ranking[0].chi2 / n:.3f} -> "
+                         f"{w.chi2 / n:.3f});")
+            for key, g in w.heldout_gain.items():
+                lines.append(f"* held-out: fitted on {key.split('->')[0]}, it predicts {key.split('->')[1]} with "
+                             f"{100 * g:.1f} % less chi-square than the paper's model;")
+            per = ", ".join(f"{CH_LABEL[ch]} {100 * (1 - w.chi2_channels[ch] / max(diag.ranking[0].chi2_channels[ch], 1e-300)):.0f} %"
+                            for ch in w.chi2_channels)
+            lines.append(f"* chi-square removed per channel: {per};")
+        for name in diag.finding.split("+"):
+            if name in CATALOGUE:
+                lines.append(f"* documented signature of {name}: {CATALOGUE[name].signature}.")
+        lines += ["", "| parameter | value | standard error |", "|---|---|---|"]
+        for k, v in diag.winner_values.items():
+            lines.append(f"| {k} | {v:.4g} | {diag.winner_std_error.get(k, float('nan')):.2g} |")
+        lines += ["", "Improved damper parameters (discharge coefficient rescaled with the effect in the model):", "",
+                  "| damper | discharge coefficient |", "|---|---|"]
+        for d, vals in diag.damper_sets.items():
+            lines.append(f"| {d} | {vals['discharge_coefficient']:.4f} |")
+    lines += ["", "## Where the paper's model misses (located)", ""] + [f"* {s}" for s in diag.located_before.findings]
+    lines += ["", "![mismatch map](mismatch_map.png)", "", "## Candidate ranking", "",
+              "| candidate | k | chi2/N | delta chi2 | delta BIC | held-out gain | significant | status |", "|---|---|---|---|---|---|---|---|"]
+    for s in diag.ranking:
+        hg = ", ".join(f"{k} {100 * g:.1f} %" for k, g in s.heldout_gain.items() if np.isfinite(g)) or "-"
+        status = "failed" if s.failed else ("converged" if s.converged else "iteration limit")
+        lines.append(f"| {s.label} | {s.k} | {s.chi2 / n:.4f} | {s.delta_chi2:.0f} | {s.delta_bic:.0f} | {hg} | "
+                     f"{'yes' if s.significant else 'no'} | {status} |")
+    lines += ["", f"Significance: delta BIC below -{_threshold()} and a held-out gain above 1 % both ways.", "",
+              "## Table 6 RRMS (legs averaged), before and after", ""] + _table6(diag.rrms_before, diag.rrms_after)
+    if diag.located_after is not None:
+        lines += ["", "## After modelling it", ""] + [f"* {s}" for s in diag.located_after.findings]
+        lines += ["", "![residual spectra](residual_spectra.png)"]
+    lines += ["", "![overlays](overlays.png)", "", "## Notes", ""] + [f"* {x}" for x in diag.notes]
+    lines += ["", "## Timings", ""] + [f"* {k}: {v:.1f} s" for k, v in diag.timings.items()]
+    _atomic_write(out / "report.md", "\n".join(lines) + "\n")
+    return [out / "report.md", out / "diagnosis.toml", *figs]
+
+
+def _threshold():
+    from ._select import BIC_THRESHOLD
+
+    return f"{BIC_THRESHOLD:g}"

@@ -1,0 +1,212 @@
+"""The diagnosis loop: baseline, locate, hypothesise, test, name and model.
+
+Follow one campaign: :func:`lsdjax.fit._stages.qs_stage` / ``drop_stage`` give each damper's
+parameters (the baseline identification of ``lsdjax.fit``); :func:`._problem.drop_records`
+stacks the drops with their noise levels; the baseline's 3-DOF residuals are *located*
+(:mod:`._locate`); every candidate of the catalogue is fitted in one batched problem
+(:mod:`._select`), scored by an information criterion and by held-out prediction; the winner
+(if any is significant) is refitted with a second effect where one is not enough, and its
+parameters, standard errors and the Table 6 RRMS before/after are reported.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from typing import Callable, Optional, Sequence
+
+import numpy as np
+
+from ..catalogue import CATALOGUE
+from ..params import DamperParams
+from . import _locate as L
+from . import _problem as P
+from . import _select as S
+
+TOP_HELDOUT = 3  # candidates (best by delta BIC) whose held-out prediction is tested
+COMBINE_IF_REDUCED_CHI2 = 1.3  # after the winner, look for a second effect when chi2/N is still above this
+
+
+@dataclasses.dataclass
+class Diagnosis:
+    finding: str
+    ranking: list  # of _select.Score, baseline first
+    located_before: object
+    located_after: Optional[object]
+    rrms_before: dict
+    rrms_after: dict
+    winner_values: dict
+    winner_std_error: dict
+    reduced_chi2: dict  # label -> chi2 / N
+    n_residuals: int
+    damper_sets: dict
+    combination: Optional[list]
+    notes: list
+    timings: dict
+    residuals_before: list
+    residuals_after: list
+    failed: list
+
+
+def _residuals(records: P.DropRecords, model: dict, test_ids) -> list:
+    """ChannelResiduals of one model against the records (per leg and the body acceleration)."""
+    out = []
+    t = records.time_s
+    for i, c in enumerate(records.conditions):
+        tid = test_ids[c]
+        for ch in P.LEG_CHANNELS:
+            for j, leg in enumerate(records.legs):
+                if records.weight[ch][i, j] > 0:
+                    states = {"stroke_m": model["stroke_m"][i, j], "main_force_N": model["main_force_N"][i, j]}
+                    out.append(L.ChannelResidual(tid, "drop", c, leg, ch, t, records.measured[ch][i, j], model[ch][i, j], states))
+        if records.weight["accel_m_s2"][i] > 0:
+            out.append(L.ChannelResidual(tid, "drop", c, None, "accel_m_s2", t, records.measured["accel_m_s2"][i],
+                                         model["accel_m_s2"][i].mean(axis=0), {"stroke_m": model["stroke_m"][i].mean(axis=0)}))
+    return out
+
+
+def _phases(dataset) -> dict:
+    ph = {}
+    for t in dataset.drops():
+        s = np.mean(list(t.stroke_m.values()), axis=0)
+        f = np.mean(list(t.main_force_N.values()), axis=0) if t.main_force_N else None
+        ph[t.id] = L.detect_phases(t.time_s, s, f)
+    return ph
+
+
+def baseline_sets(dataset, legs, base, progress=None):
+    """Each damper's parameters from the quasi-static and drop stages of ``lsdjax.fit``."""
+    from ..fit._stages import combine, drop_stage, qs_stage
+
+    cb = (lambda st: (lambda i, c: progress(f"baseline {st}", i, c))) if progress else (lambda st: None)
+    qs = qs_stage(dataset, legs, base, progress=cb("qs"))
+    drop = drop_stage(dataset, legs, base, qs, progress=cb("drop"))
+    sets, _, _, _ = combine(legs, qs, drop)
+    return sets
+
+
+def diagnose(dataset, base, effects: Sequence[str], *, progress: Optional[Callable] = None, message: Callable = print,
+             stage_cache: Optional[Callable] = None, max_iterations: int = 10) -> Diagnosis:
+    """Run the whole loop on ``dataset`` for the catalogue ``effects``.
+
+    ``stage_cache(name, fn)`` (optional) runs ``fn()`` or returns its checkpointed result.
+    """
+    run = stage_cache or (lambda name, fn: fn())
+    timings, notes = {}, []
+    t0 = time.perf_counter()
+    legs = sorted({d for t in dataset.drops() for d in t.stroke_m})
+    sets = run("baseline", lambda: baseline_sets(dataset, legs, base, progress))
+    timings["baseline identification"] = time.perf_counter() - t0
+    params_by_leg = {d: base.replace(damper=DamperParams(**sets[d])) for d in legs}
+    records = P.drop_records(dataset, legs)
+    n = records.n_residuals
+    layout = P.Layout.of(effects)
+    width = 1 + max(len(CATALOGUE[e].fit) for e in effects)
+    members = [()] + [(e,) for e in effects]
+    data = P.make_data(records, params_by_leg)
+    test_ids = {t.condition: t.id for t in dataset.drops()}
+    phases = _phases(dataset)
+
+    # ------------------------------------------------ locate: the baseline at its start, then fitted
+    t = time.perf_counter()
+    starts = [None] * len(members)
+    u_start = S.members_arrays(layout, members, width)[1]
+    start_fits = [S.MemberFit("start", m, 0, u_start[i], layout.neutral(), 0.0, True, False, 0, np.zeros(1)) for i, m in enumerate(members)]
+    start_model, _ = S.channels(layout, start_fits, members, data, width)  # same batch as the fits: compiled once
+    located0 = L.locate(_residuals(records, start_model[0], test_ids), phases)
+    acc = [c for c in located0.channels if c.channel == "accel_m_s2" and c.spectrum.significant]
+    if "body_flexibility" in effects and acc:
+        f = float(np.clip(acc[0].spectrum.peak_hz, *CATALOGUE["body_flexibility"].bounds("frequency_hz")))
+        starts[members.index(("body_flexibility",))] = {"body_flexibility.frequency_hz": f}
+        notes.append(f"body_flexibility fitted from the acceleration residual's spectral peak, {f:.1f} Hz.")
+    timings["locate"] = time.perf_counter() - t
+
+    # ------------------------------------------------ test: every candidate at once on all drops
+    t = time.perf_counter()
+    fits = run("screen", lambda: S.fit_members(layout, members, data, width=width, starts=starts, max_iterations=max_iterations,
+                                               progress=(lambda i, c: progress("screen", i, c)) if progress else None))
+    timings["screening fit"] = time.perf_counter() - t
+    models, ok = S.channels(layout, fits, members, data, width)
+    chi_ch = [S.chi2_of(m, records) for m in models]
+    prelim = S.score(fits, n, {}, chi_ch, layout)
+    top = [s.names for s in prelim[1:] if np.isfinite(s.delta_bic) and s.delta_bic < -S.BIC_THRESHOLD][:TOP_HELDOUT]
+
+    # ------------------------------------------------ held-out prediction of the best few
+    t = time.perf_counter()
+    heldout = {}
+    if top:
+        sub = [()] + top
+        sub_starts = [{**{"cd_scale": float(fits[members.index(m)].theta[0])},
+                       **{f"{c}.{p}": float(fits[members.index(m)].theta[1 + layout.entries.index((c, p))])
+                          for c in m for p in CATALOGUE[c].fit}} for m in sub]
+        gains = run("heldout", lambda: S.heldout_gains(layout, sub, records, params_by_leg, width, progress=progress,
+                                                       starts=sub_starts))
+        for key, g in gains.items():
+            full = np.full(len(members), np.nan)
+            for j, m in enumerate(sub):
+                full[members.index(m)] = g[j]
+            heldout[key] = full
+    timings["held-out fits"] = time.perf_counter() - t
+    ranking = S.score(fits, n, heldout, chi_ch, layout)
+    failed = [s.label for s in ranking if s.failed]
+    winner = next((s for s in ranking[1:] if s.significant), None)
+
+    # ------------------------------------------------ one effect not enough? try pairs with the winner
+    combination = None
+    best_fit = fits[0]
+    after_model = None
+    if winner is not None:
+        best_fit = fits[members.index(winner.names)]
+        red = best_fit.chi2 / n
+        if red > COMBINE_IF_REDUCED_CHI2 and len(effects) > 1:
+            t = time.perf_counter()
+            others = [s.names[0] for s in ranking[1:] if s.names != winner.names and not s.failed][:4]
+            pairs = [winner.names] + [winner.names + (o,) for o in others]
+            w2 = 1 + max(sum(len(CATALOGUE[c].fit) for c in m) for m in pairs)
+            ws = {**{"cd_scale": float(best_fit.theta[0])},
+                  **{f"{c}.{p}": float(best_fit.theta[1 + layout.entries.index((c, p))]) for c in winner.names for p in CATALOGUE[c].fit}}
+            pfits = run("pairs", lambda: S.fit_members(layout, pairs, data, width=w2, starts=[ws] * len(pairs),
+                                                       max_iterations=max_iterations,
+                                                       progress=(lambda i, c: progress("pairs", i, c)) if progress else None))
+            pm, _ = S.channels(layout, pfits, pairs, data, w2)
+            pair_models = pm
+            pscore = S.score(pfits, n, {}, [S.chi2_of(m, records) for m in pm], layout)
+            combination = pscore
+            second = next((s for s in pscore[1:] if s.delta_bic < -S.BIC_THRESHOLD), None)
+            timings["pair fits"] = time.perf_counter() - t
+            if second is not None:
+                notes.append(f"one effect was not enough (chi2/N {red:.2f} with {winner.label}); {second.label} "
+                             f"lowers the criterion by a further {-second.delta_bic:.0f}.")
+                winner = second
+                best_fit = pfits[pairs.index(second.names)]
+                width = w2
+                after_model = pair_models[pairs.index(second.names)]
+    finding = winner.label if winner is not None else "none"
+
+    # ------------------------------------------------ name and model: values, errors, before/after
+    se, values = {}, {}
+    if winner is not None:
+        if after_model is None:
+            after_model = models[members.index(best_fit.names)]
+        se_idx, s2 = S.standard_errors(layout, best_fit, data, records, width, n_batch=len(members) if width == 1 + max(
+            len(CATALOGUE[e].fit) for e in effects) else len(combination))
+        names = ["cd_scale"] + [f"{c}.{p}" for c, p in layout.entries]
+        for i, e in se_idx.items():
+            if i < len(names):
+                values[names[i]] = float(best_fit.theta[i])
+                se[names[i]] = e
+        notes.append(f"standard errors scaled by the winner's reduced chi-square {s2:.3f}.")
+    located1 = L.locate(_residuals(records, after_model, test_ids), phases) if after_model is not None else None
+    base_model = models[0]
+    improved_sets = {d: dict(sets[d]) for d in legs}
+    scale = float(best_fit.theta[0])
+    for d in legs:
+        improved_sets[d]["discharge_coefficient"] = sets[d]["discharge_coefficient"] * scale
+    timings["total"] = time.perf_counter() - t0
+    return Diagnosis(
+        finding, ranking, located0, located1, S.rrms_table(base_model, records),
+        S.rrms_table(after_model, records) if after_model is not None else {}, values, se,
+        {s.label: s.chi2 / n for s in ranking}, n, improved_sets, combination, notes, timings,
+        _residuals(records, base_model, test_ids), _residuals(records, after_model, test_ids) if after_model is not None else [],
+        failed,
+    )

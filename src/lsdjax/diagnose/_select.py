@@ -1,0 +1,240 @@
+"""Fitting and scoring candidate effects: batched fits, held-out prediction, information criterion.
+
+One batched Levenberg-Marquardt fit (:func:`lsdjax.fit._optimize.levenberg_marquardt`)
+fits every member at once: the baseline (the paper's model, only the Cd scale free) and one
+member per candidate (its parameters and the Cd scale).  Scores:
+
+* ``delta_bic`` - ``chi2_member - chi2_baseline + (k_member - k_baseline) ln N`` on all
+  drops (``N`` residual samples, chi-square under the white-noise model estimated from the
+  recordings);
+* held-out - fit on one drop condition, predict the other (both ways): the member's
+  prediction chi-square against the baseline's, as a fraction gained.
+
+A candidate is *significant* when ``delta_bic < -BIC_THRESHOLD`` and its held-out gain is
+positive both ways; the best significant candidate wins, otherwise the answer is "none".
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from typing import Callable, Optional, Sequence
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..catalogue import CATALOGUE
+from ..fit._optimize import levenberg_marquardt
+from . import _problem as P
+
+BIC_THRESHOLD = 50.0  # chi-square units; calibrated on null campaigns (benchmarks/RESULTS.md)
+HELDOUT_MIN_GAIN = 0.01  # each way, fraction of the baseline's prediction chi-square
+PRIOR_WEIGHT = 1.0e-2  # on unconstrained coordinates; the data's curvature is ~1e3-1e6 per unit
+
+
+@dataclasses.dataclass
+class MemberFit:
+    label: str
+    names: tuple
+    k: int
+    u: np.ndarray
+    theta: np.ndarray  # full parameter vector at the optimum
+    chi2: float
+    converged: bool
+    failed: bool
+    iterations: int
+    history: np.ndarray
+
+
+@functools.lru_cache(maxsize=8)
+def _residual_fn(layout: P.Layout):
+    def fn(u, a):
+        member, data, u0 = a
+        r = P.residual(layout, u, member, data)
+        return jnp.concatenate([r, PRIOR_WEIGHT * (u - u0)])
+
+    return fn
+
+
+@functools.lru_cache(maxsize=8)
+def _channels_fn(layout: P.Layout):
+    def one(u, member, data):
+        out, result = P.model_channels(layout, P.full_theta(layout, u, member), data)
+        return out, result
+
+    return jax.jit(jax.vmap(one, in_axes=(0, 0, None)))
+
+
+def _batch(tree, b):
+    return jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (b,) + jnp.shape(x)), tree)
+
+
+def members_arrays(layout: P.Layout, members: Sequence[tuple], width: int, starts: Optional[Sequence[dict]] = None):
+    rows = [layout.member(m, width, (starts[i] if starts else None)) for i, m in enumerate(members)]
+    idx, lo, hi, lg, u0, k = (np.stack([r[j] for r in rows]) for j in range(6))
+    return P.Member(jnp.asarray(idx), jnp.asarray(lo), jnp.asarray(hi), jnp.asarray(lg)), u0, k
+
+
+def fit_members(layout: P.Layout, members: Sequence[tuple], data: P.Data, *, width: int, starts=None, max_iterations: int = 12,
+                progress: Optional[Callable] = None, checkpoint=None, resume=None) -> list[MemberFit]:
+    """Fit every member (a tuple of candidate names; () is the baseline) at once."""
+    member, u0, k = members_arrays(layout, members, width, starts)
+    b = len(members)
+    args = (member, _batch(data, b), jnp.asarray(u0))
+    res = levenberg_marquardt(_residual_fn(layout), u0, args, max_iterations=max_iterations, ftol=1e-6, trials=(1.0, 10.0, 100.0),
+                              progress=progress,
+                              checkpoint=checkpoint, state=resume)
+    theta = np.asarray(jax.vmap(lambda u, m: P.full_theta(layout, u, m))(jnp.asarray(res.u), member))
+    prior = PRIOR_WEIGHT**2 * np.sum((res.u - u0) ** 2, axis=1)
+    out = []
+    for i, m in enumerate(members):
+        out.append(MemberFit("baseline" if not m else "+".join(m), tuple(m), int(k[i]) - 1, res.u[i], theta[i],
+                             float(res.cost[i] - prior[i]), bool(res.converged[i]), bool(res.failed[i]) or not np.isfinite(res.cost[i]),
+                             res.iterations, res.history[:, i]))
+    return out
+
+
+def channels(layout: P.Layout, fits: Sequence[MemberFit], members_all: Sequence[tuple], data: P.Data, width: int):
+    """Model channels (numpy) of each fit on ``data``: list of dicts of ``(conditions, legs, n)`` arrays."""
+    member, _, _ = members_arrays(layout, [f.names for f in fits], width)
+    u = jnp.asarray(np.stack([f.u for f in fits]))
+    out, result = _channels_fn(layout)(u, member, data)
+    import diffrax
+
+    ok = np.asarray(result == diffrax.RESULTS.successful).reshape(len(fits), -1).all(axis=1)
+    return [{k: np.asarray(v[i]) for k, v in out.items()} for i in range(len(fits))], ok
+
+
+def chi2_of(model: dict, records: P.DropRecords) -> dict:
+    """Chi-square per channel of model channels against the records."""
+    out = {}
+    for ch in P.LEG_CHANNELS:
+        r = (model[ch] - records.measured[ch]) / records.sigma[ch][..., None] * records.weight[ch][..., None]
+        out[ch] = float(np.sum(r * r))
+    acc = np.mean(model["accel_m_s2"], axis=1)
+    r = (acc - records.measured["accel_m_s2"]) / records.sigma["accel_m_s2"][:, None] * records.weight["accel_m_s2"][:, None]
+    out["accel_m_s2"] = float(np.sum(r * r))
+    return out
+
+
+def rrms_table(model: dict, records: P.DropRecords) -> dict:
+    """Table 6 style RRMS (legs averaged, as the paper's validation) per condition and channel."""
+    table = {}
+    for i, c in enumerate(records.conditions):
+        row = {}
+        for ch in P.LEG_CHANNELS:
+            w = records.weight[ch][i] > 0
+            if not w.any():
+                continue
+            m = model[ch][i][w].mean(axis=0)
+            d = records.measured[ch][i][w].mean(axis=0)
+            row[ch] = float(np.sqrt(np.sum((m - d) ** 2) / np.sum(d * d)))
+        if records.weight["accel_m_s2"][i] > 0:
+            m = model["accel_m_s2"][i].mean(axis=0)
+            d = records.measured["accel_m_s2"][i]
+            row["accel_m_s2"] = float(np.sqrt(np.sum((m - d) ** 2) / np.sum(d * d)))
+        table[c] = row
+    return table
+
+
+def standard_errors(layout: P.Layout, fit: MemberFit, data: P.Data, records: P.DropRecords, width: int, n_batch: int):
+    """Gauss-Newton standard errors of a member's physical parameters, the Jacobian by central differences
+    (through the already-compiled batched channel function), scaled by the reduced chi-square."""
+    member, _, k = members_arrays(layout, [fit.names], width)
+    kk = int(k[0])
+    h = 1e-3
+    us = [fit.u.copy()]
+    for j in range(kk):
+        for s in (+1, -1):
+            u = fit.u.copy()
+            u[j] += s * h
+            us.append(u)
+    rows = []
+    for i0 in range(0, len(us), n_batch):
+        chunk = us[i0:i0 + n_batch]
+        pad = chunk + [chunk[-1]] * (n_batch - len(chunk))
+        mem = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x[0], (n_batch,) + x.shape[1:]), member)
+        out, _ = _channels_fn(layout)(jnp.asarray(np.stack(pad)), mem, data)
+        for i in range(len(chunk)):
+            rows.append(_residual_np({kname: np.asarray(v[i]) for kname, v in out.items()}, records))
+    r0 = rows[0]
+    jac = np.stack([(rows[1 + 2 * j] - rows[2 + 2 * j]) / (2 * h) for j in range(kk)], axis=1)
+    n = r0.size
+    s2 = float(np.sum(r0 * r0) / max(n - kk, 1))
+    cov_u = s2 * np.linalg.pinv(jac.T @ jac)
+    idx = np.asarray(member.idx[0][:kk])
+    lo, hi, lg = (np.asarray(x[0][:kk]) for x in (member.lo, member.hi, member.log))
+    dtheta = np.asarray(jax.vmap(jax.grad(lambda u, a, b, c: P.to_physical(u, a, b, c)))(jnp.asarray(fit.u[:kk]), lo, hi, lg))
+    se = np.abs(dtheta) * np.sqrt(np.maximum(np.diag(cov_u), 0.0))
+    return {int(i): float(e) for i, e in zip(idx, se)}, s2
+
+
+def _residual_np(model: dict, records: P.DropRecords) -> np.ndarray:
+    parts = []
+    for ch in P.LEG_CHANNELS:
+        parts.append(((model[ch] - records.measured[ch]) / records.sigma[ch][..., None] * records.weight[ch][..., None]).ravel())
+    acc = np.mean(model["accel_m_s2"], axis=1)
+    parts.append(((acc - records.measured["accel_m_s2"]) / records.sigma["accel_m_s2"][:, None]
+                  * records.weight["accel_m_s2"][:, None]).ravel())
+    return np.concatenate(parts)
+
+
+@dataclasses.dataclass
+class Score:
+    label: str
+    names: tuple
+    k: int
+    chi2: float
+    delta_chi2: float
+    delta_bic: float
+    heldout_gain: dict  # "1->2": fraction of the baseline's prediction chi-square gained
+    significant: bool
+    failed: bool
+    converged: bool
+    values: dict  # "candidate.param": value
+    chi2_channels: dict
+
+
+def score(fits: Sequence[MemberFit], n: int, heldout: dict, chi2_channels: Sequence[dict], layout: P.Layout) -> list[Score]:
+    """Scores of every member against the baseline (``fits[0]``); ranked best first."""
+    base = fits[0]
+    out = []
+    for i, f in enumerate(fits):
+        dchi = f.chi2 - base.chi2
+        dbic = dchi + (f.k - base.k) * np.log(n)
+        gains = {key: float(v[i]) for key, v in heldout.items()}
+        ok = (not f.failed) and np.isfinite(dbic)
+        sig = bool(ok and i > 0 and dbic < -BIC_THRESHOLD and gains and all(g > HELDOUT_MIN_GAIN for g in gains.values()))
+        vals = {"cd_scale": float(f.theta[0])}
+        for j, (cname, p) in enumerate(layout.entries):
+            if cname in f.names:
+                vals[f"{cname}.{p}"] = float(f.theta[j + 1])
+        out.append(Score(f.label, f.names, f.k, f.chi2, dchi, float(dbic) if ok else float("inf"), gains, sig, f.failed,
+                         f.converged, vals, chi2_channels[i]))
+    head, rest = out[:1], out[1:]
+    rest.sort(key=lambda s: (not np.isfinite(s.delta_bic), s.delta_bic))
+    return head + rest
+
+
+def heldout_gains(layout, members, records: P.DropRecords, params_by_leg, width, progress=None, fits_out=None, starts=None):
+    """Fit on each condition alone, predict the others: gain per member ``{'c1->c2': array}``."""
+    gains = {}
+    conds = records.conditions
+    if len(conds) < 2:
+        return gains
+    for c in conds:
+        train = records.subset([c])
+        fits = fit_members(layout, members, P.make_data(train, params_by_leg), width=width, starts=starts,
+                           progress=(lambda i, cost, c=c: progress(f"fit on c{c}", i, cost)) if progress else None)
+        if fits_out is not None:
+            fits_out[c] = fits
+        for other in conds:
+            if other == c:
+                continue
+            test = records.subset([other])
+            model, ok = channels(layout, fits, members, P.make_data(test, params_by_leg), width)
+            chi = np.asarray([sum(chi2_of(m, test).values()) if o else np.inf for m, o in zip(model, ok)])
+            gains[f"c{c}->c{other}"] = (chi[0] - chi) / chi[0]
+    return gains

@@ -1,0 +1,63 @@
+"""Main-body flexibility: one structural mode of the vehicle body (a candidate missing effect).
+
+Addition (not in the paper; the paper suspects "structural flexibility" for its remaining
+acceleration mismatch).  The upper mass ``m_u`` (a quarter of the vehicle) is split into a
+rigid part ``(1 - phi) m_u``, which carries the struts' joints and the accelerometer, and a
+modal mass ``phi m_u`` joined to it by a spring-damper of natural frequency ``f`` and damping
+ratio ``zeta``.  The modal mass is tracked in absolute coordinates ``(y_m, v_m)``::
+
+    dv_m/dt = -w^2 (y_m - y_c) - 2 zeta w (v_m - v_c) - g,      w = 2 pi f
+    F_body  = phi m_u (w^2 (y_m - y_c) + 2 zeta w (v_m - v_c))   (upward on the rigid part)
+
+so the total mass and momentum are those of the rigid model, and ``phi = 0`` is the rigid
+body exactly (the modal mass then feels the base motion but feeds nothing back).
+
+Signature: drops only (the quasi-static test has no body); an oscillation at about ``f``
+(shifted by the coupling to the struts) after touchdown, strongest in the body acceleration,
+also in the main and aux strut forces, in phase across all legs; amplitude grows with the
+impact velocity.
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+import jax.numpy as jnp
+
+from ._effect import Effect, parameter
+
+
+class BodyMode(Effect):
+    """One body mode: modal mass fraction ``phi``, frequency ``f`` (Hz), damping ratio ``zeta``."""
+
+    mass_fraction: jnp.ndarray = parameter(0.0)
+    frequency_hz: jnp.ndarray = parameter(30.0)
+    damping_ratio: jnp.ndarray = parameter(0.05)
+
+    name: ClassVar[str] = "body_mode"
+    equations: ClassVar[str] = "addition"
+    ports: ClassVar[tuple[str, ...]] = ("upper_mass_kg", "body_force_N")
+    state_names: ClassVar[tuple[str, ...]] = ("modal_position_m", "modal_velocity_m_s")
+    state_scales: ClassVar[tuple[float, ...]] = (1.0, 1.0)
+    parameters: ClassVar[dict] = {
+        "mass_fraction": (0.0, 0.5, 0.0, "-"),
+        "frequency_hz": (5.0, 150.0, 30.0, "Hz"),
+        "damping_ratio": (0.005, 0.5, 0.05, "-"),
+    }
+    signature: ClassVar[str] = ("drops only; a post-touchdown oscillation near the mode frequency, led by the body "
+                                "acceleration and seen in the strut forces of all legs in phase")
+
+    def initial_state(self, params, ctx):
+        return jnp.stack([ctx["body_y_m"], ctx["body_v_m_s"]])
+
+    def _spring(self, ctx, state):
+        w = 2.0 * jnp.pi * self.frequency_hz
+        return w * w * (state[0] - ctx["body_y_m"]) + 2.0 * self.damping_ratio * w * (state[1] - ctx["body_v_m_s"])
+
+    def modify(self, ctx, state, params):
+        return {"upper_mass_kg": -self.mass_fraction * params.vehicle.upper_mass_kg}
+
+    def __call__(self, ctx, state, params):
+        a = self._spring(ctx, state)  # modal spring force per unit modal mass
+        force = self.mass_fraction * params.vehicle.upper_mass_kg * a
+        return {"body_force_N": force}, jnp.stack([state[1], -a - params.vehicle.gravity_m_s2])
