@@ -66,3 +66,22 @@ def qs_fn():
         return L.solve(system, p, system.initial_state(p), 0.0, 760.0, ts, L.SolverConfig(dt0=1e-3, max_steps=100_000), jump_ts=system.jump_times())
 
     return run
+
+
+def run_fit(*args, timeout=900):
+    """``python -m lsdjax.fit`` in a subprocess sharing the tests' compilation cache."""
+    import subprocess
+    import sys
+
+    env = dict(os.environ, LSDJAX_JAX_CACHE=_CACHE)
+    return subprocess.run([sys.executable, "-m", "lsdjax.fit", *map(str, args)], capture_output=True, text=True, cwd=ROOT,
+                          timeout=timeout, env=env)
+
+
+@pytest.fixture(scope="session")
+def fitted(tmp_path_factory):
+    """One fit of the bundled campaign (all dampers), shared by the fit and diagnosis tests."""
+    out = tmp_path_factory.mktemp("fit") / "out"
+    r = run_fit("--dampers", "all", "--out", out)
+    assert r.returncode == 0, r.stderr[-3000:]
+    return out, r

@@ -19,17 +19,7 @@ BUNDLED = ROOT / "data" / "synthetic-campaign"
 ENV = dict(os.environ, LSDJAX_JAX_CACHE=str(ROOT / ".jax_cache"))
 
 
-def run_fit(*args, timeout=900):
-    return subprocess.run([sys.executable, "-m", "lsdjax.fit", *map(str, args)], capture_output=True, text=True, cwd=ROOT,
-                          timeout=timeout, env=ENV)
-
-
-@pytest.fixture(scope="session")
-def fitted(tmp_path_factory):
-    out = tmp_path_factory.mktemp("fit") / "out"
-    r = run_fit("--dampers", "all", "--out", out)
-    assert r.returncode == 0, r.stderr[-3000:]
-    return out, r
+from conftest import run_fit  # noqa: E402  (the session fixture ``fitted`` lives in conftest: test_diagnose uses it too)
 
 
 def test_recovers_the_truth(fitted):

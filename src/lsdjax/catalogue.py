@@ -44,7 +44,9 @@ class Candidate:
     or ``"initial"`` (initial conditions).  ``fit`` names the parameters a diagnosis fits
     (the others stay at their class defaults); ``log`` those fitted on a log scale;
     ``conceal`` the uniform range per parameter that :mod:`lsdjax.synth` draws from;
-    ``start`` the fit's start values.
+    ``start`` the fit's start values: close to neutral (a candidate starts as nearly the paper's
+    model, so its fit can only improve on the baseline), off the bound where the bounded
+    transform is flat.
     """
 
     name: str
@@ -102,17 +104,17 @@ def _damper_candidates() -> list[Candidate]:
     return [
         Candidate("reynolds_discharge", "Reynolds-dependent discharge coefficient (laminar-turbulent transition)",
                   ReynoldsDischarge, "damper", ("transition_reynolds",), {"transition_reynolds": (800.0, 3000.0)},
-                  {"transition_reynolds": 300.0}),
+                  {"transition_reynolds": 20.0}),
         Candidate("air_release", "entrained-air dissolution and release", AirRelease, "damper", ("rate_per_s",),
-                  {"rate_per_s": (30.0, 150.0)}, {"rate_per_s": 10.0}),
+                  {"rate_per_s": (30.0, 150.0)}, {"rate_per_s": 0.5}),
         Candidate("wall_compliance", "cylinder wall compliance", WallCompliance, "damper", ("wall_compliance_per_Pa",),
-                  {"wall_compliance_per_Pa": (4.0e-10, 1.2e-9)}, {"wall_compliance_per_Pa": 1.0e-10}),
+                  {"wall_compliance_per_Pa": (4.0e-10, 1.2e-9)}, {"wall_compliance_per_Pa": 1.0e-11}),
         Candidate("oil_heating", "oil heating and viscosity change", OilHeating, "damper",
                   ("viscosity_temperature_coefficient_per_K",), {"viscosity_temperature_coefficient_per_K": (0.03, 0.08)},
-                  {"viscosity_temperature_coefficient_per_K": 0.01}),
+                  {"viscosity_temperature_coefficient_per_K": 1.0e-3}),
         Candidate("viscous_seal_friction", "viscous seal friction (another seal-friction law)", ViscousSealFriction, "damper",
                   ("viscous_coefficient_N_s_m",), {"viscous_coefficient_N_s_m": (300.0, 1000.0)},
-                  {"viscous_coefficient_N_s_m": 50.0}),
+                  {"viscous_coefficient_N_s_m": 5.0}),
     ]
 
 
@@ -121,23 +123,23 @@ def _build_catalogue() -> dict[str, Candidate]:
         Candidate("body_flexibility", "main-body flexibility (one structural mode)", BodyMode, "landing",
                   ("mass_fraction", "frequency_hz", "damping_ratio"),
                   {"mass_fraction": (0.15, 0.35), "frequency_hz": (18.0, 40.0), "damping_ratio": (0.02, 0.08)},
-                  {"mass_fraction": 0.05, "frequency_hz": 30.0, "damping_ratio": 0.05}, log=("frequency_hz", "damping_ratio")),
+                  {"mass_fraction": 0.02, "frequency_hz": 30.0, "damping_ratio": 0.05}, log=("frequency_hz", "damping_ratio")),
         Candidate("strut_compliance", "leg/strut bending compliance in series with the damper", StrutCompliance, "landing",
-                  ("compliance_m_N",), {"compliance_m_N": (3.0e-7, 1.0e-6)}, {"compliance_m_N": 5.0e-8}),
+                  ("compliance_m_N",), {"compliance_m_N": (3.0e-7, 1.0e-6)}, {"compliance_m_N": 5.0e-9}),
         Candidate("main_joint_freeplay", "freeplay in the main strut joints", MainJointFreeplay, "landing", ("gap_m",),
-                  {"gap_m": (0.7e-3, 2.0e-3)}, {"gap_m": 2.0e-4}),
+                  {"gap_m": (0.7e-3, 2.0e-3)}, {"gap_m": 2.0e-5}),
         Candidate("aux_joint_freeplay", "freeplay in the aux strut joints", AuxJointFreeplay, "landing", ("gap_m",),
-                  {"gap_m": (1.0e-3, 3.0e-3)}, {"gap_m": 3.0e-4}),
+                  {"gap_m": (1.0e-3, 3.0e-3)}, {"gap_m": 2.0e-5}),
         Candidate("compliant_ground", "compliant ground", CompliantGround, "landing", ("stiffness_factor",),
-                  {"stiffness_factor": (0.01, 0.1)}, {"stiffness_factor": 0.5}, log=("stiffness_factor",)),
+                  {"stiffness_factor": (0.01, 0.1)}, {"stiffness_factor": 0.9}, log=("stiffness_factor",)),
         *_damper_candidates(),
         Candidate("transducer_dynamics", "transducer dynamics (low-pass and delay per sensor)", TransducerDynamics, "sensors",
                   ("stroke_lag_s", "force_lag_s", "accel_lag_s", "delay_s"),
                   {"force_lag_s": (0.7e-3, 2.0e-3), "accel_lag_s": (0.7e-3, 2.0e-3), "delay_s": (0.2e-3, 0.8e-3)},
-                  {"stroke_lag_s": 1.0e-4, "force_lag_s": 1.0e-4, "accel_lag_s": 1.0e-4, "delay_s": 5.0e-5}),
+                  {"stroke_lag_s": 1.0e-5, "force_lag_s": 1.0e-5, "accel_lag_s": 1.0e-5, "delay_s": 1.0e-5}),
         Candidate("asymmetric_landing", "asymmetric landing (tilted vehicle)", AsymmetricLanding, "initial",
                   ("tilt_x_m", "tilt_y_m"), {"tilt_x_m": (-0.012, 0.012), "tilt_y_m": (-0.012, 0.012)},
-                  {"tilt_x_m": 5.0e-4, "tilt_y_m": -5.0e-4}),
+                  {"tilt_x_m": 1.0e-4, "tilt_y_m": -1.0e-4}),
     ]
     return {c.name: c for c in cands}
 
@@ -194,7 +196,7 @@ def build_variant(values: Mapping[str, Mapping[str, Any]], base_damper: DamperMo
     return ModelVariant(Landing(damper=damper, effects=tuple(base_l) + tuple(l_eff)), sensors, asym)
 
 
-DROP_CONFIG = SolverConfig(max_steps=8_000)  # a landing from the free-fall start takes ~3.3k steps
+DROP_CONFIG = SolverConfig(max_steps=6_000)  # a landing from the free-fall start takes ~3.3k steps
 CHANNELS = ("stroke_m", "main_force_N", "aux_force_N", "accel_m_s2")
 LEAD_S = 5.0e-3  # the landing is integrated from this long before the free-fall touchdown
 
@@ -206,13 +208,14 @@ def free_fall_start(drop_height_m, gravity_m_s2):
     return t0, drop_height_m - 0.5 * gravity_m_s2 * t0 * t0, gravity_m_s2 * t0
 
 
-def drop_channels(variant: ModelVariant, params, drop_height_m, leg, ts, adjoint=None):
+def drop_channels(variant: ModelVariant, params, drop_height_m, leg, ts, adjoint=None, keys: Sequence[str] = CHANNELS):
     """One leg's recorded channels (after the sensor model) for a drop from rest at ``drop_height_m``.
 
     The released vehicle is in free fall with no strut load until its footpad touches the ground,
     so the integration starts ``LEAD_S`` before the free-fall touchdown from the exact free-fall
     state (samples before that take the start's values: zero stroke and load, ``-g``).  Returns
-    ``(channels dict, solver result)``.
+    ``(channels dict, solver result)``; ``keys`` are the system outputs returned (the sensor
+    model acts on the recorded channels among them).
     """
     h = drop_height_m
     if variant.asymmetry is not None:
@@ -221,7 +224,7 @@ def drop_channels(variant: ModelVariant, params, drop_height_m, leg, ts, adjoint
     ts_eff = jnp.maximum(ts, t0)
     sol = solve(variant.landing, params, variant.landing.initial_state(params, h0, v0), t0, ts_eff[-1], ts_eff, DROP_CONFIG,
                 adjoint=adjoint)
-    out = {k: sol.outputs[k] for k in CHANNELS}
+    out = {k: sol.outputs[k] for k in keys}
     if variant.sensors is not None:
         out = variant.sensors.observe(ts, out)
     return out, sol.result

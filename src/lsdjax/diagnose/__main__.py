@@ -48,9 +48,14 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default="out/diagnose", help="output folder")
     ap.add_argument("--effects", default="all", help="all | catalogue names, comma separated")
     ap.add_argument("--config", default=None, help="fixed parameters (lsd-params/1), default configs/paper.toml")
+    ap.add_argument("--baseline", default=None, help="params.toml of an earlier lsdjax.fit (or a diagnosis's baseline_params.toml): "
+                    "use its damper sets instead of identifying them again")
     ap.add_argument("--resume", action="store_true", help="continue an interrupted run from its checkpoints")
     ap.add_argument("--list", action="store_true", help="print the catalogue of candidate effects and exit")
     ap.add_argument("--max-iterations", type=int, default=10, help="Levenberg-Marquardt iterations per fit")
+    ap.add_argument("--learn", default="auto", choices=("auto", "always", "never"),
+                    help="fit a learned residual term and state its sparse form: when the best model leaves structure (auto), always, never")
+    ap.add_argument("--learn-steps", type=int, default=60, help="Adam steps for the learned residual term")
     args = ap.parse_args(argv)
     progress = Progress()
     try:
@@ -96,8 +101,14 @@ def _run(args, progress) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     ck = out / ".checkpoints"
+    given = None
+    if args.baseline:
+        from ..params import IDENTIFIED
+
+        bset = load_parameter_set(Path(args.baseline))
+        given = {d: {k: float(getattr(p, k)) for k in IDENTIFIED} for d, p in bset.dampers.items()}
     fingerprint = hashlib.sha256(json.dumps([str(data_dir.resolve()), effects, str(cfg.resolve()), args.max_iterations,
-                                             __version__]).encode()).hexdigest()
+                                             str(args.baseline), args.learn, args.learn_steps, __version__]).encode()).hexdigest()
     if args.resume and (ck / "meta.json").exists():
         if json.loads((ck / "meta.json").read_text()).get("fingerprint") != fingerprint:
             raise LsdjaxError(f"--resume: the checkpoints in {ck} belong to a run with other data or options")
@@ -120,8 +131,8 @@ def _run(args, progress) -> int:
         return res
 
     diag = diagnose(dataset, base, effects, progress=progress, message=progress.message, stage_cache=stage_cache,
-                    max_iterations=args.max_iterations)
-    files = write_outputs(out, diag, dataset=dataset, data_dir=data_dir, effects=effects)
+                    max_iterations=args.max_iterations, given_sets=given, learn=args.learn, learn_steps=args.learn_steps)
+    files = write_outputs(out, diag, dataset=dataset, data_dir=data_dir, effects=effects, pset=load_parameter_set(cfg))
     progress.message(f"finding: {diag.finding}")
     for line in diag.located_before.findings[:3]:
         progress.message(f"located: {line}")

@@ -49,6 +49,11 @@ def toml_document(diag, data_dir, effects) -> dict:
         "timings_s": {k: float(v) for k, v in diag.timings.items()},
         "notes": list(diag.notes),
     }
+    if diag.unexplained is not None:
+        u = diag.unexplained
+        doc["unexplained"] = {"significant": u.significant, "port": u.port, "inputs": list(u.inputs),
+                              "chi2_per_sample_before": u.chi2_before / diag.n_residuals,
+                              "chi2_per_sample_after": u.chi2_after / diag.n_residuals, "form": u.form, "text": u.text}
     if diag.finding != "none":
         doc["model"] = {
             "effect": diag.finding,
@@ -124,11 +129,30 @@ def _table6(before: dict, after: dict) -> list[str]:
     return lines
 
 
-def write_outputs(out: Path, diag, *, dataset, data_dir, effects) -> list[Path]:
-    """Write figures, diagnosis.toml and report.md into ``out``; returns the paths."""
+def _write_sets(path: Path, sets: dict, pset, extra: dict):
+    from ..params import DamperParams, ParameterSet, save_parameter_set
+
+    names = list(next(iter(sets.values())))
+    mean = {k: float(np.mean([v[k] for v in sets.values()])) for k in names}
+    save_parameter_set(ParameterSet(dampers={d: DamperParams(**v) for d, v in sets.items()}, mean=DamperParams(**mean),
+                                    std_error={}, constants=pset.constants, vehicle=pset.vehicle, smoothing=pset.smoothing,
+                                    extra=extra), path)
+
+
+def write_outputs(out: Path, diag, *, dataset, data_dir, effects, pset) -> list[Path]:
+    """Write figures, diagnosis.toml, report.md, baseline_params.toml (and params.toml of the
+    improved model when an effect was found) into ``out``; returns the paths."""
     import tomli_w
 
     out = Path(out)
+    src = {"source": f"lsdjax.diagnose {__version__} on {data_dir}"}
+    _write_sets(out / "baseline_params.toml", diag.baseline_sets, pset, {**src, "lsdjax": {"diagnose": {"role": "baseline"}}})
+    written = [out / "baseline_params.toml"]
+    if diag.finding != "none":
+        _write_sets(out / "params.toml", diag.damper_sets, pset,
+                    {**src, "lsdjax": {"diagnose": {"role": "improved", "effect": diag.finding,
+                                                    "effect_parameters": {k: float(v) for k, v in diag.winner_values.items()}}}})
+        written.append(out / "params.toml")
     figs = [L.mismatch_map_figure(diag.located_before, out / "mismatch_map.png")]
     if diag.residuals_after:
         figs.append(L.spectra_figure(diag.residuals_before, diag.residuals_after, out / "residual_spectra.png",
@@ -169,12 +193,18 @@ def write_outputs(out: Path, diag, *, dataset, data_dir, effects) -> list[Path]:
                   "| damper | discharge coefficient |", "|---|---|"]
         for d, vals in diag.damper_sets.items():
             lines.append(f"| {d} | {vals['discharge_coefficient']:.4f} |")
+    if diag.unexplained is not None:
+        u = diag.unexplained
+        lines += ["", "## Beyond the catalogue", "",
+                  ("**Unexplained structure**: " if u.significant else "No significant unexplained structure: ") + u.text + "."]
     lines += ["", "## Where the paper's model misses (located)", ""] + [f"* {s}" for s in diag.located_before.findings]
     lines += ["", "![mismatch map](mismatch_map.png)", "", "## Candidate ranking", "",
               "| candidate | k | chi2/N | delta chi2 | delta BIC | held-out gain | significant | status |", "|---|---|---|---|---|---|---|---|"]
     for s in diag.ranking:
         hg = ", ".join(f"{k} {100 * g:.1f} %" for k, g in s.heldout_gain.items() if np.isfinite(g)) or "-"
         status = "failed" if s.failed else ("converged" if s.converged else "iteration limit")
+        if not s.failed and s.delta_chi2 > 1.0:
+            status += ", above the baseline (not converged to its neutral limit)"
         lines.append(f"| {s.label} | {s.k} | {s.chi2 / n:.4f} | {s.delta_chi2:.0f} | {s.delta_bic:.0f} | {hg} | "
                      f"{'yes' if s.significant else 'no'} | {status} |")
     lines += ["", f"Significance: delta BIC below -{_threshold()} and a held-out gain above 1 % both ways.", "",
@@ -185,7 +215,7 @@ def write_outputs(out: Path, diag, *, dataset, data_dir, effects) -> list[Path]:
     lines += ["", "![overlays](overlays.png)", "", "## Notes", ""] + [f"* {x}" for x in diag.notes]
     lines += ["", "## Timings", ""] + [f"* {k}: {v:.1f} s" for k, v in diag.timings.items()]
     _atomic_write(out / "report.md", "\n".join(lines) + "\n")
-    return [out / "report.md", out / "diagnosis.toml", *figs]
+    return [out / "report.md", out / "diagnosis.toml", *written, *figs]
 
 
 def _threshold():

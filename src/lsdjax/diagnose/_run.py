@@ -43,9 +43,11 @@ class Diagnosis:
     combination: Optional[list]
     notes: list
     timings: dict
+    baseline_sets: dict
     residuals_before: list
     residuals_after: list
     failed: list
+    unexplained: Optional[object] = None
 
 
 def _residuals(records: P.DropRecords, model: dict, test_ids) -> list:
@@ -86,16 +88,29 @@ def baseline_sets(dataset, legs, base, progress=None):
 
 
 def diagnose(dataset, base, effects: Sequence[str], *, progress: Optional[Callable] = None, message: Callable = print,
-             stage_cache: Optional[Callable] = None, max_iterations: int = 10) -> Diagnosis:
+             stage_cache: Optional[Callable] = None, max_iterations: int = 10, given_sets: Optional[dict] = None,
+             learn: str = "auto", learn_steps: int = 60) -> Diagnosis:
     """Run the whole loop on ``dataset`` for the catalogue ``effects``.
 
-    ``stage_cache(name, fn)`` (optional) runs ``fn()`` or returns its checkpointed result.
+    ``stage_cache(name, fn)`` (optional) runs ``fn()`` or returns its checkpointed result;
+    ``given_sets`` (damper -> identified parameters, e.g. from an earlier ``lsdjax.fit``)
+    replaces the baseline identification; ``learn``: ``"auto"`` fits a learned residual term
+    when the best model still leaves ``chi2/N > DISCOVER_IF_REDUCED_CHI2``, ``"always"``, ``"never"``.
     """
     run = stage_cache or (lambda name, fn: fn())
     timings, notes = {}, []
     t0 = time.perf_counter()
     legs = sorted({d for t in dataset.drops() for d in t.stroke_m})
-    sets = run("baseline", lambda: baseline_sets(dataset, legs, base, progress))
+    if given_sets is not None:
+        missing = [d for d in legs if d not in given_sets]
+        if missing:
+            from ..fit._problems import FitError
+
+            raise FitError(f"--baseline: the parameter file has no set for damper(s) {missing}, recorded in the drops")
+        sets = {d: dict(given_sets[d]) for d in legs}
+        notes.append("baseline damper parameters given (--baseline), not identified from this dataset.")
+    else:
+        sets = run("baseline", lambda: baseline_sets(dataset, legs, base, progress))
     timings["baseline identification"] = time.perf_counter() - t0
     params_by_leg = {d: base.replace(damper=DamperParams(**sets[d])) for d in legs}
     records = P.drop_records(dataset, legs)
@@ -197,6 +212,14 @@ def diagnose(dataset, base, effects: Sequence[str], *, progress: Optional[Callab
                 se[names[i]] = e
         notes.append(f"standard errors scaled by the winner's reduced chi-square {s2:.3f}.")
     located1 = L.locate(_residuals(records, after_model, test_ids), phases) if after_model is not None else None
+    unexplained = None
+    if learn == "always" or (learn == "auto" and best_fit.chi2 / n > DISCOVER_IF_REDUCED_CHI2):
+        t = time.perf_counter()
+        unexplained = run("learned", lambda: learn_residual(layout, best_fit, records, params_by_leg, located1 or located0,
+                                                            steps=learn_steps, progress=progress))
+        timings["learned residual"] = time.perf_counter() - t
+        notes.append(("unexplained structure: " if unexplained.significant else "no significant unexplained structure: ")
+                     + unexplained.text + ".")
     base_model = models[0]
     improved_sets = {d: dict(sets[d]) for d in legs}
     scale = float(best_fit.theta[0])
@@ -207,6 +230,93 @@ def diagnose(dataset, base, effects: Sequence[str], *, progress: Optional[Callab
         finding, ranking, located0, located1, S.rrms_table(base_model, records),
         S.rrms_table(after_model, records) if after_model is not None else {}, values, se,
         {s.label: s.chi2 / n for s in ranking}, n, improved_sets, combination, notes, timings,
+        sets,
         _residuals(records, base_model, test_ids), _residuals(records, after_model, test_ids) if after_model is not None else [],
-        failed,
+        failed, unexplained,
     )
+
+
+# ----------------------------------------------------------------------------- beyond the catalogue
+DISCOVER_IF_REDUCED_CHI2 = 1.15  # the best model's chi2/N above this: look for unexplained structure
+
+
+@dataclasses.dataclass
+class Unexplained:
+    port: str
+    inputs: tuple
+    chi2_before: float
+    chi2_after: float
+    significant: bool
+    form: dict  # SparseForm.to_dict()
+    steps: int
+    history: np.ndarray
+    text: str
+
+
+def learn_residual(layout, fit, records: P.DropRecords, params_by_leg: dict, located, *, steps: int = 60,
+                   learning_rate: float = 1e-2, progress: Optional[Callable] = None) -> Unexplained:
+    """A small network term fitted with the physics, then the sparse form of what it learned.
+
+    The port follows the located pattern: an acceleration-led mismatch gets a force on the
+    body's balance (inputs: body velocity and strut shortening), any other a force in the
+    damper (inputs: damper stroke and velocity).  The model is the best one found (``fit``'s
+    candidate effects at their fitted values); the network's weights are trained with optax
+    Adam on the chi-square of every drop, gradients by reverse-mode autodiff through diffrax.
+    The trained term, evaluated along the fitted trajectories, is then regressed on a library
+    of state functions (:func:`._discover.sparse_form`).
+    """
+    import jax
+    import jax.numpy as jnp
+
+    from ..catalogue import build_variant, drop_channels
+    from ..physics.learned_residual import LearnedForce
+    from ..systems import DamperModel, Landing
+    from ._discover import sparse_form, train
+
+    acc_led = "acceleration" in str(located.patterns.get("leading", ""))
+    if acc_led:
+        port, inputs, outs, scales = "body_force_N", ("body_v_m_s", "main_stroke_m"), ("vc_m_s", "main_shortening_m"), (1.0, 0.02)
+        fscale = float(params_by_leg[records.legs[0]].vehicle.upper_mass_kg) * float(np.mean(records.sigma["accel_m_s2"]))
+    else:
+        port, inputs, outs, scales = "damper_force_N", ("stroke_m", "velocity_m_s"), ("stroke_m", "velocity_m_s"), (0.02, 1.0)
+        fscale = 10.0 * float(np.mean(records.sigma["main_force_N"]))
+    learned0 = LearnedForce.init(port, inputs, scales, fscale, jax.random.PRNGKey(0), width=16, depth=2)
+    values = {c: {p: fit.theta[1 + layout.entries.index((c, p))] for p in CATALOGUE[c].fit} for c in fit.names}
+    scale = float(fit.theta[0])
+    data = P.make_data(records, {d: p.replace(discharge_coefficient=p.damper.discharge_coefficient * scale)
+                                 for d, p in params_by_leg.items()})
+
+    def variant_of(lrn):
+        if port == "damper_force_N":
+            return build_variant(values, base_damper=DamperModel(effects=DamperModel().effects + (lrn,)))
+        return build_variant(values, base_landing_effects=Landing().effects + (lrn,))
+
+    def outputs(lrn, keys):
+        v = variant_of(lrn)
+        per_cond = lambda h: jax.vmap(lambda p, l: drop_channels(v, p, h, l, data.ts, keys=keys)[0])(data.params_legs, data.legs)
+        return jax.vmap(per_cond)(data.heights_m)
+
+    n = records.n_residuals
+
+    def loss(lrn):
+        out = outputs(lrn, ("stroke_m", "main_force_N", "aux_force_N", "accel_m_s2"))
+        tot = 0.0
+        for ch in P.LEG_CHANNELS:
+            r = (out[ch] - data.measured[ch]) / data.sigma[ch][..., None] * data.weight[ch][..., None]
+            tot = tot + jnp.sum(r * r)
+        acc = jnp.mean(out["accel_m_s2"], axis=1)
+        r = (acc - data.measured["accel_m_s2"]) / data.sigma["accel_m_s2"][:, None] * data.weight["accel_m_s2"][:, None]
+        return (tot + jnp.sum(r * r)) / n
+
+    trained, history = train(loss, learned0, steps=steps, learning_rate=learning_rate,
+                             progress=(lambda i, c: progress("learned term", i, np.asarray([c]))) if progress else None)
+    feats = jax.jit(lambda l: outputs(l, outs))(trained)
+    features = {name: np.asarray(feats[o]).reshape(-1) for name, o in zip(inputs, outs)}
+    target = np.asarray(trained.evaluate({k: jnp.asarray(v) for k, v in features.items()}))
+    form = sparse_form(features, target, degree=2, target_name="F", target_units="N")
+    chi_b, chi_a = float(history[0]) * n, float(np.min(history)) * n
+    excess = chi_b - n
+    sig = bool((chi_b - chi_a) > max(0.1 * excess, 0.0) and (chi_b - chi_a) > S.BIC_THRESHOLD + form.n_terms * np.log(n))
+    text = (f"a learned force on {port} (inputs {', '.join(inputs)}) lowers chi2/N from {chi_b / n:.3f} to {chi_a / n:.3f}; "
+            f"its sparse form: {form.text} (R^2 {form.r2:.3f} against the network along the fitted trajectories)")
+    return Unexplained(port, inputs, chi_b, chi_a, sig, form.to_dict(), steps, np.asarray(history), text)

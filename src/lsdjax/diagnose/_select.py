@@ -83,7 +83,12 @@ def fit_members(layout: P.Layout, members: Sequence[tuple], data: P.Data, *, wid
     member, u0, k = members_arrays(layout, members, width, starts)
     b = len(members)
     args = (member, _batch(data, b), jnp.asarray(u0))
-    res = levenberg_marquardt(_residual_fn(layout), u0, args, max_iterations=max_iterations, ftol=1e-6, trials=(1.0, 10.0, 100.0),
+    # ftol 1e-5: a member stops when an iteration gains < 1e-5 of its chi-square (~0.6 for the
+    # bundled campaign, far below the significance threshold); steps capped at 1.5 in the
+    # unconstrained coordinates, so a wild trial cannot drive a whole batch to the step limit;
+    # a member whose steps keep failing (damping above 1e3: steps of ~1e-3 of Gauss-Newton's) is done
+    res = levenberg_marquardt(_residual_fn(layout), u0, args, max_iterations=max_iterations, ftol=1e-5, trials=(1.0, 10.0),
+                              max_step=1.5, lam_max=1e3,
                               progress=progress,
                               checkpoint=checkpoint, state=resume)
     theta = np.asarray(jax.vmap(lambda u, m: P.full_theta(layout, u, m))(jnp.asarray(res.u), member))
@@ -206,6 +211,7 @@ def score(fits: Sequence[MemberFit], n: int, heldout: dict, chi2_channels: Seque
         dbic = dchi + (f.k - base.k) * np.log(n)
         gains = {key: float(v[i]) for key, v in heldout.items()}
         ok = (not f.failed) and np.isfinite(dbic)
+        # a candidate contains the paper's model: ending above the baseline means its fit did not converge
         sig = bool(ok and i > 0 and dbic < -BIC_THRESHOLD and gains and all(g > HELDOUT_MIN_GAIN for g in gains.values()))
         vals = {"cd_scale": float(f.theta[0])}
         for j, (cname, p) in enumerate(layout.entries):

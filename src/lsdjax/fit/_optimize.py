@@ -41,7 +41,7 @@ class FitResult(NamedTuple):
 
 
 @functools.lru_cache(maxsize=32)  # one compiled step per residual function: repeated runs do not recompile
-def _make_step(residual: Callable, ftol: float, trials: tuple = (1.0,)):
+def _make_step(residual: Callable, ftol: float, trials: tuple = (1.0,), max_step: float = float("inf"), lam_max: float = 1e12):
     def cost_of(u, args):
         r = residual(u, args)
         c = jnp.sum(r * r)
@@ -57,6 +57,8 @@ def _make_step(residual: Callable, ftol: float, trials: tuple = (1.0,)):
         # one Jacobian, several damping levels tried (``trials`` multiply lambda): a rejected step
         # then costs a cost evaluation instead of a whole iteration with a new Jacobian
         deltas = jnp.stack([jnp.linalg.solve(h + lam * m * jnp.diag(d), -g) for m in trials])
+        # a trust region in the unconstrained coordinates: no step longer than ``max_step``
+        deltas = deltas * jnp.minimum(1.0, max_step / (jnp.max(jnp.abs(deltas), axis=1, keepdims=True) + 1e-300))
         costs = jnp.stack([cost_of(u + dl, args) for dl in deltas])
         best = jnp.argmin(costs)
         delta, c_new, m_best = deltas[best], costs[best], jnp.asarray(trials)[best]
@@ -70,13 +72,14 @@ def _make_step(residual: Callable, ftol: float, trials: tuple = (1.0,)):
         u_out = jnp.where(better & ~done, u_new, u)
         c_out = jnp.where(better & ~done, c_new, cost)
         lam_out = jnp.where(better, lam * m_best / 3.0, lam * trials[-1] * 4.0)
-        done_out = done | small | (lam_out > 1e12)
+        done_out = done | small | (lam_out > lam_max)
         return u_out, c_out, jnp.where(done, lam, lam_out), done_out, failed | ~jnp.isfinite(cost)
 
     return jax.jit(jax.vmap(step)), jax.jit(jax.vmap(cost_of))
 
 
 def levenberg_marquardt(residual: Callable, u0, args, *, max_iterations: int = 40, ftol: float = 1e-7, trials: tuple = (1.0,),
+                        max_step: float = float("inf"), lam_max: float = 1e12,
                         progress: Optional[Callable[[int, np.ndarray], None]] = None, state: Optional[dict] = None,
                         checkpoint: Optional[Callable[[dict], None]] = None) -> FitResult:
     """Minimise ``sum residual(u, args)**2`` for each batch member.
@@ -84,9 +87,11 @@ def levenberg_marquardt(residual: Callable, u0, args, *, max_iterations: int = 4
     ``residual(u, args) -> (n,)`` for one member; ``u0`` is ``(batch, p)`` and ``args`` a
     pytree batched on its leading axis.  ``state`` resumes from a checkpoint dict written
     by ``checkpoint`` (called after every iteration).  ``trials``: damping multipliers tried
-    per iteration with the same Jacobian (the best accepted), for strongly nonlinear problems.
+    per iteration with the same Jacobian (the best accepted), for strongly nonlinear problems;
+    ``max_step`` caps every step's largest component (a trust region); a member whose damping
+    exceeds ``lam_max`` (every step rejected) is done.
     """
-    step, cost_fn = _make_step(residual, ftol, tuple(float(t) for t in trials))
+    step, cost_fn = _make_step(residual, ftol, tuple(float(t) for t in trials), float(max_step), float(lam_max))
     if state is not None:
         u, cost, lam, done = (jnp.asarray(state[k]) for k in ("u", "cost", "lam", "done"))
         it, history = int(state["iteration"]), list(np.asarray(state["history"]))
@@ -94,7 +99,7 @@ def levenberg_marquardt(residual: Callable, u0, args, *, max_iterations: int = 4
     else:
         u = jnp.asarray(u0)
         cost = cost_fn(u, args)
-        lam = jnp.full(u.shape[0], 1e-3)
+        lam = jnp.full(u.shape[0], 1e-3, dtype=u.dtype)  # strongly typed, as the step returns it: no second compile
         failed = ~jnp.isfinite(cost)
         done = failed
         it, history = 0, [np.asarray(cost)]

@@ -1,0 +1,69 @@
+"""Confusion matrix of ``lsdjax.diagnose``: conceal each effect in a synthetic campaign, diagnose it, tabulate.
+
+    python benchmarks/confusion_matrix.py --truths none,body_flexibility,... --effects ... --seeds 11,12 [--out DIR]
+
+For every (true effect, seed) a campaign is made with ``lsdjax.synth`` (amplitude drawn from the
+catalogue's concealment range with that seed; "none" conceals nothing), then diagnosed with the
+candidate set ``--effects``.  Prints a markdown confusion matrix (rows: concealed, columns: found)
+and each run's finding, criterion and time; writes ``results.json`` to ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+import tomllib
+from pathlib import Path
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--truths", required=True)
+    ap.add_argument("--effects", default="all")
+    ap.add_argument("--seeds", default="11")
+    ap.add_argument("--out", default="out/confusion")
+    args = ap.parse_args(argv)
+    from lsdjax.catalogue import parse_effects
+    from lsdjax.diagnose.__main__ import main as diagnose
+    from lsdjax.synth import make_campaign, parse_conceal
+
+    truths = [t.strip() for t in args.truths.split(",")]
+    effects = parse_effects(args.effects)
+    seeds = [int(s) for s in args.seeds.split(",")]
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    results_path = out / "results.json"
+    results = json.loads(results_path.read_text()) if results_path.exists() else []
+    done = {(r["truth"], r["seed"], tuple(r["effects"])) for r in results}
+    for truth in truths:
+        for seed in seeds:
+            if (truth, seed, tuple(effects)) in done:
+                continue
+            camp = out / f"{truth}-{seed}" / "campaign"
+            conceal = None if truth == "none" else parse_conceal(truth, seed)
+            make_campaign(camp, seed=seed, conceal=conceal, overwrite=True)
+            t = time.perf_counter()
+            rc = diagnose(["--data", str(camp), "--out", str(camp.parent / "diagnosis"), "--effects", ",".join(effects)])
+            wall = time.perf_counter() - t
+            doc = tomllib.loads((camp.parent / "diagnosis" / "diagnosis.toml").read_text()) if rc == 0 else {}
+            rank = doc.get("ranking", [])
+            results.append({"truth": truth, "seed": seed, "effects": effects, "finding": doc.get("finding", f"error rc={rc}"),
+                            "concealed": conceal, "wall_s": wall,
+                            "best_delta_bic": rank[1]["delta_bic"] if len(rank) > 1 else None,
+                            "best_label": rank[1]["label"] if len(rank) > 1 else None})
+            results_path.write_text(json.dumps(results, indent=1))
+            print(f"{truth} seed {seed}: found {results[-1]['finding']} ({wall:.0f} s)", flush=True)
+    cols = ["none"] + effects
+    rows = [t for t in dict.fromkeys(r["truth"] for r in results)]
+    print("\n| concealed \\ found | " + " | ".join(cols) + " |")
+    print("|---|" + "---|" * len(cols))
+    for t in rows:
+        rs = [r for r in results if r["truth"] == t]
+        print(f"| {t} | " + " | ".join(str(sum(r["finding"] == c for r in rs)) for c in cols) + " |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

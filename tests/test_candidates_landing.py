@@ -1,0 +1,101 @@
+"""Landing-side candidate effects: exact neutrality, the documented direction, the series-compliance algebra,
+and their concealment in synthetic campaigns."""
+
+import numpy as np
+import pytest
+
+from lsdjax.catalogue import CATALOGUE, build_variant, simulate_drops
+from lsdjax.physics import smooth
+from lsdjax.physics.transducer import TransducerDynamics
+from lsdjax.synth import parse_conceal
+
+TS = np.linspace(0.0, 0.4, 2001)
+LANDING_SIDE = ("body_flexibility", "strut_compliance", "main_joint_freeplay", "aux_joint_freeplay", "compliant_ground",
+                "transducer_dynamics", "asymmetric_landing")
+
+
+@pytest.fixture(scope="module")
+def base(mean_params):
+    return simulate_drops(build_variant({}), {1: mean_params, 3: mean_params}, 0.10, TS)
+
+
+def test_all_landing_side_candidates_at_neutral_are_the_paper_model(mean_params, base):
+    neutral = {n: {p: CATALOGUE[n].neutral(p) for p in CATALOGUE[n].fit} for n in LANDING_SIDE}
+    out = simulate_drops(build_variant(neutral), {1: mean_params, 3: mean_params}, 0.10, TS)
+    for leg in (1, 3):
+        for ch, ref in base[leg].items():
+            scale = np.max(np.abs(ref))
+            # the added states change the solver's step sequence only: agreement at the tolerance level
+            assert np.max(np.abs(out[leg][ch] - ref)) < 2e-4 * scale, ch
+
+
+def test_smooth_clip_is_exactly_zero_for_zero_gap():
+    x = np.linspace(-1e-2, 1e-2, 101)
+    assert np.all(np.asarray(smooth.clip_symmetric(x, 0.0, 1e-5)) == 0.0)
+    assert np.allclose(smooth.clip_symmetric(x, 1e-3, 1e-7), np.clip(x, -1e-3, 1e-3), atol=1e-8)
+
+
+def test_transducer_at_zero_is_the_identity_and_lags_otherwise():
+    import jax.numpy as jnp
+
+    t = jnp.linspace(0, 0.1, 501)
+    x = jnp.sin(2 * jnp.pi * 40 * t)
+    same = TransducerDynamics().observe(t, {"main_force_N": x})["main_force_N"]
+    assert np.array_equal(np.asarray(same), np.asarray(x))
+    lagged = np.asarray(TransducerDynamics(force_lag_s=2e-3).observe(t, {"main_force_N": x})["main_force_N"])
+    # first-order low-pass at 40 Hz: amplitude 1/sqrt(1+(w tau)^2)
+    w = 2 * np.pi * 40 * 2e-3
+    assert np.max(np.abs(lagged[250:])) == pytest.approx(1 / np.sqrt(1 + w * w), rel=0.02)
+
+
+@pytest.mark.parametrize("name, values, check", [
+    ("strut_compliance", {"compliance_m_N": 1e-6}, "stroke_smaller"),
+    ("main_joint_freeplay", {"gap_m": 1.5e-3}, "stroke_smaller"),
+    ("compliant_ground", {"stiffness_factor": 0.02}, "later_onset"),
+    ("body_flexibility", {"mass_fraction": 0.3, "frequency_hz": 30.0, "damping_ratio": 0.05}, "accel_oscillates"),
+    ("asymmetric_landing", {"tilt_x_m": 0.01}, "legs_differ"),
+])
+def test_documented_direction(mean_params, base, name, values, check):
+    out = simulate_drops(build_variant({name: values}), {1: mean_params, 3: mean_params}, 0.10, TS)
+    if check == "stroke_smaller":
+        assert np.max(out[1]["stroke_m"]) < np.max(base[1]["stroke_m"]) - 5e-4
+    elif check == "later_onset":
+        onset = lambda f: TS[np.argmax(np.abs(f) > 200.0)]
+        assert onset(out[1]["main_force_N"]) > onset(base[1]["main_force_N"]) + 1e-3
+    elif check == "accel_oscillates":
+        d = out[1]["accel_m_s2"] - base[1]["accel_m_s2"]
+        spec = np.abs(np.fft.rfft(d * np.hanning(len(d))))
+        f = np.fft.rfftfreq(len(d), TS[1] - TS[0])
+        assert 15.0 < f[np.argmax(spec)] < 45.0 and np.std(d) > 1.0
+    else:  # leg 1 at +x is 10 mm higher, leg 3 at -x 10 mm lower: touchdown later / earlier
+        onset = lambda s: TS[np.argmax(s > 1e-4)]
+        assert onset(out[1]["stroke_m"]) > onset(base[1]["stroke_m"]) > onset(out[3]["stroke_m"])
+
+
+def test_series_compliance_stroke_rate_is_consistent(mean_params):
+    """The damper's stroke under a series compliance (index-reduced algebra) integrates its velocity."""
+    from lsdjax.simulation import Simulation
+
+    v = build_variant({"strut_compliance": {"compliance_m_N": 1e-6}})
+    out = Simulation(mean_params, landing=v.landing).drop(0.10, t_end_s=0.3, sample_rate_hz=20000.0)
+    ds = np.gradient(out["stroke_m"], out["time_s"])
+    i = slice(2400, 5000)  # through touchdown and compression
+    assert np.max(np.abs(ds[i] - out["velocity_m_s"][i])) < 2e-3 * np.max(np.abs(out["velocity_m_s"][i]))
+    # the strut shortens by the damper stroke plus c F_p
+    assert np.allclose(out["main_shortening_m"] - out["stroke_m"], 1e-6 * out["pressure_force_N"], atol=1e-7)
+
+
+def test_conceal_draws_within_range_and_is_seeded():
+    a, b = parse_conceal("body_flexibility,compliant_ground", 3), parse_conceal("body_flexibility,compliant_ground", 3)
+    assert a == b and parse_conceal("body_flexibility", 4) != a
+    for name, vals in a.items():
+        for p, (lo, hi) in CATALOGUE[name].conceal.items():
+            assert lo <= vals[p] <= hi
+    given = parse_conceal("aux_joint_freeplay:gap_m=0.002", 1)
+    assert given == {"aux_joint_freeplay": {"gap_m": 0.002}}
+    from lsdjax import LsdjaxError
+
+    with pytest.raises(LsdjaxError, match="gap_m"):
+        parse_conceal("aux_joint_freeplay:gap_m=1.0", 1)
+    with pytest.raises(LsdjaxError, match="warp"):
+        parse_conceal("warp", 1)

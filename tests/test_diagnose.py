@@ -1,0 +1,113 @@
+"""`python -m lsdjax.diagnose`: the concealed main-body flexibility of the bundled campaign is found,
+modelled and its parameters recovered; a campaign without it is answered "none"; interface and errors.
+
+The full catalogue takes minutes per campaign (benchmarks/RESULTS.md has the timed run and the
+confusion matrix); here two candidates keep the suite short while running the loop (locate,
+batched fits, held-out prediction, criterion, report).  The baseline damper parameters come
+from the suite's one ``lsdjax.fit`` run of the bundled campaign (``--baseline``; the
+diagnosis runs the same stages itself without it), for both campaigns: the null campaign
+records the same four dampers.
+"""
+
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lsdjax.catalogue import CATALOGUE
+from lsdjax.data import load_truth
+from lsdjax.diagnose.__main__ import main
+from lsdjax.synth import make_campaign
+
+ROOT = Path(__file__).resolve().parents[1]
+BUNDLED = ROOT / "data" / "synthetic-campaign"
+EFFECTS = "body_flexibility,strut_compliance"
+
+
+@pytest.fixture(scope="module")
+def baseline(fitted):
+    return str(fitted[0] / "params.toml")
+
+
+@pytest.fixture(scope="module")
+def bundled(tmp_path_factory, baseline):
+    out = tmp_path_factory.mktemp("diag_bundled")
+    assert main(["--out", str(out), "--effects", EFFECTS, "--baseline", baseline]) == 0
+    return out
+
+
+@pytest.fixture(scope="module")
+def null(tmp_path_factory, baseline):
+    data = make_campaign(tmp_path_factory.mktemp("null") / "campaign", seed=5)
+    out = tmp_path_factory.mktemp("diag_null")
+    assert main(["--data", str(data), "--out", str(out), "--effects", EFFECTS, "--baseline", baseline]) == 0
+    return out
+
+
+def _doc(out):
+    return tomllib.loads((out / "diagnosis.toml").read_text())
+
+
+def test_bundled_campaign_finds_body_flexibility(bundled):
+    doc = _doc(bundled)
+    assert doc["finding"] == "body_flexibility"
+    labels = [r["label"] for r in doc["ranking"]]
+    assert labels[0] == "baseline" and set(labels[1:]) == set(EFFECTS.split(","))
+    assert labels[1] == "body_flexibility" and doc["ranking"][1]["significant"]
+    # parameters recovered (the diagnosis never reads truth.toml; the test does)
+    truth = {e["name"]: e["parameters"] for e in load_truth(BUNDLED)["effects"]}["body_flexibility"]
+    got = doc["model"]["parameters"]
+    for p in ("mass_fraction", "frequency_hz", "damping_ratio"):
+        assert got[f"body_flexibility.{p}"] == pytest.approx(truth[p], rel=0.05), p
+    # the fit improves: chi2 per sample near 1 (the noise floor), Table 6 RRMS of the acceleration falls
+    assert doc["ranking"][1]["chi2_per_sample"] < 1.1 < doc["ranking"][0]["chi2_per_sample"]
+    for c in ("c1", "c2"):
+        assert doc["rrms_after"][c]["accel_m_s2"] < 0.6 * doc["rrms_before"][c]["accel_m_s2"]
+    assert all(v > 0.1 for k, v in doc["ranking"][1].items() if k.startswith("heldout_gain"))
+    # located: the acceleration residual carries the mode's frequency
+    assert any("accel_m_s2" in s and "Hz" in s for s in doc["located"]["findings"])
+
+
+def test_report_and_figures(bundled):
+    text = (bundled / "report.md").read_text()
+    assert "**body_flexibility**" in text and "Candidate ranking" in text and "Table 6" in text
+    for png in ("mismatch_map.png", "residual_spectra.png", "overlays.png"):
+        assert (bundled / png).stat().st_size > 10_000
+
+
+def test_null_campaign_answers_none(null):
+    doc = _doc(null)
+    assert doc["finding"] == "none"
+    assert not any(r["significant"] for r in doc["ranking"])
+    assert doc["ranking"][0]["chi2_per_sample"] < 1.1  # the paper's model is at the noise floor
+    assert "No missing physics found" in (null / "report.md").read_text()
+
+
+def test_resume_reuses_checkpoints(bundled, baseline, capsys):
+    before = (bundled / "diagnosis.toml").read_text()
+    assert main(["--out", str(bundled), "--effects", EFFECTS, "--resume", "--baseline", baseline]) == 0
+    err = capsys.readouterr().err
+    assert "screen: loaded from checkpoint" in err and "heldout: loaded from checkpoint" in err
+    after = (bundled / "diagnosis.toml").read_text()
+    assert tomllib.loads(after)["finding"] == tomllib.loads(before)["finding"]
+    assert tomllib.loads(after)["ranking"] == tomllib.loads(before)["ranking"]
+
+
+def test_list_prints_the_catalogue(capsys):
+    assert main(["--list"]) == 0
+    out = capsys.readouterr().out
+    for name in CATALOGUE:
+        assert f"{name}:" in out
+    assert len(CATALOGUE) >= 12 and "signature:" in out
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["--effects", "warp_drive"], "warp_drive"),
+    (["--data", "/nonexistent/campaign"], "nonexistent"),
+    (["--max-iterations", "0"], "max-iterations"),
+    (["--baseline", "/nonexistent/params.toml"], "nonexistent"),
+])
+def test_bad_input_is_named(argv, needle, capsys, tmp_path):
+    assert main(argv + ["--out", str(tmp_path)]) == 2
+    assert needle in capsys.readouterr().err
