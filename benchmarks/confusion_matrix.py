@@ -1,11 +1,15 @@
 """Confusion matrix of ``lsdjax.diagnose``: conceal each effect in a synthetic campaign, diagnose it, tabulate.
 
     python benchmarks/confusion_matrix.py --truths none,body_flexibility,... --effects ... --seeds 11,12 [--out DIR]
+        [--baseline params.toml]
 
 For every (true effect, seed) a campaign is made with ``lsdjax.synth`` (amplitude drawn from the
 catalogue's concealment range with that seed; "none" conceals nothing), then diagnosed with the
 candidate set ``--effects``.  Prints a markdown confusion matrix (rows: concealed, columns: found)
-and each run's finding, criterion and time; writes ``results.json`` to ``--out``.
+and each run's finding, criterion and time; writes ``results.json`` to ``--out`` (rerunning
+skips the finished runs).  ``--baseline`` passes damper sets fitted once (e.g. a diagnosis's
+``baseline_params.toml``; every synthetic campaign records the same four dampers) instead of
+identifying them again in every run.
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ def main(argv=None) -> int:
     ap.add_argument("--effects", default="all")
     ap.add_argument("--seeds", default="11")
     ap.add_argument("--out", default="out/confusion")
+    ap.add_argument("--baseline", default=None)
     args = ap.parse_args(argv)
     from lsdjax.catalogue import parse_effects
     from lsdjax.diagnose.__main__ import main as diagnose
@@ -45,14 +50,16 @@ def main(argv=None) -> int:
             conceal = None if truth == "none" else parse_conceal(truth, seed)
             make_campaign(camp, seed=seed, conceal=conceal, overwrite=True)
             t = time.perf_counter()
-            rc = diagnose(["--data", str(camp), "--out", str(camp.parent / "diagnosis"), "--effects", ",".join(effects)])
+            argv = ["--data", str(camp), "--out", str(camp.parent / "diagnosis"), "--effects", ",".join(effects)]
+            rc = diagnose(argv + (["--baseline", args.baseline] if args.baseline else []))
             wall = time.perf_counter() - t
             doc = tomllib.loads((camp.parent / "diagnosis" / "diagnosis.toml").read_text()) if rc == 0 else {}
             rank = doc.get("ranking", [])
             results.append({"truth": truth, "seed": seed, "effects": effects, "finding": doc.get("finding", f"error rc={rc}"),
                             "concealed": conceal, "wall_s": wall,
                             "best_delta_bic": rank[1]["delta_bic"] if len(rank) > 1 else None,
-                            "best_label": rank[1]["label"] if len(rank) > 1 else None})
+                            "best_label": rank[1]["label"] if len(rank) > 1 else None,
+                            "heldout": {k: v for k, v in (rank[1] if len(rank) > 1 else {}).items() if k.startswith("heldout")}})
             results_path.write_text(json.dumps(results, indent=1))
             print(f"{truth} seed {seed}: found {results[-1]['finding']} ({wall:.0f} s)", flush=True)
     cols = ["none"] + effects

@@ -129,10 +129,23 @@ def diagnose(dataset, base, effects: Sequence[str], *, progress: Optional[Callab
     start_fits = [S.MemberFit("start", m, 0, u_start[i], layout.neutral(), 0.0, True, False, 0, np.zeros(1)) for i, m in enumerate(members)]
     start_model, _ = S.channels(layout, start_fits, members, data, width)  # same batch as the fits: compiled once
     located0 = L.locate(_residuals(records, start_model[0], test_ids), phases)
+    # the common Cd scale first (one batched evaluation, same compiled function): every member starts
+    # from it, so no candidate's fit begins by compensating a Cd offset the baseline itself removes
+    grid = np.linspace(0.97, 1.06, len(members))
+    lo, hi = P.CD_SCALE_BOUNDS
+    grid_fits = [S.MemberFit("cd", (), 0, np.concatenate([[P.to_unconstrained(g, lo, hi, True)], np.zeros(width - 1)]),
+                             layout.neutral(), 0.0, True, False, 0, np.zeros(1)) for g in grid]
+    grid_models, grid_ok = S.channels(layout, grid_fits, [()] * len(members), data, width)
+    chi = np.asarray([sum(S.chi2_of(m, records).values()) if o else np.inf for m, o in zip(grid_models, grid_ok)])
+    i = int(np.clip(np.argmin(chi), 1, len(grid) - 2))
+    a, b_, c_ = np.polyfit(grid[i - 1:i + 2], chi[i - 1:i + 2], 2)
+    cd0 = float(np.clip(-b_ / (2 * a) if a > 0 else grid[i], grid[0], grid[-1]))
+    starts = [dict(s or {}, cd_scale=cd0) for s in starts]
+    notes.append(f"all members start from the common discharge-coefficient scale {cd0:.4f} (a batched scan of the baseline).")
     acc = [c for c in located0.channels if c.channel == "accel_m_s2" and c.spectrum.significant]
     if "body_flexibility" in effects and acc:
         f = float(np.clip(acc[0].spectrum.peak_hz, *CATALOGUE["body_flexibility"].bounds("frequency_hz")))
-        starts[members.index(("body_flexibility",))] = {"body_flexibility.frequency_hz": f}
+        starts[members.index(("body_flexibility",))]["body_flexibility.frequency_hz"] = f
         notes.append(f"body_flexibility fitted from the acceleration residual's spectral peak, {f:.1f} Hz.")
     timings["locate"] = time.perf_counter() - t
 

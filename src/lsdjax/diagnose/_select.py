@@ -83,12 +83,13 @@ def fit_members(layout: P.Layout, members: Sequence[tuple], data: P.Data, *, wid
     member, u0, k = members_arrays(layout, members, width, starts)
     b = len(members)
     args = (member, _batch(data, b), jnp.asarray(u0))
-    # ftol 1e-5: a member stops when an iteration gains < 1e-5 of its chi-square (~0.6 for the
-    # bundled campaign, far below the significance threshold); steps capped at 1.5 in the
+    # ftol = ptol = 1e-5: a member stops when an iteration gains, or the linear model promises,
+    # < 1e-5 of its chi-square (~1 for the bundled campaign, far below the significance
+    # threshold of 50); steps capped at 1.5 in the
     # unconstrained coordinates, so a wild trial cannot drive a whole batch to the step limit;
     # a member whose steps keep failing (damping above 1e3: steps of ~1e-3 of Gauss-Newton's) is done
     res = levenberg_marquardt(_residual_fn(layout), u0, args, max_iterations=max_iterations, ftol=1e-5, trials=(1.0, 10.0),
-                              max_step=1.5, lam_max=1e3,
+                              max_step=1.5, lam_max=1e3, ptol=1e-5,
                               progress=progress,
                               checkpoint=checkpoint, state=resume)
     theta = np.asarray(jax.vmap(lambda u, m: P.full_theta(layout, u, m))(jnp.asarray(res.u), member))

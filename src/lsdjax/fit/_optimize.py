@@ -41,7 +41,9 @@ class FitResult(NamedTuple):
 
 
 @functools.lru_cache(maxsize=32)  # one compiled step per residual function: repeated runs do not recompile
-def _make_step(residual: Callable, ftol: float, trials: tuple = (1.0,), max_step: float = float("inf"), lam_max: float = 1e12):
+def _make_step(residual: Callable, ftol: float, trials: tuple = (1.0,), max_step: float = float("inf"), lam_max: float = 1e12,
+               ptol: float = None):
+    ptol = 100.0 * ftol if ptol is None else ptol
     def cost_of(u, args):
         r = residual(u, args)
         c = jnp.sum(r * r)
@@ -68,7 +70,7 @@ def _make_step(residual: Callable, ftol: float, trials: tuple = (1.0,), max_step
         tiny_step = jnp.max(jnp.abs(delta)) <= 1e-7 * (1.0 + jnp.max(jnp.abs(u)))
         # stop when an accepted step gains < ftol, or when the local model promises < 100 ftol (relative):
         # at the noise floor the remaining promise is below the cost's own solver-level roughness
-        small = (better & (cost - c_new <= ftol * cost)) | (predicted <= 100.0 * ftol * cost) | tiny_step
+        small = (better & (cost - c_new <= ftol * cost)) | (predicted <= ptol * cost) | tiny_step
         u_out = jnp.where(better & ~done, u_new, u)
         c_out = jnp.where(better & ~done, c_new, cost)
         lam_out = jnp.where(better, lam * m_best / 3.0, lam * trials[-1] * 4.0)
@@ -79,7 +81,7 @@ def _make_step(residual: Callable, ftol: float, trials: tuple = (1.0,), max_step
 
 
 def levenberg_marquardt(residual: Callable, u0, args, *, max_iterations: int = 40, ftol: float = 1e-7, trials: tuple = (1.0,),
-                        max_step: float = float("inf"), lam_max: float = 1e12,
+                        max_step: float = float("inf"), lam_max: float = 1e12, ptol: Optional[float] = None,
                         progress: Optional[Callable[[int, np.ndarray], None]] = None, state: Optional[dict] = None,
                         checkpoint: Optional[Callable[[dict], None]] = None) -> FitResult:
     """Minimise ``sum residual(u, args)**2`` for each batch member.
@@ -89,9 +91,11 @@ def levenberg_marquardt(residual: Callable, u0, args, *, max_iterations: int = 4
     by ``checkpoint`` (called after every iteration).  ``trials``: damping multipliers tried
     per iteration with the same Jacobian (the best accepted), for strongly nonlinear problems;
     ``max_step`` caps every step's largest component (a trust region); a member whose damping
-    exceeds ``lam_max`` (every step rejected) is done.
+    exceeds ``lam_max`` (every step rejected) is done; ``ptol`` (default ``100 ftol``): done when
+    the linear model promises less than ``ptol`` of the cost.
     """
-    step, cost_fn = _make_step(residual, ftol, tuple(float(t) for t in trials), float(max_step), float(lam_max))
+    step, cost_fn = _make_step(residual, ftol, tuple(float(t) for t in trials), float(max_step), float(lam_max),
+                               None if ptol is None else float(ptol))
     if state is not None:
         u, cost, lam, done = (jnp.asarray(state[k]) for k in ("u", "cost", "lam", "done"))
         it, history = int(state["iteration"]), list(np.asarray(state["history"]))
