@@ -47,6 +47,7 @@ def main(argv=None) -> int:
             if (truth, seed, tuple(effects)) in done:
                 continue
             camp = out / f"{truth}-{seed}" / "campaign"
+            camp.parent.mkdir(parents=True, exist_ok=True)
             conceal = None if truth == "none" else parse_conceal(truth, seed)
             make_campaign(camp, seed=seed, conceal=conceal, overwrite=True)
             t = time.perf_counter()

@@ -32,7 +32,11 @@ def test_all_landing_side_candidates_at_neutral_are_the_paper_model(mean_params,
 def test_smooth_clip_is_exactly_zero_for_zero_gap():
     x = np.linspace(-1e-2, 1e-2, 101)
     assert np.all(np.asarray(smooth.clip_symmetric(x, 0.0, 1e-5)) == 0.0)
-    assert np.allclose(smooth.clip_symmetric(x, 1e-3, 1e-7), np.clip(x, -1e-3, 1e-3), atol=1e-8)
+    # within w/2 at the corners (x = +-a), within w^2 / (4 |x -+ a|) away from them
+    err = np.abs(np.asarray(smooth.clip_symmetric(x, 1e-3, 1e-7)) - np.clip(x, -1e-3, 1e-3))
+    assert np.max(err) <= 0.5e-7 * (1 + 1e-9)
+    far = np.minimum(np.abs(x - 1e-3), np.abs(x + 1e-3)) > 1e-4
+    assert np.max(err[far]) <= 1e-14 / (4 * 1e-4) * (1 + 1e-6)
 
 
 def test_transducer_at_zero_is_the_identity_and_lags_otherwise():
@@ -41,7 +45,7 @@ def test_transducer_at_zero_is_the_identity_and_lags_otherwise():
     t = jnp.linspace(0, 0.1, 501)
     x = jnp.sin(2 * jnp.pi * 40 * t)
     same = TransducerDynamics().observe(t, {"main_force_N": x})["main_force_N"]
-    assert np.array_equal(np.asarray(same), np.asarray(x))
+    assert np.allclose(np.asarray(same), np.asarray(x), rtol=0, atol=1e-15)
     lagged = np.asarray(TransducerDynamics(force_lag_s=2e-3).observe(t, {"main_force_N": x})["main_force_N"])
     # first-order low-pass at 40 Hz: amplitude 1/sqrt(1+(w tau)^2)
     w = 2 * np.pi * 40 * 2e-3
@@ -49,19 +53,25 @@ def test_transducer_at_zero_is_the_identity_and_lags_otherwise():
 
 
 @pytest.mark.parametrize("name, values, check", [
-    ("strut_compliance", {"compliance_m_N": 1e-6}, "stroke_smaller"),
-    ("main_joint_freeplay", {"gap_m": 1.5e-3}, "stroke_smaller"),
+    ("strut_compliance", {"compliance_m_N": 1e-6}, "cushioned"),
+    ("main_joint_freeplay", {"gap_m": 1.5e-3}, "cushioned"),
     ("compliant_ground", {"stiffness_factor": 0.02}, "later_onset"),
+    ("aux_joint_freeplay", {"gap_m": 2e-3}, "main_spike"),
     ("body_flexibility", {"mass_fraction": 0.3, "frequency_hz": 30.0, "damping_ratio": 0.05}, "accel_oscillates"),
     ("asymmetric_landing", {"tilt_x_m": 0.01}, "legs_differ"),
 ])
 def test_documented_direction(mean_params, base, name, values, check):
     out = simulate_drops(build_variant({name: values}), {1: mean_params, 3: mean_params}, 0.10, TS)
-    if check == "stroke_smaller":
-        assert np.max(out[1]["stroke_m"]) < np.max(base[1]["stroke_m"]) - 5e-4
+    if check == "cushioned":  # the documented signature: touchdown acceleration spike halved, peak force later
+        assert np.max(out[1]["accel_m_s2"]) < 0.6 * np.max(base[1]["accel_m_s2"])
+        assert TS[np.argmin(out[1]["main_force_N"])] > TS[np.argmin(base[1]["main_force_N"])] + 2e-3
+    elif check == "main_spike":  # the main strut takes the touchdown load alone until the aux dead band closes
+        early = TS < 0.16
+        assert np.min(out[1]["main_force_N"][early]) < 1.3 * np.min(base[1]["main_force_N"])
     elif check == "later_onset":
         onset = lambda f: TS[np.argmax(np.abs(f) > 200.0)]
-        assert onset(out[1]["main_force_N"]) > onset(base[1]["main_force_N"]) + 1e-3
+        assert onset(out[1]["main_force_N"]) > onset(base[1]["main_force_N"]) + 0.8e-3
+        assert np.max(out[1]["accel_m_s2"]) < 0.4 * np.max(base[1]["accel_m_s2"])
     elif check == "accel_oscillates":
         d = out[1]["accel_m_s2"] - base[1]["accel_m_s2"]
         spec = np.abs(np.fft.rfft(d * np.hanning(len(d))))
@@ -78,9 +88,9 @@ def test_series_compliance_stroke_rate_is_consistent(mean_params):
 
     v = build_variant({"strut_compliance": {"compliance_m_N": 1e-6}})
     out = Simulation(mean_params, landing=v.landing).drop(0.10, t_end_s=0.3, sample_rate_hz=20000.0)
-    ds = np.gradient(out["stroke_m"], out["time_s"])
-    i = slice(2400, 5000)  # through touchdown and compression
-    assert np.max(np.abs(ds[i] - out["velocity_m_s"][i])) < 2e-3 * np.max(np.abs(out["velocity_m_s"][i]))
+    t, s, v = out["time_s"], out["stroke_m"], out["velocity_m_s"]
+    integral = np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * np.diff(t))])
+    assert np.max(np.abs(s - s[0] - integral)) < 1e-5 * np.max(s)  # measured 1.9e-7 m of 20 mm
     # the strut shortens by the damper stroke plus c F_p
     assert np.allclose(out["main_shortening_m"] - out["stroke_m"], 1e-6 * out["pressure_force_N"], atol=1e-7)
 

@@ -323,7 +323,9 @@ def learn_residual(layout, fit, records: P.DropRecords, params_by_leg: dict, loc
 
     trained, history = train(loss, learned0, steps=steps, learning_rate=learning_rate,
                              progress=(lambda i, c: progress("learned term", i, np.asarray([c]))) if progress else None)
-    feats = jax.jit(lambda l: outputs(l, outs))(trained)
+    import equinox as eqx
+
+    feats = eqx.filter_jit(lambda l: outputs(l, outs))(trained)
     features = {name: np.asarray(feats[o]).reshape(-1) for name, o in zip(inputs, outs)}
     target = np.asarray(trained.evaluate({k: jnp.asarray(v) for k, v in features.items()}))
     form = sparse_form(features, target, degree=2, target_name="F", target_units="N")

@@ -7,9 +7,9 @@ the stiffness by ``kappa``.  Written as a change of the penetration the law sees
 ``kappa K_g delta^e`` (the damping term scales by ``lambda``).  ``kappa = 1`` is the paper's
 ground exactly.
 
-Signature: drops only; the footpad penetrates deeper, the touchdown force transient is
-softer and later (valley shallower), the body acceleration peak at touchdown is lower, in
-every leg and both conditions; the later compression phase is nearly unchanged.
+Signature (measured, 0.10 m drop, ``kappa = 0.02``): drops only; the touchdown spike of the
+body acceleration falls to a quarter (18 against 71 m/s^2), the strut load starts 1 ms later,
+the peak force is 1 % higher; every leg and both conditions.
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ class CompliantGround(Effect):
     equations: ClassVar[str] = "addition (scales eq 36)"
     ports: ClassVar[tuple[str, ...]] = ("penetration_m", "penetration_rate_m_s")
     parameters: ClassVar[dict] = {"stiffness_factor": (1.0e-3, 1.0, 1.0, "-")}
-    signature: ClassVar[str] = "drops only; softer, later touchdown transient, lower touchdown acceleration peak"
+    signature: ClassVar[str] = "drops only; touchdown acceleration spike much lower, strut load starts later, every leg"
 
     def modify(self, ctx, state, params):
         lam = self.stiffness_factor ** (1.0 / params.vehicle.ground_exponent) - 1.0

@@ -7,12 +7,13 @@ before it carries load.
   first ``g`` of geometric shortening takes up the slack, then the damper strokes:
   ``s_damper = s - clamp(s, 0, g)`` (smooth; the slack is taken up once, since the
   strut stays in compression through the landing; backlash on unloading is not modelled).
-  Signature: drops only; the recorded stroke lags the model's by ``g``, the force onset at
-  touchdown is delayed by about ``g / v_touchdown``; every leg, both conditions.
+  Signature (measured, 0.10 m drop, ``g = 1.5`` mm): drops only; the touchdown spike of the
+  body acceleration is halved (33 against 71 m/s^2), the peak main force 2 % higher and 3 ms
+  later, the damper's peak stroke 0.3 mm larger; every leg, both conditions.
 * :class:`AuxJointFreeplay` - the aux strut, loaded both ways: a dead band of total width
-  ``g`` centred on the free length, ``s_eff = s - clip(s, -g/2, g/2)``.  Signature: drops
-  only; aux force zero until the aux strut has moved ``g/2``, then offset by ``K_a (g/2)^e``;
-  the aux force is led, the main force nearly unchanged.
+  ``g`` centred on the free length, ``s_eff = s - clip(s, -g/2, g/2)``.  Signature (measured, ``g = 2`` mm): drops only; at touchdown the main strut alone takes the
+  load until the aux dead band closes: a main-force spike (-5.9 kN against a -3.9 kN peak) and
+  a higher acceleration spike (88 against 71 m/s^2); the aux force is offset afterwards.
 
 The smooth clip (:func:`lsdjax.physics.smooth.clip_symmetric`, width 10 um) is exactly zero
 for a zero gap, so ``g = 0`` is exactly the paper's joints.
@@ -39,7 +40,7 @@ class MainJointFreeplay(Effect):
     equations: ClassVar[str] = "addition"
     ports: ClassVar[tuple[str, ...]] = ("main_stroke_m", "main_velocity_m_s")
     parameters: ClassVar[dict] = {"gap_m": (0.0, 5.0e-3, 0.0, "m")}
-    signature: ClassVar[str] = ("drops only; recorded stroke offset by the gap after touchdown, force onset delayed, "
+    signature: ClassVar[str] = ("drops only; touchdown acceleration spike halved, peak force slightly higher and later, "
                                 "every leg and condition")
 
     def modify(self, ctx, state, params):
@@ -60,7 +61,8 @@ class AuxJointFreeplay(Effect):
     equations: ClassVar[str] = "addition"
     ports: ClassVar[tuple[str, ...]] = ("aux_stroke_m", "aux_velocity_m_s")
     parameters: ClassVar[dict] = {"gap_m": (0.0, 5.0e-3, 0.0, "m")}
-    signature: ClassVar[str] = "drops only; aux force onset delayed and its level offset; main force nearly unchanged"
+    signature: ClassVar[str] = ("drops only; a main-force spike at touchdown while the aux dead band closes, aux force "
+                                "offset afterwards")
 
     def modify(self, ctx, state, params):
         half = 0.5 * self.gap_m

@@ -12,10 +12,12 @@ velocity follows exactly from the pressure equations (see
 friction (a few per cent of the load) is left out of the deflection: including it would make
 the damper's velocity implicit in itself.  ``c = 0`` is the rigid strut exactly.
 
-Signature: drops only; the recorded (damper) stroke is smaller than the 3-DOF model's by
-``c |F_p|`` (about 3 mm per 1e-6 m/N at the 3 kN peak); the leg is softer, so the peak
-force falls slightly and comes later; every leg, both conditions; the stroke-driven local
-damper model does not see it at all.
+Signature (measured, 0.10 m drop, ``c = 1e-6`` m/N, ``tests/test_candidates_landing.py``):
+drops only; the touchdown spike of the body acceleration is halved (35 against 71 m/s^2: the
+compliant leg cushions the impact), the peak main force is 2.6 % higher and 9 ms later, the
+damper's peak stroke 0.5 mm larger; the strut shortens ``c F_p`` (4 mm at the peak) more than
+the damper strokes; every leg, both conditions; the stroke-driven local damper model does not
+see it at all.
 """
 
 from __future__ import annotations
@@ -36,8 +38,8 @@ class StrutCompliance(Effect):
     equations: ClassVar[str] = "addition"
     ports: ClassVar[tuple[str, ...]] = ("main_series_compliance_m_N",)
     parameters: ClassVar[dict] = {"compliance_m_N": (0.0, 2.0e-6, 0.0, "m/N")}
-    signature: ClassVar[str] = ("drops only; recorded stroke smaller than the model's in proportion to the strut load, "
-                                "in every leg; invisible to the stroke-driven local damper model")
+    signature: ClassVar[str] = ("drops only; touchdown acceleration spike halved, peak force a few per cent higher and later, "
+                                "damper stroke slightly larger, every leg; invisible to the stroke-driven local damper model")
 
     def modify(self, ctx, state, params):
         return {"main_series_compliance_m_N": self.compliance_m_N}

@@ -8,7 +8,8 @@ all channels a common acquisition delay ``d``::
     y[n] = a y[n-1] + (1 - a) x[n],   a = exp(-dt / tau)     (exact for a piecewise-constant input)
     y(t) -> y(t - d)                                          (linear interpolation; y(t<t0) = y(t0))
 
-``tau = 0`` gives ``a = 0`` and ``d = 0`` the identity: the paper's ideal sensors exactly.
+``tau = 0`` gives ``a = 0`` and ``d = 0`` the identity (to rounding: the interpolation at the
+sample times themselves): the paper's ideal sensors.
 
 Signature: drops only (the quasi-static test is far too slow to show a millisecond lag);
 the recorded peaks are later and, for the fast touchdown transient, lower than the model's;
