@@ -4,7 +4,7 @@
         [--baseline params.toml]
 
 For every (true effect, seed) a campaign is made with ``lsdjax.synth`` (amplitude drawn from the
-catalogue's concealment range with that seed; "none" conceals nothing), then diagnosed with the
+catalogue's concealment range with that seed; "none" conceals nothing, "a+b" two effects), then diagnosed with the
 candidate set ``--effects``.  Prints a markdown confusion matrix (rows: concealed, columns: found)
 and each run's finding, criterion and time; writes ``results.json`` to ``--out`` (rerunning
 skips the finished runs).  ``--baseline`` passes damper sets fitted once (e.g. a diagnosis's
@@ -48,7 +48,7 @@ def main(argv=None) -> int:
                 continue
             camp = out / f"{truth}-{seed}" / "campaign"
             camp.parent.mkdir(parents=True, exist_ok=True)
-            conceal = None if truth == "none" else parse_conceal(truth, seed)
+            conceal = None if truth == "none" else parse_conceal(truth.replace("+", ","), seed)  # "a+b": two effects
             make_campaign(camp, seed=seed, conceal=conceal, overwrite=True)
             t = time.perf_counter()
             argv = ["--data", str(camp), "--out", str(camp.parent / "diagnosis"), "--effects", ",".join(effects)]
@@ -63,7 +63,7 @@ def main(argv=None) -> int:
                             "heldout": {k: v for k, v in (rank[1] if len(rank) > 1 else {}).items() if k.startswith("heldout")}})
             results_path.write_text(json.dumps(results, indent=1))
             print(f"{truth} seed {seed}: found {results[-1]['finding']} ({wall:.0f} s)", flush=True)
-    cols = ["none"] + effects
+    cols = ["none"] + effects + sorted({r["finding"] for r in results if "+" in r["finding"]})
     rows = [t for t in dict.fromkeys(r["truth"] for r in results)]
     print("\n| concealed \\ found | " + " | ".join(cols) + " |")
     print("|---|" + "---|" * len(cols))

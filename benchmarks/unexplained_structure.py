@@ -1,6 +1,6 @@
 """Beyond the catalogue: conceal an effect the catalogue does NOT have, and let the diagnosis state its form.
 
-    python benchmarks/unexplained_structure.py [--out out/unexplained] [--effects ...] [--drag 20]
+    python benchmarks/unexplained_structure.py [--out out/unexplained] [--effects ...] [--drag 6]
 
 The concealed effect is a quadratic drag on the falling body, ``F = -c v_c |v_c|`` (a test
 effect defined here, not a claim about any rig; ``c`` in kg/m).  It shows in the free-fall
@@ -41,13 +41,14 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--out", default="out/unexplained")
     ap.add_argument("--effects", default="all")
-    ap.add_argument("--drag", type=float, default=20.0)
+    ap.add_argument("--drag", type=float, default=6.0)
     ap.add_argument("--seed", type=int, default=21)
     args = ap.parse_args(argv)
     from lsdjax.diagnose.__main__ import main as diagnose
     from lsdjax.synth import make_campaign
 
     out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
     camp = make_campaign(out / "campaign", seed=args.seed, landing_effects=(RigDrag(args.drag),), overwrite=True)
     t = time.perf_counter()
     rc = diagnose(["--data", str(camp), "--out", str(out / "diagnosis"), "--effects", args.effects])

@@ -208,7 +208,8 @@ def free_fall_start(drop_height_m, gravity_m_s2):
     return t0, drop_height_m - 0.5 * gravity_m_s2 * t0 * t0, gravity_m_s2 * t0
 
 
-def drop_channels(variant: ModelVariant, params, drop_height_m, leg, ts, adjoint=None, keys: Sequence[str] = CHANNELS):
+def drop_channels(variant: ModelVariant, params, drop_height_m, leg, ts, adjoint=None, keys: Sequence[str] = CHANNELS,
+                  from_release: bool = False):
     """One leg's recorded channels (after the sensor model) for a drop from rest at ``drop_height_m``.
 
     The released vehicle is in free fall with no strut load until its footpad touches the ground,
@@ -220,7 +221,10 @@ def drop_channels(variant: ModelVariant, params, drop_height_m, leg, ts, adjoint
     h = drop_height_m
     if variant.asymmetry is not None:
         h = h + variant.asymmetry.height_offsets_m(leg)
-    t0, h0, v0 = free_fall_start(h, params.vehicle.gravity_m_s2)
+    if from_release:
+        t0, h0, v0 = jnp.zeros(()), h, jnp.zeros(())
+    else:
+        t0, h0, v0 = free_fall_start(h, params.vehicle.gravity_m_s2)
     ts_eff = jnp.maximum(ts, t0)
     sol = solve(variant.landing, params, variant.landing.initial_state(params, h0, v0), t0, ts_eff[-1], ts_eff, DROP_CONFIG,
                 adjoint=adjoint)

@@ -12,11 +12,8 @@ and writes ``report.md``, ``diagnosis.toml`` and figures to ``--out`` (default
 from __future__ import annotations
 
 import argparse
-import hashlib
-import json
 import os
 import pickle
-import shutil
 import sys
 import time
 from pathlib import Path
@@ -55,7 +52,7 @@ def main(argv=None) -> int:
     ap.add_argument("--max-iterations", type=int, default=10, help="Levenberg-Marquardt iterations per fit")
     ap.add_argument("--learn", default="auto", choices=("auto", "always", "never"),
                     help="fit a learned residual term and state its sparse form: when the best model leaves structure (auto), always, never")
-    ap.add_argument("--learn-steps", type=int, default=60, help="Adam steps for the learned residual term")
+    ap.add_argument("--learn-steps", type=int, default=150, help="Adam steps for the learned residual term")
     args = ap.parse_args(argv)
     progress = Progress()
     try:
@@ -82,7 +79,7 @@ def main(argv=None) -> int:
 
 
 def _run(args, progress) -> int:
-    from ..fit.__main__ import default_data_path, enable_compilation_cache
+    from ..fit.__main__ import default_data_path, enable_compilation_cache, open_checkpoints
 
     enable_compilation_cache()
     from ..catalogue import parse_effects
@@ -100,23 +97,14 @@ def _run(args, progress) -> int:
     base = load_parameter_set(cfg).parameters("mean")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    ck = out / ".checkpoints"
     given = None
     if args.baseline:
         from ..params import IDENTIFIED
 
         bset = load_parameter_set(Path(args.baseline))
         given = {d: {k: float(getattr(p, k)) for k in IDENTIFIED} for d, p in bset.dampers.items()}
-    fingerprint = hashlib.sha256(json.dumps([str(data_dir.resolve()), effects, str(cfg.resolve()), args.max_iterations,
-                                             str(args.baseline), args.learn, args.learn_steps, __version__]).encode()).hexdigest()
-    if args.resume and (ck / "meta.json").exists():
-        if json.loads((ck / "meta.json").read_text()).get("fingerprint") != fingerprint:
-            raise LsdjaxError(f"--resume: the checkpoints in {ck} belong to a run with other data or options")
-        progress.message(f"resuming from {ck}")
-    else:
-        shutil.rmtree(ck, ignore_errors=True)
-    ck.mkdir(exist_ok=True)
-    (ck / "meta.json").write_text(json.dumps({"fingerprint": fingerprint}))
+    ck = open_checkpoints(out, [str(data_dir.resolve()), effects, str(cfg.resolve()), args.max_iterations, str(args.baseline),
+                                args.learn, args.learn_steps, __version__], args.resume, progress.message)
 
     def stage_cache(name, fn):
         path = ck / f"{name}.pkl"

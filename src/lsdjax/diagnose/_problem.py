@@ -185,15 +185,19 @@ def full_theta(layout: Layout, u, member: Member):
     return theta.at[member.idx].set(to_physical(u, member.lo, member.hi, member.log))[:-1]
 
 
-def model_channels(layout: Layout, theta, data: Data, mode: str = "forward"):
-    """Channels of every (condition, leg) for the full parameter vector ``theta``; and the solver results."""
+STATE_KEYS = ("velocity_m_s", "p1_Pa", "yf_m")  # model states the mismatch is binned against
+
+
+def model_channels(layout: Layout, theta, data: Data, mode: str = "forward", keys=CHANNELS):
+    """Channels (and any other outputs in ``keys``) of every (condition, leg) for the full parameter
+    vector ``theta``; and the solver results."""
     variant = build_variant(layout.values(theta))
     scale = theta[0]
     adjoint = diffrax.ForwardMode() if mode == "forward" else None
 
     def leg(p, leg_no, h):
         p = p.replace(discharge_coefficient=p.damper.discharge_coefficient * scale)
-        return drop_channels(variant, p, h, leg_no, data.ts, adjoint=adjoint)
+        return drop_channels(variant, p, h, leg_no, data.ts, adjoint=adjoint, keys=keys)
 
     per_cond = lambda h: jax.vmap(lambda p, l: leg(p, l, h))(data.params_legs, data.legs)
     return jax.vmap(per_cond)(data.heights_m)

@@ -22,7 +22,9 @@ def _finite(x, default="inf"):
 def ranking_rows(diag) -> list[dict]:
     rows = []
     for s in diag.ranking:
-        row = {"label": s.label, "k": s.k, "chi2_per_sample": s.chi2 / diag.n_residuals, "delta_chi2": _finite(s.delta_chi2),
+        row = {"label": s.label, "k": s.k, "chi2_per_sample": s.chi2 / diag.n_residuals,
+               "chi2_per_sample_by_channel": {ch: s.chi2_channels[ch] / max(diag.n_channel.get(ch, 1), 1) for ch in s.chi2_channels},
+               "delta_chi2": _finite(s.delta_chi2),
                "delta_bic": _finite(s.delta_bic), "significant": s.significant, "failed": s.failed, "converged": s.converged,
                "parameters": {k: float(v) for k, v in s.values.items()}}
         for key, g in s.heldout_gain.items():
@@ -199,13 +201,16 @@ def write_outputs(out: Path, diag, *, dataset, data_dir, effects, pset) -> list[
                   ("**Unexplained structure**: " if u.significant else "No significant unexplained structure: ") + u.text + "."]
     lines += ["", "## Where the paper's model misses (located)", ""] + [f"* {s}" for s in diag.located_before.findings]
     lines += ["", "![mismatch map](mismatch_map.png)", "", "## Candidate ranking", "",
-              "| candidate | k | chi2/N | delta chi2 | delta BIC | held-out gain | significant | status |", "|---|---|---|---|---|---|---|---|"]
+              "chi2 per sample overall and per channel (stroke, main force, aux force, acceleration: each over its own samples).", "",
+              "| candidate | k | chi2/N | stroke | main | aux | accel | delta chi2 | delta BIC | held-out gain | significant | status |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for s in diag.ranking:
         hg = ", ".join(f"{k} {100 * g:.1f} %" for k, g in s.heldout_gain.items() if np.isfinite(g)) or "-"
         status = "failed" if s.failed else ("converged" if s.converged else "iteration limit")
-        if not s.failed and s.delta_chi2 > 1.0:
+        if not s.failed and s.delta_chi2 > 5.0:
             status += ", above the baseline (not converged to its neutral limit)"
-        lines.append(f"| {s.label} | {s.k} | {s.chi2 / n:.4f} | {s.delta_chi2:.0f} | {s.delta_bic:.0f} | {hg} | "
+        per = " | ".join(f"{s.chi2_channels[ch] / max(diag.n_channel.get(ch, 1), 1):.3f}" for ch in CH_LABEL)
+        lines.append(f"| {s.label} | {s.k} | {s.chi2 / n:.4f} | {per} | {s.delta_chi2:.0f} | {s.delta_bic:.0f} | {hg} | "
                      f"{'yes' if s.significant else 'no'} | {status} |")
     lines += ["", f"Significance: delta BIC below -{_threshold()} and a held-out gain above 1 % both ways.", "",
               "## Table 6 RRMS (legs averaged), before and after", ""] + _table6(diag.rrms_before, diag.rrms_after)

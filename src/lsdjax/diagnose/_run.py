@@ -48,6 +48,7 @@ class Diagnosis:
     residuals_after: list
     failed: list
     unexplained: Optional[object] = None
+    n_channel: dict = dataclasses.field(default_factory=dict)  # residual samples per channel
 
 
 def _residuals(records: P.DropRecords, model: dict, test_ids) -> list:
@@ -59,16 +60,36 @@ def _residuals(records: P.DropRecords, model: dict, test_ids) -> list:
         for ch in P.LEG_CHANNELS:
             for j, leg in enumerate(records.legs):
                 if records.weight[ch][i, j] > 0:
-                    states = {"stroke_m": model["stroke_m"][i, j], "main_force_N": model["main_force_N"][i, j]}
+                    states = {"stroke_m": model["stroke_m"][i, j], "velocity_m_s": model["velocity_m_s"][i, j],
+                              "main_force_N": model["main_force_N"][i, j], "p1_Pa": model["p1_Pa"][i, j],
+                              "penetration_m": -model["yf_m"][i, j]}
                     out.append(L.ChannelResidual(tid, "drop", c, leg, ch, t, records.measured[ch][i, j], model[ch][i, j], states))
         if records.weight["accel_m_s2"][i] > 0:
             out.append(L.ChannelResidual(tid, "drop", c, None, "accel_m_s2", t, records.measured["accel_m_s2"][i],
-                                         model["accel_m_s2"][i].mean(axis=0), {"stroke_m": model["stroke_m"][i].mean(axis=0)}))
+                                         model["accel_m_s2"][i].mean(axis=0),
+                                         {"stroke_m": model["stroke_m"][i].mean(axis=0),
+                                          "velocity_m_s": model["velocity_m_s"][i].mean(axis=0),
+                                          "main_force_N": model["main_force_N"][i].mean(axis=0)}))
+    return out
+
+
+def _qs_residuals(dataset, legs, base, sets) -> list:
+    """The quasi-static tests against the baseline (so the map can say "drops only" or "quasi-static too")."""
+    from ..fit._stages import qs_curves
+
+    out = []
+    curves = qs_curves(dataset, [d for d in legs if any(t.damper == d for t in dataset.quasi_static())], base, sets)
+    for t in dataset.quasi_static():
+        if t.damper in curves:
+            stroke, meas, model = curves[t.damper]
+            v = np.gradient(stroke, t.time_s)
+            out.append(L.ChannelResidual(t.id, "quasi_static", None, t.damper, "qs_force_N", t.time_s, meas, model,
+                                         {"stroke_m": stroke, "velocity_m_s": v}))
     return out
 
 
 def _phases(dataset) -> dict:
-    ph = {}
+    ph = {t.id: L.detect_quasi_static_phases(t.time_s, t.stroke_m) for t in dataset.quasi_static()}
     for t in dataset.drops():
         s = np.mean(list(t.stroke_m.values()), axis=0)
         f = np.mean(list(t.main_force_N.values()), axis=0) if t.main_force_N else None
@@ -89,7 +110,7 @@ def baseline_sets(dataset, legs, base, progress=None):
 
 def diagnose(dataset, base, effects: Sequence[str], *, progress: Optional[Callable] = None, message: Callable = print,
              stage_cache: Optional[Callable] = None, max_iterations: int = 10, given_sets: Optional[dict] = None,
-             learn: str = "auto", learn_steps: int = 60) -> Diagnosis:
+             learn: str = "auto", learn_steps: int = 150) -> Diagnosis:
     """Run the whole loop on ``dataset`` for the catalogue ``effects``.
 
     ``stage_cache(name, fn)`` (optional) runs ``fn()`` or returns its checkpointed result;
@@ -128,7 +149,8 @@ def diagnose(dataset, base, effects: Sequence[str], *, progress: Optional[Callab
     u_start = S.members_arrays(layout, members, width)[1]
     start_fits = [S.MemberFit("start", m, 0, u_start[i], layout.neutral(), 0.0, True, False, 0, np.zeros(1)) for i, m in enumerate(members)]
     start_model, _ = S.channels(layout, start_fits, members, data, width)  # same batch as the fits: compiled once
-    located0 = L.locate(_residuals(records, start_model[0], test_ids), phases)
+    qs_res = _qs_residuals(dataset, legs, base, sets)
+    located0 = L.locate(_residuals(records, start_model[0], test_ids) + qs_res, phases)
     # the common Cd scale first (one batched evaluation, same compiled function): every member starts
     # from it, so no candidate's fit begins by compensating a Cd offset the baseline itself removes
     grid = np.linspace(0.97, 1.06, len(members))
@@ -142,9 +164,13 @@ def diagnose(dataset, base, effects: Sequence[str], *, progress: Optional[Callab
     cd0 = float(np.clip(-b_ / (2 * a) if a > 0 else grid[i], grid[0], grid[-1]))
     starts = [dict(s or {}, cd_scale=cd0) for s in starts]
     notes.append(f"all members start from the common discharge-coefficient scale {cd0:.4f} (a batched scan of the baseline).")
-    acc = [c for c in located0.channels if c.channel == "accel_m_s2" and c.spectrum.significant]
+    # a structural mode's start: the acceleration residual's spectral peak, when the residual stands out
+    # above the noise and the peak lies in the band a body mode can take (else the catalogue's start)
+    lo_f, hi_f = CATALOGUE["body_flexibility"].bounds("frequency_hz")
+    acc = [c for c in located0.channels if c.channel == "accel_m_s2" and c.significant and c.spectrum.significant
+           and 2 * lo_f <= c.spectrum.peak_hz <= hi_f]
     if "body_flexibility" in effects and acc:
-        f = float(np.clip(acc[0].spectrum.peak_hz, *CATALOGUE["body_flexibility"].bounds("frequency_hz")))
+        f = float(acc[0].spectrum.peak_hz)
         starts[members.index(("body_flexibility",))]["body_flexibility.frequency_hz"] = f
         notes.append(f"body_flexibility fitted from the acceleration residual's spectral peak, {f:.1f} Hz.")
     timings["locate"] = time.perf_counter() - t
@@ -224,7 +250,7 @@ def diagnose(dataset, base, effects: Sequence[str], *, progress: Optional[Callab
                 values[names[i]] = float(best_fit.theta[i])
                 se[names[i]] = e
         notes.append(f"standard errors scaled by the winner's reduced chi-square {s2:.3f}.")
-    located1 = L.locate(_residuals(records, after_model, test_ids), phases) if after_model is not None else None
+    located1 = L.locate(_residuals(records, after_model, test_ids) + qs_res, phases) if after_model is not None else None
     unexplained = None
     if learn == "always" or (learn == "auto" and best_fit.chi2 / n > DISCOVER_IF_REDUCED_CHI2):
         t = time.perf_counter()
@@ -246,6 +272,7 @@ def diagnose(dataset, base, effects: Sequence[str], *, progress: Optional[Callab
         sets,
         _residuals(records, base_model, test_ids), _residuals(records, after_model, test_ids) if after_model is not None else [],
         failed, unexplained,
+        {ch: int(np.sum(records.weight[ch] > 0)) * len(records.time_s) for ch in records.weight},
     )
 
 
@@ -266,13 +293,14 @@ class Unexplained:
     text: str
 
 
-def learn_residual(layout, fit, records: P.DropRecords, params_by_leg: dict, located, *, steps: int = 60,
-                   learning_rate: float = 1e-2, progress: Optional[Callable] = None) -> Unexplained:
+def learn_residual(layout, fit, records: P.DropRecords, params_by_leg: dict, located, *, steps: int = 150,
+                   learning_rate: float = 3e-2, progress: Optional[Callable] = None) -> Unexplained:
     """A small network term fitted with the physics, then the sparse form of what it learned.
 
-    The port follows the located pattern: an acceleration-led mismatch gets a force on the
-    body's balance (inputs: body velocity and strut shortening), any other a force in the
-    damper (inputs: damper stroke and velocity).  The model is the best one found (``fit``'s
+    The port follows the located pattern: a mismatch that is acceleration-led or shows in the
+    free-fall acceleration gets a force on the body's balance (inputs: body velocity and strut
+    shortening; the free fall is then integrated too), any other a force in the damper (inputs:
+    damper stroke and velocity).  The model is the best one found (``fit``'s
     candidate effects at their fitted values); the network's weights are trained with optax
     Adam on the chi-square of every drop, gradients by reverse-mode autodiff through diffrax.
     The trained term, evaluated along the fitted trajectories, is then regressed on a library
@@ -286,7 +314,11 @@ def learn_residual(layout, fit, records: P.DropRecords, params_by_leg: dict, loc
     from ..systems import DamperModel, Landing
     from ._discover import sparse_form, train
 
-    acc_led = "acceleration" in str(located.patterns.get("leading", ""))
+    # the body's force balance when the mismatch is acceleration-led or already shows in free fall
+    # (no strut carries load then: only a force on the body can explain it), else the damper
+    free_fall = any(c.channel == "accel_m_s2" and (c.phase("free_fall") is not None) and c.phase("free_fall").excess > 1.5
+                    for c in located.channels)
+    acc_led = free_fall or "acceleration" in str(located.patterns.get("leading", ""))
     if acc_led:
         port, inputs, outs, scales = "body_force_N", ("body_v_m_s", "main_stroke_m"), ("vc_m_s", "main_shortening_m"), (1.0, 0.02)
         fscale = float(params_by_leg[records.legs[0]].vehicle.upper_mass_kg) * float(np.mean(records.sigma["accel_m_s2"]))
@@ -306,7 +338,8 @@ def learn_residual(layout, fit, records: P.DropRecords, params_by_leg: dict, loc
 
     def outputs(lrn, keys):
         v = variant_of(lrn)
-        per_cond = lambda h: jax.vmap(lambda p, l: drop_channels(v, p, h, l, data.ts, keys=keys)[0])(data.params_legs, data.legs)
+        per_cond = lambda h: jax.vmap(lambda p, l: drop_channels(v, p, h, l, data.ts, keys=keys, from_release=acc_led)[0])(
+            data.params_legs, data.legs)
         return jax.vmap(per_cond)(data.heights_m)
 
     n = records.n_residuals

@@ -61,7 +61,7 @@ def _residual_fn(layout: P.Layout):
 @functools.lru_cache(maxsize=8)
 def _channels_fn(layout: P.Layout):
     def one(u, member, data):
-        out, result = P.model_channels(layout, P.full_theta(layout, u, member), data)
+        out, result = P.model_channels(layout, P.full_theta(layout, u, member), data, keys=P.CHANNELS + P.STATE_KEYS)
         return out, result
 
     return jax.jit(jax.vmap(one, in_axes=(0, 0, None)))

@@ -69,6 +69,22 @@ def _atomic_pickle(obj, path: Path):
     os.replace(tmp, path)
 
 
+def open_checkpoints(out: Path, options: list, resume: bool, message) -> Path:
+    """``out/.checkpoints`` for a run with these options (JSON-able): kept on ``resume`` when the
+    options match (else an error), emptied otherwise."""
+    ck = out / ".checkpoints"
+    fingerprint = hashlib.sha256(json.dumps(options).encode()).hexdigest()
+    if resume and (ck / "meta.json").exists():
+        if json.loads((ck / "meta.json").read_text()).get("fingerprint") != fingerprint:
+            raise LsdjaxError(f"--resume: the checkpoints in {ck} belong to a run with other data or options")
+        message(f"resuming from {ck}")
+    else:
+        shutil.rmtree(ck, ignore_errors=True)
+    ck.mkdir(exist_ok=True)
+    (ck / "meta.json").write_text(json.dumps({"fingerprint": fingerprint}))
+    return ck
+
+
 def _parse_dampers(text: str, available: list[int]) -> list[int]:
     if text == "all":
         return list(available)
@@ -147,17 +163,8 @@ def _run(args, progress: Progress) -> int:
     base = pset.parameters("mean")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    ck = out / ".checkpoints"
-    fingerprint = hashlib.sha256(json.dumps([str(data_dir.resolve()), dampers, stages, args.starts, args.seed, args.window, args.joint,
-                                             str(cfg.resolve()), __version__]).encode()).hexdigest()
-    if args.resume and (ck / "meta.json").exists():
-        if json.loads((ck / "meta.json").read_text()).get("fingerprint") != fingerprint:
-            raise LsdjaxError(f"--resume: the checkpoints in {ck} belong to a run with other data or options")
-        progress.message(f"resuming from {ck}")
-    else:
-        shutil.rmtree(ck, ignore_errors=True)
-    ck.mkdir(exist_ok=True)
-    (ck / "meta.json").write_text(json.dumps({"fingerprint": fingerprint}))
+    ck = open_checkpoints(out, [str(data_dir.resolve()), dampers, stages, args.starts, args.seed, args.window, args.joint,
+                                str(cfg.resolve()), __version__], args.resume, progress.message)
 
     def stage_run(name, fn):
         done = ck / f"{name}.pkl"
