@@ -64,6 +64,9 @@ def toml_document(diag, data_dir, effects) -> dict:
             "dampers": {str(d): {k: float(v) for k, v in vals.items()} for d, vals in diag.damper_sets.items()},
         }
         doc["rrms_after"] = {f"c{c}": row for c, row in diag.rrms_after.items()}
+        if diag.combination:
+            doc["pairs"] = [{"label": s.label, "k": s.k, "chi2_per_sample": s.chi2 / diag.n_residuals,
+                             "delta_bic_vs_single": _finite(s.delta_bic)} for s in diag.combination]
         if diag.located_after is not None:
             doc["located_after"] = {"findings": list(diag.located_after.findings)}
     return _clean(doc)
@@ -174,7 +177,8 @@ def write_outputs(out: Path, diag, *, dataset, data_dir, effects, pset) -> list[
         lines += ["**No missing physics found**: no candidate lowers the information criterion by more than the threshold "
                   "and improves the held-out prediction both ways.", ""]
     else:
-        w = diag.ranking[[s.label for s in diag.ranking].index(diag.finding)] if diag.finding in [s.label for s in diag.ranking] else None
+        pool = list(diag.ranking) + list(diag.combination or [])
+        w = next((s for s in pool if s.label == diag.finding), None)
         lines += [f"**{diag.finding}**" + (f" ({CATALOGUE[diag.finding].title})" if diag.finding in CATALOGUE else ""), ""]
         if w is not None:
             lines.append(f"* criterion: delta BIC {w.delta_bic:.0f} against the paper's model (chi2/N {diag.ranking[0].chi2 / n:.3f} -> "
@@ -212,6 +216,11 @@ def write_outputs(out: Path, diag, *, dataset, data_dir, effects, pset) -> list[
         per = " | ".join(f"{s.chi2_channels[ch] / max(diag.n_channel.get(ch, 1), 1):.3f}" for ch in CH_LABEL)
         lines.append(f"| {s.label} | {s.k} | {s.chi2 / n:.4f} | {per} | {s.delta_chi2:.0f} | {s.delta_bic:.0f} | {hg} | "
                      f"{'yes' if s.significant else 'no'} | {status} |")
+    if diag.combination:
+        lines += ["", "Pairs with the best single effect (criterion against that effect alone):", "",
+                  "| model | k | chi2/N | delta BIC |", "|---|---|---|---|"]
+        for s in diag.combination:
+            lines.append(f"| {s.label} | {s.k} | {s.chi2 / n:.4f} | {s.delta_bic:.0f} |")
     lines += ["", f"Significance: delta BIC below -{_threshold()} and a held-out gain above 1 % both ways.", "",
               "## Table 6 RRMS (legs averaged), before and after", ""] + _table6(diag.rrms_before, diag.rrms_after)
     if diag.located_after is not None:
