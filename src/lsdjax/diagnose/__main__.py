@@ -25,8 +25,8 @@ from .._errors import LsdjaxError
 
 
 class Progress:
-    def __init__(self, stream=sys.stderr):
-        self.stream, self.t0 = stream, time.perf_counter()
+    def __init__(self, stream=None):
+        self.stream, self.t0 = stream or sys.stderr, time.perf_counter()  # sys.stderr when called, not when defined
 
     def __call__(self, stage, iteration, cost):
         c = np.asarray(cost)
