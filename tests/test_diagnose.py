@@ -23,6 +23,7 @@ from lsdjax.synth import make_campaign
 ROOT = Path(__file__).resolve().parents[1]
 BUNDLED = ROOT / "data" / "synthetic-campaign"
 EFFECTS = "body_flexibility,strut_compliance"
+FAST = ["--max-iterations", "6"]  # the fits converge in about 6 iterations here (the default 10 is for harder campaigns)
 
 
 @pytest.fixture(scope="module")
@@ -33,7 +34,7 @@ def baseline(fitted):
 @pytest.fixture(scope="module")
 def bundled(tmp_path_factory, baseline):
     out = tmp_path_factory.mktemp("diag_bundled")
-    assert main(["--out", str(out), "--effects", EFFECTS, "--baseline", baseline]) == 0
+    assert main(["--out", str(out), "--effects", EFFECTS, "--baseline", baseline, *FAST]) == 0
     return out
 
 
@@ -41,7 +42,7 @@ def bundled(tmp_path_factory, baseline):
 def null(tmp_path_factory, baseline):
     data = make_campaign(tmp_path_factory.mktemp("null") / "campaign", seed=5)
     out = tmp_path_factory.mktemp("diag_null")
-    assert main(["--data", str(data), "--out", str(out), "--effects", EFFECTS, "--baseline", baseline]) == 0
+    assert main(["--data", str(data), "--out", str(out), "--effects", EFFECTS, "--baseline", baseline, *FAST]) == 0
     return out
 
 
@@ -86,7 +87,7 @@ def test_null_campaign_answers_none(null):
 
 def test_resume_reuses_checkpoints(bundled, baseline, capsys):
     before = (bundled / "diagnosis.toml").read_text()
-    assert main(["--out", str(bundled), "--effects", EFFECTS, "--resume", "--baseline", baseline]) == 0
+    assert main(["--out", str(bundled), "--effects", EFFECTS, "--resume", "--baseline", baseline, *FAST]) == 0
     err = capsys.readouterr().err
     assert "screen: loaded from checkpoint" in err and "heldout: loaded from checkpoint" in err
     after = (bundled / "diagnosis.toml").read_text()

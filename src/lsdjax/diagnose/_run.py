@@ -194,7 +194,7 @@ def diagnose(dataset, base, effects: Sequence[str], *, progress: Optional[Callab
                        **{f"{c}.{p}": float(fits[members.index(m)].theta[1 + layout.entries.index((c, p))])
                           for c in m for p in CATALOGUE[c].fit}} for m in sub]
         gains = run("heldout", lambda: S.heldout_gains(layout, sub, records, params_by_leg, width, progress=progress,
-                                                       starts=sub_starts))
+                                                       starts=sub_starts, max_iterations=max_iterations))
         for key, g in gains.items():
             full = np.full(len(members), np.nan)
             for j, m in enumerate(sub):

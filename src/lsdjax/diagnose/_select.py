@@ -225,7 +225,8 @@ def score(fits: Sequence[MemberFit], n: int, heldout: dict, chi2_channels: Seque
     return head + rest
 
 
-def heldout_gains(layout, members, records: P.DropRecords, params_by_leg, width, progress=None, fits_out=None, starts=None):
+def heldout_gains(layout, members, records: P.DropRecords, params_by_leg, width, progress=None, fits_out=None, starts=None,
+                  max_iterations: int = 12):
     """Fit on each condition alone, predict the others: gain per member ``{'c1->c2': array}``."""
     gains = {}
     conds = records.conditions
@@ -233,7 +234,7 @@ def heldout_gains(layout, members, records: P.DropRecords, params_by_leg, width,
         return gains
     for c in conds:
         train = records.subset([c])
-        fits = fit_members(layout, members, P.make_data(train, params_by_leg), width=width, starts=starts,
+        fits = fit_members(layout, members, P.make_data(train, params_by_leg), width=width, starts=starts, max_iterations=max_iterations,
                            progress=(lambda i, cost, c=c: progress(f"fit on c{c}", i, cost)) if progress else None)
         if fits_out is not None:
             fits_out[c] = fits
