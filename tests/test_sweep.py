@@ -93,13 +93,46 @@ def test_resume_reuses_finished_batches(one_device, tmp_path):
 
     out = tmp_path / "resumed"
     shutil.copytree(one_device, out)
-    batches = sorted((out / ".batches").glob("batch_*.npz"))
-    assert len(batches) == 3  # 24 samples, 8 per batch on one device
+    batches = sorted((out / ".batches").glob("block_*.npz"))
+    assert len(batches) == 3  # 24 samples in blocks of 8
     batches[1].unlink()
     kept = {p.name: p.stat().st_mtime_ns for p in (batches[0], batches[2])}
     run_sweep(out, "--resume")
     assert {p.name: p.stat().st_mtime_ns for p in (batches[0], batches[2])} == kept
     assert np.array_equal(np.load(out / "samples.npz")["outputs"], np.load(one_device / "samples.npz")["outputs"])
+
+
+def test_processes_share_the_blocks_and_merge(one_device, tmp_path, monkeypatch):
+    """Two processes on one --out (as on two hosts): process 1 leaves its blocks, process 0 merges; same bits."""
+    from conftest import _CACHE
+
+    monkeypatch.setenv("LSDJAX_JAX_CACHE", _CACHE)
+    out = tmp_path / "procs"
+    assert sweep.main([*ARGS, "--out", str(out), "--process-index", "1", "--process-count", "2"]) == 0
+    assert not (out / "summary.toml").exists()
+    assert [p.name for p in sorted((out / ".batches").glob("block_*.npz"))] == ["block_000001_8.npz"]
+    assert sweep.main([*ARGS, "--out", str(out), "--process-index", "0", "--process-count", "2", "--wait-s", "0"]) == 0
+    assert np.array_equal(np.load(out / "samples.npz")["outputs"], np.load(one_device / "samples.npz")["outputs"])
+
+
+def test_missing_process_is_named(tmp_path, monkeypatch, capsys):
+    from conftest import _CACHE
+
+    monkeypatch.setenv("LSDJAX_JAX_CACHE", _CACHE)
+    assert sweep.main([*ARGS, "--out", str(tmp_path / "alone"), "--process-index", "0", "--process-count", "3", "--wait-s", "0"]) == 2
+    err = capsys.readouterr().err
+    assert "never arrived" in err and "[1, 2]" in err
+    assert not (tmp_path / "alone" / "summary.toml").exists()
+
+
+def test_block_plan_covers_every_sample_once_in_even_blocks():
+    v = np.random.default_rng(0).uniform(0.5, 3.0, 1000)
+    width, blocks = sweep.plan_blocks(v, 256)
+    assert width == 250 and [len(b) for b in blocks] == [250] * 4  # 4 blocks of 250, no padding (not 4 x 256)
+    assert np.array_equal(np.sort(np.concatenate(blocks)), np.arange(1000))
+    assert all(np.all(np.diff(v[b]) >= 0) for b in blocks) and v[blocks[0]].max() <= v[blocks[1]].min()
+    width, blocks = sweep.plan_blocks(v[:7], 256)
+    assert width == 7 and len(blocks) == 1
 
 
 def test_failed_samples_are_counted_not_averaged():

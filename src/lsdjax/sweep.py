@@ -11,7 +11,10 @@ devices, and reports the spread of the landing loads.
   averaged over dampers).  Parameters with no spread stay at the mean.
 * Landing conditions: touchdown velocity uniform in ``--velocity lo:hi`` (m/s; the drop
   height is ``v^2 / 2g``), upper (quarter-vehicle) mass uniform in ``--mass lo:hi`` (kg).
-* Each sample starts 1 mm above the ground at its touchdown velocity and runs 0.35 s.
+* Each sample starts 1 mm above the ground at its touchdown velocity and runs 0.35 s, at the
+  solver tolerance ``--rtol`` (default 1e-5, ten times looser than a single simulation's: on
+  10,000 samples it moves every statistic by less than 1e-3 of its Monte Carlo standard error
+  and saves 15 % of the time; benchmarks/RESULTS.md).
 * Outputs per sample: peak main-strut force (compression, N), peak aux-strut force (tension,
   N), maximum stroke (m), peak body acceleration (m/s^2), rebound (m, maximum stroke minus
   the following minimum), cavitation (any vapour > 1 mm^3), bottoming (stroke within 1 mm of
@@ -25,18 +28,24 @@ devices, and reports the spread of the landing loads.
   batch is written to ``DIR/.batches``; ``--resume`` skips them.  Samples whose solve fails
   are counted and listed with their parameters, never folded into the statistics.
 
-Devices: each batch is split into one block of ``--batch`` samples per device; each block is
-placed on its device (``jax.device_put``) and the same single-device compiled program runs on
-every device concurrently (JAX dispatches asynchronously).  Every device runs the same batch
-width on the samples it would get alone, so the results are identical to the last bit
-whatever the number of devices (tested with two forced host devices).  An SPMD program over a
-``jax.sharding`` mesh (``NamedSharding`` or ``shard_map``) was tried first: it compiles
-differently from the single-device program and changed results at ~3e-6 relative.  On several hosts call
-``jax.distributed.initialize()`` before ``main()`` (e.g. ``python -c "import jax;
-jax.distributed.initialize(); from lsdjax.sweep import main; main()" ...``) and every process
-runs the same command; each process then simulates on its local devices
-(``jax.local_devices()``). Splitting batches between hosts (by ``jax.process_index()``) and
-merging their ``.batches`` folders is not implemented yet.
+Blocks, devices and hosts: the samples are cut into blocks of one width (``--batch``, evened
+out, in order of touchdown velocity; :func:`plan_blocks`).  Blocks go one per local device,
+placed with ``jax.device_put``, and the same single-device compiled program runs on every
+device concurrently (JAX dispatches asynchronously).  The plan never depends on the hardware,
+so every sample is computed at the same position of the same program whatever the number of
+devices or processes: results are identical to the last bit (tested with two forced host
+devices and with two processes).  An SPMD program over a ``jax.sharding`` mesh
+(``NamedSharding`` or ``shard_map``) was tried first: it compiles differently from the
+single-device program and changed results at ~3e-6 relative.
+
+Several hosts share one sweep through a common ``--out`` folder (a shared file system):
+process ``p`` of ``P`` computes every ``P``-th group of blocks and writes its block files;
+process 0 then waits for the others' files, merges them and writes the summary.  ``P`` and
+``p`` come from ``jax.process_count()``/``jax.process_index()`` (``--distributed`` calls
+``jax.distributed.initialize()``, which detects SLURM, Open MPI and Cloud TPU clusters) or
+are given as ``--process-count``/``--process-index`` (any launcher, no JAX collectives
+needed).  A process that dies can be rerun alone with the same options: the finished block
+files are kept (several processes imply ``--resume``).  docs/sweep.md has the commands.
 """
 
 from __future__ import annotations
@@ -60,6 +69,7 @@ HORIZON_S = 0.35
 SAVE_HZ = 2000.0
 GAP_M = 1.0e-3
 ENVELOPE_SAMPLES = 2000
+RTOL = 1e-5  # the solver's error on the statistics is < 1e-3 of their sampling error (benchmarks/RESULTS.md)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -104,7 +114,7 @@ def draw_samples(pset, n: int, seed: int, velocity, mass, dispersion: str = "cov
     return Samples(damper, v, m)
 
 
-def _one_landing(landing, base, dvals, velocity, mass, forward_mode: bool = False):
+def _one_landing(landing, base, dvals, velocity, mass, forward_mode: bool = False, rtol: float = RTOL):
     """One sample: ``(outputs vector, ok, envelope series)``; ``dvals`` maps damper parameter names to scalars."""
     import diffrax
     import jax.numpy as jnp
@@ -117,8 +127,8 @@ def _one_landing(landing, base, dvals, velocity, mass, forward_mode: bool = Fals
     d = DamperParams(**{**{f.name: getattr(base.damper, f.name) for f in dataclasses.fields(DamperParams)}, **dvals})
     vfields = {f.name: getattr(base.vehicle, f.name) for f in dataclasses.fields(VehicleParams)}
     p = base.replace(damper=d, vehicle=VehicleParams(**{**vfields, "upper_mass_kg": mass}))
-    sol = solve(landing, p, landing.initial_state(p, GAP_M, velocity), 0.0, HORIZON_S, ts, SolverConfig(max_steps=20_000),
-                adjoint=diffrax.ForwardMode() if forward_mode else None)
+    sol = solve(landing, p, landing.initial_state(p, GAP_M, velocity), 0.0, HORIZON_S, ts,
+                SolverConfig(rtol=rtol, atol=rtol * 1e-2, max_steps=20_000), adjoint=diffrax.ForwardMode() if forward_mode else None)
     o = sol.outputs
     s = o["stroke_m"]
     i_max = jnp.argmax(s)
@@ -133,72 +143,139 @@ def _one_landing(landing, base, dvals, velocity, mass, forward_mode: bool = Fals
     return outs, ok, jnp.stack([o["main_force_N"][::4], s[::4]])
 
 
-def _simulate_batch(landing, base, dvals, velocity, mass):
-    """jit(vmap) over samples; compiled once per model and batch width (parameters are arguments)."""
-    import equinox as eqx
+def _simulate_batch(landing, base, dvals, velocity, mass, rtol: float = RTOL):
+    """jit(vmap) over samples of one parameter set.
+
+    The base parameter set is a compile-time constant (XLA folds the geometry and the fixed
+    parameters: about 8 % faster than passing it as an argument, measured at batch 256), so
+    one program is compiled per model, base set, tolerance and batch width and kept for the
+    process (at most ``_JIT_CACHE_SIZE`` of them).
+    """
     import jax
 
-    global _BATCH_JIT
-    if _BATCH_JIT is None:
-        _BATCH_JIT = eqx.filter_jit(lambda lnd, b, dv, v, m: jax.vmap(lambda x, y, z: _one_landing(lnd, b, x, y, z))(dv, v, m))
-    return _BATCH_JIT(landing, base, dvals, velocity, mass)
+    key = (type(landing), _leaves_key(base), float(rtol))
+    fn = _BATCH_JIT.pop(key, None)
+    if fn is None:
+        fn = jax.jit(jax.vmap(lambda x, y, z: _one_landing(landing, base, x, y, z, rtol=rtol)))
+    _BATCH_JIT[key] = fn  # most recently used last
+    while len(_BATCH_JIT) > _JIT_CACHE_SIZE:
+        _BATCH_JIT.pop(next(iter(_BATCH_JIT)))
+    return fn(dvals, velocity, mass)
 
 
-_BATCH_JIT = None
+def _leaves_key(tree):
+    import jax
+
+    leaves, treedef = jax.tree_util.tree_flatten(tree)
+    return (str(treedef),) + tuple(np.asarray(x).tobytes() for x in leaves)
+
+
+_BATCH_JIT: dict = {}
+_JIT_CACHE_SIZE = 4
 
 
 def envelope_times():
     return np.linspace(0.0, HORIZON_S, int(HORIZON_S * SAVE_HZ) + 1)[::4]
 
 
-def run_batches(samples: Samples, base, *, batch: int, out_dir: Path, resume: bool, progress=None):
-    """Simulate every sample in batches sharded across devices; returns (outputs, ok, envelope series, indices)."""
+def plan_blocks(velocity_m_s, batch: int):
+    """Split the samples into blocks of equal width (one vmapped program call each).
+
+    The samples are taken in order of touchdown velocity (which sets most of the step count:
+    a vmapped batch runs until its slowest member ends, so similar members waste less), and
+    the number of blocks is ``ceil(n / batch)`` with the width evened out to
+    ``ceil(n / blocks)`` (so at most ``blocks - 1`` padded slots instead of up to ``batch - 1``).
+    The plan depends on the samples and ``batch`` only, never on the devices or processes,
+    so every sample is computed in the same program at the same position whatever the
+    hardware: results are identical to the last bit.  Returns ``(width, [index arrays])``.
+    """
+    n = len(velocity_m_s)
+    order = np.argsort(np.asarray(velocity_m_s), kind="stable")
+    n_blocks = -(-n // batch)
+    width = -(-n // n_blocks)
+    return width, [order[k * width:(k + 1) * width] for k in range(n_blocks) if k * width < n]
+
+
+def run_batches(samples: Samples, base, *, batch: int, out_dir: Path, resume: bool, progress=None, rtol: float = RTOL,
+                process_index: int = 0, process_count: int = 1, wait_s: float = 86400.0):
+    """Simulate every sample, block by block, on all local devices; returns ``(outputs, ok, envelopes, t_env, n_devices)``.
+
+    Blocks (see :func:`plan_blocks`) go ``len(jax.local_devices())`` at a time, one per device,
+    dispatched asynchronously so the devices run concurrently.  Each finished block is written
+    to ``out_dir/.batches/block_K_W.npz``; with ``resume`` existing block files are reused.
+
+    Several processes (hosts) share the work through the block files in a common ``out_dir``:
+    process ``p`` of ``P`` computes the device groups ``g`` with ``g % P == p``.  Processes
+    other than 0 return ``None`` after their share; process 0 then waits (up to ``wait_s``) for
+    the others' block files and merges them.
+    """
     import jax
     import jax.numpy as jnp
 
     from .systems import Landing
 
+    if not 0 <= process_index < process_count:
+        raise LsdjaxError(f"process index {process_index} is outside 0..{process_count - 1}")
     n = len(samples.velocity_m_s)
     devices = jax.local_devices()
-    # ``batch`` is per device: every device always runs a vmapped batch of the same width, on the
-    # same samples it would get alone, so results match to the last bit whatever the device count
-    # (XLA's vectorised code, and so the last ulp of a transcendental, can depend on batch width).
-    batch = batch * len(devices)
     landing, t_env = Landing(), envelope_times()
-
-    def fn(dv, v, m):
-        return _simulate_batch(landing, base, dv, v, m)
-
+    width, blocks = plan_blocks(samples.velocity_m_s, batch)
     bdir = out_dir / ".batches"
     bdir.mkdir(parents=True, exist_ok=True)
+    n_env = min(n, ENVELOPE_SAMPLES)  # time histories kept: the first n_env samples
     outputs = np.full((n, len(OUTPUTS)), np.nan)
     ok = np.zeros(n, bool)
-    n_env = min(n, ENVELOPE_SAMPLES)  # time histories kept: the first n_env samples
     env = np.zeros((n_env, 2, len(t_env)))
-    per = batch // len(devices)
-    for b0 in range(0, n, batch):
-        path = bdir / f"batch_{b0:08d}_{batch}.npz"
-        idx = np.arange(b0, min(b0 + batch, n))
-        if resume and path.exists():
-            data = np.load(path)
-            o, good, ser = data["outputs"], data["ok"], data["series"]
-        else:
-            take = np.concatenate([idx, np.full(batch - len(idx), idx[-1])])  # pad the last batch
-            futures = []
-            for j, dev in enumerate(devices):  # one block per device, dispatched asynchronously
-                blk = take[j * per:(j + 1) * per]
-                futures.append(fn({name: jax.device_put(jnp.asarray(v[blk]), dev) for name, v in samples.damper.items()},
-                                  jax.device_put(jnp.asarray(samples.velocity_m_s[blk]), dev),
-                                  jax.device_put(jnp.asarray(samples.upper_mass_kg[blk]), dev)))
-            o, good, ser = (np.concatenate([np.asarray(f[i]) for f in futures])[: len(idx)] for i in range(3))
-            ser = ser[idx < n_env]
-            tmp = path.with_name(path.stem + ".tmp.npz")
-            np.savez(tmp, outputs=o, ok=good, series=ser)
-            os.replace(tmp, path)
-        outputs[idx], ok[idx] = o, good
-        env[idx[idx < n_env]] = ser
+    done = np.zeros(len(blocks), bool)
+
+    def path(k):
+        return bdir / f"block_{k:06d}_{width}.npz"
+
+    def take(k, data):
+        idx = blocks[k]
+        outputs[idx], ok[idx] = data["outputs"], data["ok"]
+        keep = idx < n_env
+        env[idx[keep]] = data["series"][keep]
+        done[k] = True
         if progress:
-            progress(min(b0 + batch, n), n, int(np.sum(~ok[: min(b0 + batch, n)])))
+            progress(int(sum(len(blocks[j]) for j in np.flatnonzero(done))), n, int(np.sum(~ok[np.concatenate([blocks[j] for j in np.flatnonzero(done)])])))
+
+    groups = [list(range(g, min(g + len(devices), len(blocks)))) for g in range(0, len(blocks), len(devices))]
+    for gi, group in enumerate(groups):
+        if gi % process_count != process_index:
+            continue
+        if resume and all(path(k).exists() for k in group):
+            for k in group:
+                take(k, np.load(path(k)))
+            continue
+        futures = []
+        for k, dev in zip(group, devices):  # one block per device, dispatched asynchronously
+            idx = blocks[k]
+            sel = np.concatenate([idx, np.full(width - len(idx), idx[-1])])  # pad a short block to the common width
+            futures.append(_simulate_batch(landing, base, {name: jax.device_put(jnp.asarray(v[sel]), dev) for name, v in samples.damper.items()},
+                                           jax.device_put(jnp.asarray(samples.velocity_m_s[sel]), dev),
+                                           jax.device_put(jnp.asarray(samples.upper_mass_kg[sel]), dev), rtol=rtol))
+        for k, f in zip(group, futures):
+            m = len(blocks[k])
+            data = {"outputs": np.asarray(f[0])[:m], "ok": np.asarray(f[1])[:m], "series": np.asarray(f[2])[:m]}
+            tmp = path(k).with_name(path(k).stem + ".tmp.npz")
+            np.savez(tmp, **data)
+            os.replace(tmp, path(k))
+            take(k, data)
+    if process_index != 0:
+        return None
+    deadline = time.monotonic() + wait_s
+    while not done.all():  # the other processes' blocks
+        for k in np.flatnonzero(~done):
+            if path(k).exists():
+                take(k, np.load(path(k)))
+        if done.all():
+            break
+        if time.monotonic() > deadline:
+            missing = np.flatnonzero(~done)
+            owners = sorted({int((k // len(devices)) % process_count) for k in missing})
+            raise LsdjaxError(f"{len(missing)} block(s) of {bdir} never arrived (e.g. {path(missing[0]).name}) from process(es) {owners}")
+        time.sleep(1.0)
     return outputs, ok, env, t_env, len(devices)
 
 
@@ -276,10 +353,15 @@ def main(argv=None) -> int:
     ap.add_argument("--mass", default="44.5:44.5", help="upper (quarter-vehicle) mass range lo:hi [kg]")
     ap.add_argument("--dispersion", default="covariance", choices=("covariance", "std_error"))
     ap.add_argument("--limit", action="append", default=[], help="name=value, e.g. force_N=6000 (repeatable)")
-    ap.add_argument("--batch", type=int, default=256, help="samples per device per batch")
+    ap.add_argument("--batch", type=int, default=256, help="block width: samples per vmapped call on one device (evened out over the blocks)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default="out/sweep")
     ap.add_argument("--resume", action="store_true")
+    ap.add_argument("--rtol", type=float, default=RTOL, help="solver relative tolerance on the scaled state (atol = rtol/100)")
+    ap.add_argument("--distributed", action="store_true", help="call jax.distributed.initialize() first (cluster auto-detection)")
+    ap.add_argument("--process-index", type=int, default=None, help="this process's share of the blocks (default jax.process_index())")
+    ap.add_argument("--process-count", type=int, default=None, help="number of processes sharing --out (default jax.process_count())")
+    ap.add_argument("--wait-s", type=float, default=86400.0, help="how long process 0 waits for the other processes' blocks")
     args = ap.parse_args(argv)
     try:
         return _run(args)
@@ -315,19 +397,32 @@ def _run(args) -> int:
             limits[key] = float(value)
         except ValueError:
             raise LsdjaxError(f"--limit {item!r}: {value!r} is not a number") from None
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    if not (1e-10 <= args.rtol <= 1e-3):
+        raise LsdjaxError(f"--rtol {args.rtol:g}: choose a value in [1e-10, 1e-3]")
     import jax
 
-    meta = json.dumps([str(cfg.resolve()), args.n, args.velocity, args.mass, args.dispersion, args.seed, args.batch, len(jax.devices())])
-    if args.resume and (out / ".batches" / "meta.json").exists() and (out / ".batches" / "meta.json").read_text() != meta:
-        raise LsdjaxError(f"--resume: {out}/.batches belongs to a sweep with other options")
-    if not args.resume:
+    if args.distributed:
+        jax.distributed.initialize()
+    proc = jax.process_index() if args.process_index is None else args.process_index
+    nproc = jax.process_count() if args.process_count is None else args.process_count
+    if not (nproc >= 1 and 0 <= proc < nproc):
+        raise LsdjaxError(f"--process-index {proc} / --process-count {nproc}: need 0 <= index < count")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    bdir = out / ".batches"
+    meta = json.dumps([str(cfg.resolve()), args.n, args.velocity, args.mass, args.dispersion, args.seed, args.batch, args.rtol])
+    old_meta = (bdir / "meta.json").read_text() if (bdir / "meta.json").exists() else None
+    if old_meta is not None and old_meta != meta and (args.resume or nproc > 1):
+        raise LsdjaxError(f"{'--resume' if args.resume else '--process-count'}: {bdir} belongs to a sweep with other options"
+                          + ("" if args.resume else "; give every process the same options and a fresh --out"))
+    if not args.resume and nproc == 1:
         import shutil
 
-        shutil.rmtree(out / ".batches", ignore_errors=True)
-    (out / ".batches").mkdir(exist_ok=True)
-    (out / ".batches" / "meta.json").write_text(meta)
+        shutil.rmtree(bdir, ignore_errors=True)
+    bdir.mkdir(exist_ok=True)
+    tmp_meta = bdir / f"meta.json.{proc}.tmp"
+    tmp_meta.write_text(meta)
+    os.replace(tmp_meta, bdir / "meta.json")
     samples = draw_samples(pset, args.n, args.seed, velocity, mass, args.dispersion)
     tty = sys.stderr.isatty()
 
@@ -336,9 +431,14 @@ def _run(args) -> int:
         sys.stderr.write(("\r" + line) if tty else line + "\n")
         sys.stderr.flush()
 
-    outputs, ok, env, t_env, n_dev = run_batches(samples, base, batch=args.batch, out_dir=out, resume=args.resume, progress=progress)
+    result = run_batches(samples, base, batch=args.batch, out_dir=out, resume=args.resume or nproc > 1, progress=progress,
+                         rtol=args.rtol, process_index=proc, process_count=nproc, wait_s=args.wait_s)
     if tty:
         sys.stderr.write("\n")
+    if result is None:
+        print(f"process {proc} of {nproc}: its blocks are in {bdir}; process 0 writes the summary")
+        return 0
+    outputs, ok, env, t_env, n_dev = result
     if not np.any(ok):
         raise LsdjaxError("every sample failed to integrate; nothing to report")
     stats, exceed = statistics(outputs, ok, limits)
@@ -349,7 +449,7 @@ def _run(args) -> int:
     summary = {
         "format": "lsd-sweep/1", "params": str(cfg), "n": args.n, "succeeded": int(np.sum(ok)), "failed": int(np.sum(~ok)),
         "failures": failures[:100], "dispersion": args.dispersion, "velocity_m_s": list(velocity), "upper_mass_kg": list(mass),
-        "seed": args.seed, "devices": n_dev, "wall_time_s": t_sim, "statistics": stats, "exceedance": exceed,
+        "seed": args.seed, "devices": n_dev, "processes": nproc, "rtol": args.rtol, "wall_time_s": t_sim, "statistics": stats, "exceedance": exceed,
         "sensitivity_dlog_dlog": sens, "regression_dlog_dlog": reg,
     }
     tmp = out / "summary.toml.tmp"
