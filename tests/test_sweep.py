@@ -135,6 +135,13 @@ def test_block_plan_covers_every_sample_once_in_even_blocks():
     assert width == 7 and len(blocks) == 1
 
 
+def test_drop_height_range_gives_free_fall_velocities(paper_set):
+    s = sweep.draw_samples(paper_set, 2000, 0, None, (44.5, 44.5), height=(0.02, 0.3))
+    h = s.velocity_m_s**2 / (2 * float(paper_set.parameters("mean").vehicle.gravity_m_s2))
+    assert h.min() >= 0.02 and h.max() <= 0.3
+    assert abs(np.mean(h) - 0.16) < 0.01  # uniform in height, not in velocity (that would give a mean height of 0.13)
+
+
 def test_failed_samples_are_counted_not_averaged():
     outputs = np.array([[1.0] * 7, [np.nan] * 7, [3.0] * 7])
     ok = np.array([True, False, True])

@@ -9,8 +9,9 @@ devices, and reports the spread of the landing loads.
   mean and covariance, the paper's Table 4 spread); ``--dispersion std_error`` draws each
   parameter independently from its mean set and standard error (``[damper.N.std_error]``,
   averaged over dampers).  Parameters with no spread stay at the mean.
-* Landing conditions: touchdown velocity uniform in ``--velocity lo:hi`` (m/s; the drop
-  height is ``v^2 / 2g``), upper (quarter-vehicle) mass uniform in ``--mass lo:hi`` (kg).
+* Landing conditions: touchdown velocity uniform in ``--velocity lo:hi`` (m/s), or the drop
+  height uniform in ``--height lo:hi`` (m; touchdown at ``sqrt(2 g h)``); upper
+  (quarter-vehicle) mass uniform in ``--mass lo:hi`` (kg).
 * Each sample starts 1 mm above the ground at its touchdown velocity and runs 0.35 s, at the
   solver tolerance ``--rtol`` (default 1e-5, ten times looser than a single simulation's: on
   10,000 samples it moves every statistic by less than 1e-3 of its Monte Carlo standard error
@@ -85,8 +86,12 @@ class Samples:
                 "upper_mass_kg": float(self.upper_mass_kg[i])}
 
 
-def draw_samples(pset, n: int, seed: int, velocity, mass, dispersion: str = "covariance") -> Samples:
-    """Draw ``n`` samples (deterministic in ``seed``; independent of batch size and devices)."""
+def draw_samples(pset, n: int, seed: int, velocity, mass, dispersion: str = "covariance", height=None) -> Samples:
+    """Draw ``n`` samples (deterministic in ``seed``; independent of batch size and devices).
+
+    ``height`` (lo, hi) [m], if given, replaces ``velocity``: the free-fall drop height is
+    uniform and the touchdown velocity is ``sqrt(2 g h)`` with the parameter set's gravity.
+    """
     from .params import IDENTIFIED
 
     rng = np.random.Generator(np.random.PCG64(seed))
@@ -109,7 +114,11 @@ def draw_samples(pset, n: int, seed: int, velocity, mass, dispersion: str = "cov
     vals = np.exp(logs[None, :] + z)
     vals[:, SPREAD_PARAMS.index("discharge_coefficient")] = np.clip(vals[:, SPREAD_PARAMS.index("discharge_coefficient")], 0.05, 0.999)
     damper = {k: vals[:, i] for i, k in enumerate(SPREAD_PARAMS)}
-    v = rng.uniform(velocity[0], velocity[1], size=n)
+    if height is not None:
+        g = float(pset.parameters("mean").vehicle.gravity_m_s2)
+        v = np.sqrt(2.0 * g * rng.uniform(height[0], height[1], size=n))
+    else:
+        v = rng.uniform(velocity[0], velocity[1], size=n)
     m = rng.uniform(mass[0], mass[1], size=n)
     return Samples(damper, v, m)
 
@@ -252,9 +261,10 @@ def run_batches(samples: Samples, base, *, batch: int, out_dir: Path, resume: bo
         for k, dev in zip(group, devices):  # one block per device, dispatched asynchronously
             idx = blocks[k]
             sel = np.concatenate([idx, np.full(width - len(idx), idx[-1])])  # pad a short block to the common width
-            futures.append(_simulate_batch(landing, base, {name: jax.device_put(jnp.asarray(v[sel]), dev) for name, v in samples.damper.items()},
-                                           jax.device_put(jnp.asarray(samples.velocity_m_s[sel]), dev),
-                                           jax.device_put(jnp.asarray(samples.upper_mass_kg[sel]), dev), rtol=rtol))
+            on = jax.sharding.SingleDeviceSharding(dev)
+            futures.append(_simulate_batch(landing, base, {name: jax.device_put(jnp.asarray(v[sel]), on) for name, v in samples.damper.items()},
+                                           jax.device_put(jnp.asarray(samples.velocity_m_s[sel]), on),
+                                           jax.device_put(jnp.asarray(samples.upper_mass_kg[sel]), on), rtol=rtol))
         for k, f in zip(group, futures):
             m = len(blocks[k])
             data = {"outputs": np.asarray(f[0])[:m], "ok": np.asarray(f[1])[:m], "series": np.asarray(f[2])[:m]}
@@ -349,11 +359,12 @@ def main(argv=None) -> int:
     ap.add_argument("--params", default=None, help="params.toml from lsdjax.fit")
     ap.add_argument("--config", default=None, help="any lsd-params/1 file (default configs/paper.toml)")
     ap.add_argument("--n", type=int, default=10000)
-    ap.add_argument("--velocity", default="0.5:3.0", help="touchdown velocity range lo:hi [m/s]")
+    ap.add_argument("--velocity", default="0.5:3.0", help="touchdown velocity range lo:hi [m/s], uniform")
+    ap.add_argument("--height", default=None, help="drop height range lo:hi [m], uniform (replaces --velocity)")
     ap.add_argument("--mass", default="44.5:44.5", help="upper (quarter-vehicle) mass range lo:hi [kg]")
     ap.add_argument("--dispersion", default="covariance", choices=("covariance", "std_error"))
     ap.add_argument("--limit", action="append", default=[], help="name=value, e.g. force_N=6000 (repeatable)")
-    ap.add_argument("--batch", type=int, default=256, help="block width: samples per vmapped call on one device (evened out over the blocks)")
+    ap.add_argument("--batch", type=int, default=1024, help="block width: samples per vmapped call on one device (evened out over the blocks)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default="out/sweep")
     ap.add_argument("--resume", action="store_true")
@@ -388,6 +399,10 @@ def _run(args) -> int:
     pset = load_parameter_set(cfg)
     base = pset.parameters("mean")
     velocity, mass = _range(args.velocity, "velocity"), _range(args.mass, "mass")
+    height = _range(args.height, "height") if args.height else None
+    if height is not None:
+        g = float(base.vehicle.gravity_m_s2)
+        velocity = (float(np.sqrt(2 * g * height[0])), float(np.sqrt(2 * g * height[1])))
     limits = {}
     for item in args.limit:
         key, _, value = item.partition("=")
@@ -410,7 +425,7 @@ def _run(args) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     bdir = out / ".batches"
-    meta = json.dumps([str(cfg.resolve()), args.n, args.velocity, args.mass, args.dispersion, args.seed, args.batch, args.rtol])
+    meta = json.dumps([str(cfg.resolve()), args.n, args.velocity, args.mass, args.dispersion, args.seed, args.batch, args.rtol, args.height])
     old_meta = (bdir / "meta.json").read_text() if (bdir / "meta.json").exists() else None
     if old_meta is not None and old_meta != meta and (args.resume or nproc > 1):
         raise LsdjaxError(f"{'--resume' if args.resume else '--process-count'}: {bdir} belongs to a sweep with other options"
@@ -423,7 +438,7 @@ def _run(args) -> int:
     tmp_meta = bdir / f"meta.json.{proc}.tmp"
     tmp_meta.write_text(meta)
     os.replace(tmp_meta, bdir / "meta.json")
-    samples = draw_samples(pset, args.n, args.seed, velocity, mass, args.dispersion)
+    samples = draw_samples(pset, args.n, args.seed, velocity, mass, args.dispersion, height=height)
     tty = sys.stderr.isatty()
 
     def progress(done, total, failed):
@@ -449,6 +464,7 @@ def _run(args) -> int:
     summary = {
         "format": "lsd-sweep/1", "params": str(cfg), "n": args.n, "succeeded": int(np.sum(ok)), "failed": int(np.sum(~ok)),
         "failures": failures[:100], "dispersion": args.dispersion, "velocity_m_s": list(velocity), "upper_mass_kg": list(mass),
+        **({"drop_height_m": list(height)} if height is not None else {}),
         "seed": args.seed, "devices": n_dev, "processes": nproc, "rtol": args.rtol, "wall_time_s": t_sim, "statistics": stats, "exceedance": exceed,
         "sensitivity_dlog_dlog": sens, "regression_dlog_dlog": reg,
     }
