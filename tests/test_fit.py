@@ -143,3 +143,23 @@ def test_joint_refit_lowers_the_combined_cost(tmp_path):
     after, before = (float(v.split("%")[0]) for v in line.split("combined RRMS ")[1].split("(from "))
     assert after < before
     assert float(L.load_parameter_set(tmp_path / "j" / "params.toml").dampers[1].stick_damping_N_s_m) > 0
+
+
+def test_lm_resumes_between_iterations_to_the_same_bits():
+    """A batched LM stopped after 2 iterations and resumed from its checkpoint ends where an
+    uninterrupted run ends, a member that failed (non-finite residual) staying failed."""
+    import jax.numpy as jnp
+
+    from lsdjax.fit._optimize import levenberg_marquardt
+
+    def residual(u, a):  # Rosenbrock as residuals; a member with a = nan fails
+        return jnp.stack([10.0 * (u[1] - u[0] ** 2), a * (1.0 - u[0])])
+
+    u0 = np.array([[-1.2, 1.0], [0.5, 0.5], [0.0, 0.0]])
+    a = jnp.asarray([1.0, 1.0, np.nan])
+    full = levenberg_marquardt(residual, u0, a, max_iterations=8)
+    saved = []
+    levenberg_marquardt(residual, u0, a, max_iterations=2, checkpoint=saved.append)
+    resumed = levenberg_marquardt(residual, u0, a, max_iterations=8, state=saved[-1])
+    assert np.array_equal(resumed.u, full.u) and np.array_equal(resumed.history, full.history, equal_nan=True)
+    assert list(resumed.failed) == list(full.failed) == [False, False, True]

@@ -374,20 +374,16 @@ def main(argv=None) -> int:
     ap.add_argument("--process-count", type=int, default=None, help="number of processes sharing --out (default jax.process_count())")
     ap.add_argument("--wait-s", type=float, default=86400.0, help="how long process 0 waits for the other processes' blocks")
     args = ap.parse_args(argv)
-    try:
-        return _run(args)
-    except KeyboardInterrupt:
-        print("\ninterrupted: rerun with --resume to keep the finished batches", file=sys.stderr)
-        return 130
-    except LsdjaxError as err:
-        print(f"lsdjax.sweep: error: {err}", file=sys.stderr)
-        return 2
+    from ._cli import run_cli
+
+    return run_cli(lambda: _run(args), "lsdjax.sweep", lambda text: print(text, file=sys.stderr),
+                   interrupted="\ninterrupted: rerun with --resume to keep the finished blocks")
 
 
 def _run(args) -> int:
     import tomli_w
 
-    from .fit.__main__ import enable_compilation_cache
+    from ._cli import enable_compilation_cache
     from .params import default_config_path, load_parameter_set
     from . import plots
 

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
+from .._cli import run_cli
 from .._errors import LsdjaxError
 
 
@@ -55,7 +56,8 @@ def main(argv=None) -> int:
     ap.add_argument("--learn-steps", type=int, default=150, help="Adam steps for the learned residual term")
     args = ap.parse_args(argv)
     progress = Progress()
-    try:
+
+    def body():
         if args.list:
             from ..catalogue import CATALOGUE
 
@@ -63,23 +65,12 @@ def main(argv=None) -> int:
                 print(cand.describe())
             return 0
         return _run(args, progress)
-    except KeyboardInterrupt:
-        progress.message("interrupted: rerun with --resume to continue from the last checkpoint")
-        return 130
-    except LsdjaxError as err:
-        progress.message(f"lsdjax.diagnose: error: {err}")
-        return 2
-    except Exception as err:
-        from ..data import RecordingError
 
-        if isinstance(err, (RecordingError, OSError)):
-            progress.message(f"lsdjax.diagnose: error: {err}")
-            return 2
-        raise
+    return run_cli(body, "lsdjax.diagnose", progress.message)
 
 
 def _run(args, progress) -> int:
-    from ..fit.__main__ import default_data_path, enable_compilation_cache, open_checkpoints
+    from .._cli import default_data_path, enable_compilation_cache, open_checkpoints
 
     enable_compilation_cache()
     from ..catalogue import parse_effects
@@ -118,8 +109,23 @@ def _run(args, progress) -> int:
         os.replace(tmp, path)
         return res
 
+    def iterations(name):
+        """(save after every iteration, the last saved state or None) of one batched fit."""
+        path = ck / f"{name}.iterations.pkl"
+
+        def save(state):
+            tmp = path.with_name(path.name + ".tmp")
+            tmp.write_bytes(pickle.dumps(state))
+            os.replace(tmp, path)
+
+        state = pickle.loads(path.read_bytes()) if path.exists() else None
+        if state is not None and not (ck / f"{name.split('.')[0]}.pkl").exists():
+            progress.message(f"{name}: continuing from iteration {state['iteration']}")
+        return save, state
+
     diag = diagnose(dataset, base, effects, progress=progress, message=progress.message, stage_cache=stage_cache,
-                    max_iterations=args.max_iterations, given_sets=given, learn=args.learn, learn_steps=args.learn_steps)
+                    max_iterations=args.max_iterations, given_sets=given, learn=args.learn, learn_steps=args.learn_steps,
+                    iterations=iterations)
     files = write_outputs(out, diag, dataset=dataset, data_dir=data_dir, effects=effects, pset=load_parameter_set(cfg))
     progress.message(f"finding: {diag.finding}")
     for line in diag.located_before.findings[:3]:

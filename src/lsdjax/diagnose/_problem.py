@@ -203,15 +203,23 @@ def model_channels(layout: Layout, theta, data: Data, mode: str = "forward", key
     return jax.vmap(per_cond)(data.heights_m)
 
 
+def residual_parts(model: dict, measured: dict, sigma: dict, weight: dict, xp=jnp) -> dict:
+    """The noise-normalised residuals per channel: ``(model - measured) / sigma * weight``.
+
+    The one definition of the misfit (the fits, the scores, the standard errors and the learned
+    term all use it): leg channels are ``(conditions, legs, n)``; the body acceleration is
+    ``(conditions, n)``, its model the mean of the legs' quarter-vehicle models.  ``xp`` is
+    ``jax.numpy`` (traced) or ``numpy`` (records and model outputs on the host).
+    """
+    parts = {ch: (model[ch] - measured[ch]) / sigma[ch][..., None] * weight[ch][..., None] for ch in LEG_CHANNELS}
+    acc = xp.mean(model["accel_m_s2"], axis=1)
+    parts["accel_m_s2"] = (acc - measured["accel_m_s2"]) / sigma["accel_m_s2"][:, None] * weight["accel_m_s2"][:, None]
+    return parts
+
+
 def residual(layout: Layout, u, member: Member, data: Data):
     """Noise-normalised residuals of one member over every channel, leg and condition (NaN on solver failure)."""
     out, result = model_channels(layout, full_theta(layout, u, member), data)
-    parts = []
-    for ch in LEG_CHANNELS:
-        r = (out[ch] - data.measured[ch]) / data.sigma[ch][..., None] * data.weight[ch][..., None]
-        parts.append(r.reshape(-1))
-    acc = jnp.mean(out["accel_m_s2"], axis=1)  # the body: the mean of the legs' quarter-vehicle models
-    parts.append(((acc - data.measured["accel_m_s2"]) / data.sigma["accel_m_s2"][:, None] * data.weight["accel_m_s2"][:, None]).reshape(-1))
-    r = jnp.concatenate(parts)
+    r = jnp.concatenate([x.reshape(-1) for x in residual_parts(out, data.measured, data.sigma, data.weight).values()])
     ok = jnp.all(result == diffrax.RESULTS.successful)
     return jnp.where(ok, r, jnp.nan)

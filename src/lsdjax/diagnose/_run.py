@@ -110,15 +110,19 @@ def baseline_sets(dataset, legs, base, progress=None):
 
 def diagnose(dataset, base, effects: Sequence[str], *, progress: Optional[Callable] = None, message: Callable = print,
              stage_cache: Optional[Callable] = None, max_iterations: int = 10, given_sets: Optional[dict] = None,
-             learn: str = "auto", learn_steps: int = 150) -> Diagnosis:
+             learn: str = "auto", learn_steps: int = 150, iterations: Optional[Callable] = None) -> Diagnosis:
     """Run the whole loop on ``dataset`` for the catalogue ``effects``.
 
     ``stage_cache(name, fn)`` (optional) runs ``fn()`` or returns its checkpointed result;
+    ``iterations(name) -> (checkpoint, resume)`` (optional) checkpoints the batched fits between
+    their iterations (every candidate's state at once: the candidates are fitted together), so
+    an interrupted stage continues from its last iteration;
     ``given_sets`` (damper -> identified parameters, e.g. from an earlier ``lsdjax.fit``)
     replaces the baseline identification; ``learn``: ``"auto"`` fits a learned residual term
     when the best model still leaves ``chi2/N > DISCOVER_IF_REDUCED_CHI2``, ``"always"``, ``"never"``.
     """
     run = stage_cache or (lambda name, fn: fn())
+    its = iterations or (lambda name: (None, None))
     timings, notes = {}, []
     t0 = time.perf_counter()
     legs = sorted({d for t in dataset.drops() for d in t.stroke_m})
@@ -164,6 +168,13 @@ def diagnose(dataset, base, effects: Sequence[str], *, progress: Optional[Callab
     cd0 = float(np.clip(-b_ / (2 * a) if a > 0 else grid[i], grid[0], grid[-1]))
     starts = [dict(s or {}, cd_scale=cd0) for s in starts]
     notes.append(f"all members start from the common discharge-coefficient scale {cd0:.4f} (a batched scan of the baseline).")
+    # one-parameter candidates: the best of a few values of the parameter (batched, same compiled model)
+    scanned = S.scan_starts(layout, effects, data, records, width, len(members), cd0)
+    for e, (x, c, c0) in scanned.items():
+        starts[members.index((e,))][f"{e}.{CATALOGUE[e].fit[0]}"] = x
+    if scanned:
+        notes.append("one-parameter candidates start from a batched scan of their parameter: " + "; ".join(
+            f"{e}.{CATALOGUE[e].fit[0]} = {x:.3g} (chi2 {c0:.0f} -> {c:.0f})" for e, (x, c, c0) in scanned.items()) + ".")
     # a structural mode's start: the acceleration residual's spectral peak, when the residual stands out
     # above the noise and the peak lies in the band a body mode can take (else the catalogue's start)
     lo_f, hi_f = CATALOGUE["body_flexibility"].bounds("frequency_hz")
@@ -177,8 +188,10 @@ def diagnose(dataset, base, effects: Sequence[str], *, progress: Optional[Callab
 
     # ------------------------------------------------ test: every candidate at once on all drops
     t = time.perf_counter()
+    ck_screen, state_screen = its("screen")
     fits = run("screen", lambda: S.fit_members(layout, members, data, width=width, starts=starts, max_iterations=max_iterations,
-                                               progress=(lambda i, c: progress("screen", i, c)) if progress else None))
+                                               progress=(lambda i, c: progress("screen", i, c)) if progress else None,
+                                               checkpoint=ck_screen, resume=state_screen))
     timings["screening fit"] = time.perf_counter() - t
     models, ok = S.channels(layout, fits, members, data, width)
     chi_ch = [S.chi2_of(m, records) for m in models]
@@ -194,7 +207,7 @@ def diagnose(dataset, base, effects: Sequence[str], *, progress: Optional[Callab
                        **{f"{c}.{p}": float(fits[members.index(m)].theta[1 + layout.entries.index((c, p))])
                           for c in m for p in CATALOGUE[c].fit}} for m in sub]
         gains = run("heldout", lambda: S.heldout_gains(layout, sub, records, params_by_leg, width, progress=progress,
-                                                       starts=sub_starts, max_iterations=max_iterations))
+                                                       starts=sub_starts, max_iterations=max_iterations, iterations=iterations))
         for key, g in gains.items():
             full = np.full(len(members), np.nan)
             for j, m in enumerate(sub):
@@ -207,6 +220,7 @@ def diagnose(dataset, base, effects: Sequence[str], *, progress: Optional[Callab
 
     # ------------------------------------------------ one effect not enough? try pairs with the winner
     combination = None
+    batch = len(members)  # the batch the winner's compiled channel function was built for
     best_fit = fits[0]
     after_model = None
     if winner is not None:
@@ -219,9 +233,15 @@ def diagnose(dataset, base, effects: Sequence[str], *, progress: Optional[Callab
             w2 = 1 + max(sum(len(CATALOGUE[c].fit) for c in m) for m in pairs)
             ws = {**{"cd_scale": float(best_fit.theta[0])},
                   **{f"{c}.{p}": float(best_fit.theta[1 + layout.entries.index((c, p))]) for c in winner.names for p in CATALOGUE[c].fit}}
-            pfits = run("pairs", lambda: S.fit_members(layout, pairs, data, width=w2, starts=[ws] * len(pairs),
+            ck_pairs, state_pairs = its("pairs")
+            # each pair starts from the winner's fit and the second effect's own screening fit
+            own = {o: {f"{o}.{p}": float(fits[members.index((o,))].theta[1 + layout.entries.index((o, p))]) for p in CATALOGUE[o].fit}
+                   for o in others}
+            pair_starts = [ws] + [{**ws, **own[o]} for o in others]
+            pfits = run("pairs", lambda: S.fit_members(layout, pairs, data, width=w2, starts=pair_starts,
                                                        max_iterations=max_iterations,
-                                                       progress=(lambda i, c: progress("pairs", i, c)) if progress else None))
+                                                       progress=(lambda i, c: progress("pairs", i, c)) if progress else None,
+                                                       checkpoint=ck_pairs, resume=state_pairs))
             pm, _ = S.channels(layout, pfits, pairs, data, w2)
             pair_models = pm
             pscore = S.score(pfits, n, {}, [S.chi2_of(m, records) for m in pm], layout)
@@ -233,7 +253,7 @@ def diagnose(dataset, base, effects: Sequence[str], *, progress: Optional[Callab
                              f"lowers the criterion by a further {-second.delta_bic:.0f}.")
                 winner = second
                 best_fit = pfits[pairs.index(second.names)]
-                width = w2
+                width, batch = w2, len(pairs)  # the winner's compiled program: its width and batch
                 after_model = pair_models[pairs.index(second.names)]
     finding = winner.label if winner is not None else "none"
 
@@ -242,8 +262,7 @@ def diagnose(dataset, base, effects: Sequence[str], *, progress: Optional[Callab
     if winner is not None:
         if after_model is None:
             after_model = models[members.index(best_fit.names)]
-        se_idx, s2 = S.standard_errors(layout, best_fit, data, records, width, n_batch=len(members) if width == 1 + max(
-            len(CATALOGUE[e].fit) for e in effects) else len(combination))
+        se_idx, s2 = S.standard_errors(layout, best_fit, data, records, width, n_batch=batch)
         names = ["cd_scale"] + [f"{c}.{p}" for c, p in layout.entries]
         for i, e in se_idx.items():
             if i < len(names):
@@ -266,13 +285,15 @@ def diagnose(dataset, base, effects: Sequence[str], *, progress: Optional[Callab
         improved_sets[d]["discharge_coefficient"] = sets[d]["discharge_coefficient"] * scale
     timings["total"] = time.perf_counter() - t0
     return Diagnosis(
-        finding, ranking, located0, located1, S.rrms_table(base_model, records),
-        S.rrms_table(after_model, records) if after_model is not None else {}, values, se,
-        {s.label: s.chi2 / n for s in ranking}, n, improved_sets, combination, notes, timings,
-        sets,
-        _residuals(records, base_model, test_ids), _residuals(records, after_model, test_ids) if after_model is not None else [],
-        failed, unexplained,
-        {ch: int(np.sum(records.weight[ch] > 0)) * len(records.time_s) for ch in records.weight},
+        finding=finding, ranking=ranking, located_before=located0, located_after=located1,
+        rrms_before=S.rrms_table(base_model, records),
+        rrms_after=S.rrms_table(after_model, records) if after_model is not None else {},
+        winner_values=values, winner_std_error=se, reduced_chi2={s.label: s.chi2 / n for s in ranking}, n_residuals=n,
+        damper_sets=improved_sets, combination=combination, notes=notes, timings=timings, baseline_sets=sets,
+        residuals_before=_residuals(records, base_model, test_ids),
+        residuals_after=_residuals(records, after_model, test_ids) if after_model is not None else [],
+        failed=failed, unexplained=unexplained,
+        n_channel={ch: int(np.sum(records.weight[ch] > 0)) * len(records.time_s) for ch in records.weight},
     )
 
 
@@ -346,13 +367,8 @@ def learn_residual(layout, fit, records: P.DropRecords, params_by_leg: dict, loc
 
     def loss(lrn):
         out = outputs(lrn, ("stroke_m", "main_force_N", "aux_force_N", "accel_m_s2"))
-        tot = 0.0
-        for ch in P.LEG_CHANNELS:
-            r = (out[ch] - data.measured[ch]) / data.sigma[ch][..., None] * data.weight[ch][..., None]
-            tot = tot + jnp.sum(r * r)
-        acc = jnp.mean(out["accel_m_s2"], axis=1)
-        r = (acc - data.measured["accel_m_s2"]) / data.sigma["accel_m_s2"][:, None] * data.weight["accel_m_s2"][:, None]
-        return (tot + jnp.sum(r * r)) / n
+        parts = P.residual_parts(out, data.measured, data.sigma, data.weight)
+        return sum(jnp.sum(r * r) for r in parts.values()) / n
 
     trained, history = train(loss, learned0, steps=steps, learning_rate=learning_rate,
                              progress=(lambda i, c: progress("learned term", i, np.asarray([c]))) if progress else None)

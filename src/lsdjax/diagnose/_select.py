@@ -20,7 +20,6 @@ import dataclasses
 import functools
 from typing import Callable, Optional, Sequence
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -113,16 +112,86 @@ def channels(layout: P.Layout, fits: Sequence[MemberFit], members_all: Sequence[
     return [{k: np.asarray(v[i]) for k, v in out.items()} for i in range(len(fits))], ok
 
 
+def _start_chi2(layout: P.Layout, trials: Sequence[tuple], data: P.Data, records: P.DropRecords, width: int, batch: int,
+                cd_scale: float) -> list:
+    """Chi-square of one-parameter members ``(name, value)`` at their starts, ``batch`` per call."""
+    chi = []
+    for k in range(0, len(trials), batch):
+        chunk = list(trials[k:k + batch])
+        chunk += [chunk[-1]] * (batch - len(chunk))  # fill the compiled batch
+        fits_ = []
+        for e, x in chunk:
+            start = {"cd_scale": cd_scale, f"{e}.{CATALOGUE[e].fit[0]}": x}
+            fits_.append(MemberFit("scan", (e,), 0, layout.member((e,), width, start)[4], layout.neutral(), 0.0, True, False, 0,
+                                   np.zeros(1)))
+        models, ok = channels(layout, fits_, [f.names for f in fits_], data, width)
+        chi += [sum(chi2_of(m, records).values()) if o else np.inf for m, o in zip(models, ok)][: min(batch, len(trials) - k)]
+    return chi
+
+
+def scan_starts(layout: P.Layout, effects: Sequence[str], data: P.Data, records: P.DropRecords, width: int, batch: int,
+                cd_scale: float, points: int = 5, levels: int = 4, per_side: int = 2) -> dict:
+    """Starts of the one-parameter candidates from a batched, refined scan of each one's parameter.
+
+    A one-parameter effect started next to its neutral value can sit where the misfit hardly
+    changes (a freeplay gap of 20 um against a 2 mm one), and a sharp effect's misfit is rugged:
+    the aux-joint gap's chi-square has a valley about 0.2 mm wide at the true 2.1 mm, and local
+    minima 0.01-0.05 mm apart on its walls (spike timing against the sample grid), where
+    Levenberg-Marquardt stops (measured: it stopped at 1.51 mm, chi2/N 25, against 1.8 at the truth).
+    So each such candidate is first evaluated at ``points`` values spaced geometrically from its
+    start to 80 % of the way to its far bound (the bound away from neutral; 80 % in log when that
+    bound is below the start); then, ``levels - 1`` times, at ``per_side`` values on each side of
+    the best, between it and its neighbours.  With the defaults (5, 4, 2) a candidate costs 18
+    evaluations and the last spacing is about 4 %.  The grid
+    comes from the catalogue's bounds only, never from a concealment range.  Every candidate's
+    points of one level go together, ``batch`` members per call of the same compiled model as
+    the fits.  Returns ``{name: (value, chi2 at value, chi2 at the start)}`` for each candidate
+    whose best value beats its start.
+    """
+    one = [e for e in effects if len(CATALOGUE[e].fit) == 1]
+    if not one:
+        return {}
+
+    def spaced(a, b, k, ends):
+        g = np.geomspace(a, b, k) if a > 0 and b > 0 else np.linspace(a, b, k)
+        return g if ends else g[1:-1]
+
+    start, seen = {}, {e: {} for e in one}
+    pending = []
+    for e in one:
+        c = CATALOGUE[e]
+        p = c.fit[0]
+        lo, hi = c.bounds(p)
+        s0 = float(c.start.get(p, c.neutral(p)))
+        far = lo if abs(c.neutral(p) - hi) < abs(c.neutral(p) - lo) else hi
+        end = s0 * (far / s0) ** 0.8 if 0 < far < s0 else s0 + 0.8 * (far - s0)  # down in log (ground stiffness), else up
+        start[e] = s0
+        pending += [(e, float(x)) for x in spaced(s0, end, points + 1, True)]
+    for level in range(levels):
+        for (e, x), c in zip(pending, _start_chi2(layout, pending, data, records, width, batch, cd_scale)):
+            seen[e][x] = c
+        if level == levels - 1:
+            break
+        pending = []
+        for e in one:
+            xs = sorted(seen[e])
+            i = int(np.argmin([seen[e][x] for x in xs]))
+            left, right = xs[max(i - 1, 0)], xs[min(i + 1, len(xs) - 1)]
+            for a, b in ((left, xs[i]), (xs[i], right)):  # points on both sides of the best
+                if a != b:
+                    pending += [(e, float(x)) for x in spaced(a, b, per_side + 2, False)]
+    found = {}
+    for e in one:
+        x = min(seen[e], key=seen[e].get)
+        if seen[e][x] < seen[e][start[e]]:
+            found[e] = (x, float(seen[e][x]), float(seen[e][start[e]]))
+    return found
+
+
 def chi2_of(model: dict, records: P.DropRecords) -> dict:
     """Chi-square per channel of model channels against the records."""
-    out = {}
-    for ch in P.LEG_CHANNELS:
-        r = (model[ch] - records.measured[ch]) / records.sigma[ch][..., None] * records.weight[ch][..., None]
-        out[ch] = float(np.sum(r * r))
-    acc = np.mean(model["accel_m_s2"], axis=1)
-    r = (acc - records.measured["accel_m_s2"]) / records.sigma["accel_m_s2"][:, None] * records.weight["accel_m_s2"][:, None]
-    out["accel_m_s2"] = float(np.sum(r * r))
-    return out
+    parts = P.residual_parts(model, records.measured, records.sigma, records.weight, np)
+    return {ch: float(np.sum(r * r)) for ch, r in parts.items()}
 
 
 def rrms_table(model: dict, records: P.DropRecords) -> dict:
@@ -178,13 +247,8 @@ def standard_errors(layout: P.Layout, fit: MemberFit, data: P.Data, records: P.D
 
 
 def _residual_np(model: dict, records: P.DropRecords) -> np.ndarray:
-    parts = []
-    for ch in P.LEG_CHANNELS:
-        parts.append(((model[ch] - records.measured[ch]) / records.sigma[ch][..., None] * records.weight[ch][..., None]).ravel())
-    acc = np.mean(model["accel_m_s2"], axis=1)
-    parts.append(((acc - records.measured["accel_m_s2"]) / records.sigma["accel_m_s2"][:, None]
-                  * records.weight["accel_m_s2"][:, None]).ravel())
-    return np.concatenate(parts)
+    parts = P.residual_parts(model, records.measured, records.sigma, records.weight, np)
+    return np.concatenate([r.ravel() for r in parts.values()])
 
 
 @dataclasses.dataclass
@@ -226,16 +290,21 @@ def score(fits: Sequence[MemberFit], n: int, heldout: dict, chi2_channels: Seque
 
 
 def heldout_gains(layout, members, records: P.DropRecords, params_by_leg, width, progress=None, fits_out=None, starts=None,
-                  max_iterations: int = 12):
-    """Fit on each condition alone, predict the others: gain per member ``{'c1->c2': array}``."""
+                  max_iterations: int = 12, iterations=None):
+    """Fit on each condition alone, predict the others: gain per member ``{'c1->c2': array}``.
+
+    ``iterations(name) -> (checkpoint, resume)`` (optional) checkpoints each fit between its
+    iterations (names ``heldout.cN``)."""
     gains = {}
     conds = records.conditions
     if len(conds) < 2:
         return gains
     for c in conds:
         train = records.subset([c])
+        ck, state = iterations(f"heldout.c{c}") if iterations else (None, None)
         fits = fit_members(layout, members, P.make_data(train, params_by_leg), width=width, starts=starts, max_iterations=max_iterations,
-                           progress=(lambda i, cost, c=c: progress(f"fit on c{c}", i, cost)) if progress else None)
+                           progress=(lambda i, cost, c=c: progress(f"fit on c{c}", i, cost)) if progress else None,
+                           checkpoint=ck, resume=state)
         if fits_out is not None:
             fits_out[c] = fits
         for other in conds:

@@ -16,11 +16,8 @@ continues an interrupted run; ``params.toml`` is written atomically at the end.
 from __future__ import annotations
 
 import argparse
-import hashlib
-import json
 import os
 import pickle
-import shutil
 import sys
 import time
 from pathlib import Path
@@ -28,15 +25,8 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
+from .._cli import default_data_path, enable_compilation_cache, open_checkpoints, run_cli  # noqa: F401 (re-exported)
 from .._errors import LsdjaxError
-
-
-def default_data_path() -> Path:
-    here = Path(__file__).resolve()
-    for cand in (here.parents[1] / "data" / "synthetic-campaign", here.parents[3] / "data" / "synthetic-campaign"):
-        if (cand / "manifest.toml").exists():
-            return cand
-    raise LsdjaxError("the bundled campaign data/synthetic-campaign was not found; pass --data DIR")
 
 
 class Progress:
@@ -69,22 +59,6 @@ def _atomic_pickle(obj, path: Path):
     os.replace(tmp, path)
 
 
-def open_checkpoints(out: Path, options: list, resume: bool, message) -> Path:
-    """``out/.checkpoints`` for a run with these options (JSON-able): kept on ``resume`` when the
-    options match (else an error), emptied otherwise."""
-    ck = out / ".checkpoints"
-    fingerprint = hashlib.sha256(json.dumps(options).encode()).hexdigest()
-    if resume and (ck / "meta.json").exists():
-        if json.loads((ck / "meta.json").read_text()).get("fingerprint") != fingerprint:
-            raise LsdjaxError(f"--resume: the checkpoints in {ck} belong to a run with other data or options")
-        message(f"resuming from {ck}")
-    else:
-        shutil.rmtree(ck, ignore_errors=True)
-    ck.mkdir(exist_ok=True)
-    (ck / "meta.json").write_text(json.dumps({"fingerprint": fingerprint}))
-    return ck
-
-
 def _parse_dampers(text: str, available: list[int]) -> list[int]:
     if text == "all":
         return list(available)
@@ -112,31 +86,7 @@ def main(argv=None) -> int:
     ap.add_argument("--joint", action="store_true", help="after the two stages, refit all 8 parameters on all tests at once")
     args = ap.parse_args(argv)
     progress = Progress()
-    try:
-        return _run(args, progress)
-    except KeyboardInterrupt:
-        progress.message("interrupted: rerun with --resume to continue from the last checkpoint")
-        return 130
-    except LsdjaxError as err:
-        progress.message(f"lsdjax.fit: error: {err}")
-        return 2
-    except Exception as err:  # RecordingError and friends carry their own clear messages
-        from ..data import RecordingError
-
-        if isinstance(err, (RecordingError, OSError)):
-            progress.message(f"lsdjax.fit: error: {err}")
-            return 2
-        raise
-
-
-def enable_compilation_cache() -> None:
-    """Use JAX's persistent compilation cache (``$LSDJAX_JAX_CACHE``, default ``~/.cache/lsdjax/jax``)."""
-    import jax
-
-    path = os.environ.get("LSDJAX_JAX_CACHE", str(Path.home() / ".cache" / "lsdjax" / "jax"))
-    jax.config.update("jax_compilation_cache_dir", path)
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
-    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    return run_cli(lambda: _run(args, progress), "lsdjax.fit", progress.message)
 
 
 def _run(args, progress: Progress) -> int:

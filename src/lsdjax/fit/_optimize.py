@@ -99,7 +99,7 @@ def levenberg_marquardt(residual: Callable, u0, args, *, max_iterations: int = 4
     if state is not None:
         u, cost, lam, done = (jnp.asarray(state[k]) for k in ("u", "cost", "lam", "done"))
         it, history = int(state["iteration"]), list(np.asarray(state["history"]))
-        failed = jnp.zeros(u.shape[0], dtype=bool)
+        failed = jnp.asarray(state["failed"]) if "failed" in state else ~jnp.isfinite(cost)
     else:
         u = jnp.asarray(u0)
         cost = cost_fn(u, args)
@@ -117,7 +117,7 @@ def levenberg_marquardt(residual: Callable, u0, args, *, max_iterations: int = 4
             progress(it, np.asarray(cost))
         if checkpoint:
             checkpoint({"u": np.asarray(u), "cost": np.asarray(cost), "lam": np.asarray(lam), "done": np.asarray(done),
-                        "iteration": it, "history": np.asarray(history)})
+                        "failed": np.asarray(failed), "iteration": it, "history": np.asarray(history)})
     return FitResult(np.asarray(u), np.asarray(cost), it, np.asarray(done), np.asarray(failed), np.asarray(history))
 
 
