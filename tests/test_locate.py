@@ -317,3 +317,29 @@ def test_to_dict_is_toml_serialisable_and_figures_written(injected, null, tmp_pa
     for p in (p1, p2):
         data = p.read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
+
+
+def test_refined_scan_finds_a_narrow_valley_in_a_rugged_landscape():
+    """The start scan of one-parameter candidates (lsdjax.diagnose._select.refine_scan) on a
+    landscape shaped like the measured aux-joint gap's chi-square/N: 111 near neutral, a broad
+    basin (25 at 1.5 mm), a valley 10 % wide down to 1.8 at 2.1 mm, and ripples every 0.03 mm
+    (local minima where a local optimiser stops).  An isolated valley with no basin around it
+    would be missed: the first level's points are a factor 2.9 apart."""
+    from lsdjax.diagnose._select import refine_scan
+
+    def cost(x):
+        r = np.log(x / 2.1e-3)
+        return 111.0 - 86.0 * np.exp(-(r / 1.0) ** 2) - 23.0 * np.exp(-(r / 0.1) ** 2) + 1.0 * np.sin(2 * np.pi * x / 3e-5)
+
+    calls = []
+
+    def evaluate(trials):
+        calls.append(len(trials))
+        return [cost(x) if name == "gap" else (x - 3.0) ** 2 for name, x in trials]
+
+    found = refine_scan({"gap": (2e-5, 4e-3), "other": (0.5, 10.0)}, evaluate)
+    gap, c, c0 = found["gap"]
+    assert abs(gap / 2.1e-3 - 1) < 0.05 and c < c0
+    assert abs(found["other"][0] / 3.0 - 1) < 0.05
+    assert sum(calls) == 2 * 18 and len(calls) == 4  # all names batched a level at a time
+    assert refine_scan({"flat": (1.0, 2.0)}, lambda t: [5.0] * len(t)) == {}  # nothing beats the start

@@ -137,54 +137,60 @@ def scan_starts(layout: P.Layout, effects: Sequence[str], data: P.Data, records:
     changes (a freeplay gap of 20 um against a 2 mm one), and a sharp effect's misfit is rugged:
     the aux-joint gap's chi-square has a valley about 0.2 mm wide at the true 2.1 mm, and local
     minima 0.01-0.05 mm apart on its walls (spike timing against the sample grid), where
-    Levenberg-Marquardt stops (measured: it stopped at 1.51 mm, chi2/N 25, against 1.8 at the truth).
-    So each such candidate is first evaluated at ``points`` values spaced geometrically from its
-    start to 80 % of the way to its far bound (the bound away from neutral; 80 % in log when that
-    bound is below the start); then, ``levels - 1`` times, at ``per_side`` values on each side of
-    the best, between it and its neighbours.  With the defaults (5, 4, 2) a candidate costs 18
-    evaluations and the last spacing is about 4 %.  The grid
-    comes from the catalogue's bounds only, never from a concealment range.  Every candidate's
-    points of one level go together, ``batch`` members per call of the same compiled model as
-    the fits.  Returns ``{name: (value, chi2 at value, chi2 at the start)}`` for each candidate
-    whose best value beats its start.
+    Levenberg-Marquardt stops (measured: it stopped at 1.51 mm, chi2/N 25, against 1.8 at the
+    truth).  :func:`refine_scan` does the search; every candidate's points of one level are
+    evaluated together, ``batch`` members per call of the same compiled model as the fits.
+    Returns ``{name: (value, chi2 at value, chi2 at the start)}`` for each candidate whose
+    best value beats its start.
     """
     one = [e for e in effects if len(CATALOGUE[e].fit) == 1]
-    if not one:
-        return {}
-
-    def spaced(a, b, k, ends):
-        g = np.geomspace(a, b, k) if a > 0 and b > 0 else np.linspace(a, b, k)
-        return g if ends else g[1:-1]
-
-    start, seen = {}, {e: {} for e in one}
-    pending = []
+    ranges = {}
     for e in one:
         c = CATALOGUE[e]
         p = c.fit[0]
         lo, hi = c.bounds(p)
         s0 = float(c.start.get(p, c.neutral(p)))
         far = lo if abs(c.neutral(p) - hi) < abs(c.neutral(p) - lo) else hi
-        end = s0 * (far / s0) ** 0.8 if 0 < far < s0 else s0 + 0.8 * (far - s0)  # down in log (ground stiffness), else up
-        start[e] = s0
-        pending += [(e, float(x)) for x in spaced(s0, end, points + 1, True)]
+        ranges[e] = (s0, s0 * (far / s0) ** 0.8 if 0 < far < s0 else s0 + 0.8 * (far - s0))  # down in log (ground stiffness), else up
+    return refine_scan(ranges, lambda trials: _start_chi2(layout, trials, data, records, width, batch, cd_scale),
+                       points=points, levels=levels, per_side=per_side)
+
+
+def refine_scan(ranges: dict, evaluate: Callable, points: int = 5, levels: int = 4, per_side: int = 2) -> dict:
+    """Refined grid search of one parameter per name, all names a level at a time.
+
+    ``ranges``: ``{name: (start, end)}``; ``evaluate([(name, value), ...]) -> [cost, ...]``.
+    Level 1: ``points`` values spaced geometrically (linearly when a range touches zero) from
+    the start to the end, and the start itself; then ``levels - 1`` times ``per_side`` values on
+    each side of the best so far, between it and its neighbours.  The defaults cost 18
+    evaluations per name, the last spacing about 4 % of the value.  Returns
+    ``{name: (best value, its cost, the start's cost)}`` for the names whose best beats the start.
+    """
+    def spaced(a, b, k, ends):
+        g = np.geomspace(a, b, k) if a > 0 and b > 0 else np.linspace(a, b, k)
+        return g if ends else g[1:-1]
+
+    seen = {e: {} for e in ranges}
+    pending = [(e, float(x)) for e, (s0, end) in ranges.items() for x in spaced(s0, end, points + 1, True)]
     for level in range(levels):
-        for (e, x), c in zip(pending, _start_chi2(layout, pending, data, records, width, batch, cd_scale)):
+        if not pending:
+            break
+        for (e, x), c in zip(pending, evaluate(pending)):
             seen[e][x] = c
+        pending = []
         if level == levels - 1:
             break
-        pending = []
-        for e in one:
+        for e in ranges:
             xs = sorted(seen[e])
             i = int(np.argmin([seen[e][x] for x in xs]))
-            left, right = xs[max(i - 1, 0)], xs[min(i + 1, len(xs) - 1)]
-            for a, b in ((left, xs[i]), (xs[i], right)):  # points on both sides of the best
+            for a, b in ((xs[max(i - 1, 0)], xs[i]), (xs[i], xs[min(i + 1, len(xs) - 1)])):  # both sides of the best
                 if a != b:
                     pending += [(e, float(x)) for x in spaced(a, b, per_side + 2, False)]
     found = {}
-    for e in one:
+    for e, (s0, _) in ranges.items():
         x = min(seen[e], key=seen[e].get)
-        if seen[e][x] < seen[e][start[e]]:
-            found[e] = (x, float(seen[e][x]), float(seen[e][start[e]]))
+        if seen[e][x] < seen[e][float(s0)]:
+            found[e] = (x, float(seen[e][x]), float(seen[e][float(s0)]))
     return found
 
 
