@@ -66,6 +66,11 @@ def test_bundled_campaign_finds_body_flexibility(bundled):
     for c in ("c1", "c2"):
         assert doc["rrms_after"][c]["accel_m_s2"] < 0.6 * doc["rrms_before"][c]["accel_m_s2"]
     assert all(v > 0.1 for k, v in doc["ranking"][1].items() if k.startswith("heldout_gain"))
+    # held-out per channel: a body mode is acceleration-led, so the predicted acceleration gains most
+    for key in ("c1_to_c2", "c2_to_c1"):
+        per = doc["ranking"][1][f"heldout_by_channel_{key}"]
+        assert set(per) == {"stroke_m", "main_force_N", "aux_force_N", "accel_m_s2"}
+        assert per["accel_m_s2"] == max(per.values()) and per["accel_m_s2"] > 0.5
     # located: the acceleration residual carries the mode's frequency
     assert any("accel_m_s2" in s and "Hz" in s for s in doc["located"]["findings"])
 

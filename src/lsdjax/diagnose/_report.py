@@ -30,6 +30,9 @@ def ranking_rows(diag) -> list[dict]:
         for key, g in s.heldout_gain.items():
             if np.isfinite(g):
                 row[f"heldout_gain_{key.replace('->', '_to_')}"] = float(g)
+                per_ch = diag.heldout_by_channel.get(key, {}).get(s.label)
+                if per_ch:
+                    row[f"heldout_by_channel_{key.replace('->', '_to_')}"] = {ch: float(x) for ch, x in per_ch.items()}
         if s.failed:
             row["status"] = "failed to integrate or converge"
         rows.append(row)
@@ -184,8 +187,10 @@ def write_outputs(out: Path, diag, *, dataset, data_dir, effects, pset) -> list[
             lines.append(f"* criterion: delta BIC {w.delta_bic:.0f} against the paper's model (chi2/N {diag.ranking[0].chi2 / n:.3f} -> "
                          f"{w.chi2 / n:.3f});")
             for key, g in w.heldout_gain.items():
+                per_ch = diag.heldout_by_channel.get(key, {}).get(w.label, {})
+                detail = (" (" + ", ".join(f"{CH_LABEL[ch]} {100 * x:.0f} %" for ch, x in per_ch.items()) + ")") if per_ch else ""
                 lines.append(f"* held-out: fitted on {key.split('->')[0]}, it predicts {key.split('->')[1]} with "
-                             f"{100 * g:.1f} % less chi-square than the paper's model;")
+                             f"{100 * g:.1f} % less chi-square than the paper's model{detail};")
             per = ", ".join(f"{CH_LABEL[ch]} {100 * (1 - w.chi2_channels[ch] / max(diag.ranking[0].chi2_channels[ch], 1e-300)):.0f} %"
                             for ch in w.chi2_channels)
             lines.append(f"* chi-square removed per channel: {per};")

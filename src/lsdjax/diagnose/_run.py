@@ -49,6 +49,7 @@ class Diagnosis:
     failed: list
     unexplained: Optional[object] = None
     n_channel: dict = dataclasses.field(default_factory=dict)  # residual samples per channel
+    heldout_by_channel: dict = dataclasses.field(default_factory=dict)  # 'c1->c2' -> label -> channel -> gain
 
 
 def _residuals(records: P.DropRecords, model: dict, test_ids) -> list:
@@ -200,14 +201,21 @@ def diagnose(dataset, base, effects: Sequence[str], *, progress: Optional[Callab
 
     # ------------------------------------------------ held-out prediction of the best few
     t = time.perf_counter()
-    heldout = {}
+    heldout, heldout_channels = {}, {}
     if top:
         sub = [()] + top
         sub_starts = [{**{"cd_scale": float(fits[members.index(m)].theta[0])},
                        **{f"{c}.{p}": float(fits[members.index(m)].theta[1 + layout.entries.index((c, p))])
                           for c in m for p in CATALOGUE[c].fit}} for m in sub]
-        gains = run("heldout", lambda: S.heldout_gains(layout, sub, records, params_by_leg, width, progress=progress,
-                                                       starts=sub_starts, max_iterations=max_iterations, iterations=iterations))
+        def heldout_stage():
+            per = {}
+            g = S.heldout_gains(layout, sub, records, params_by_leg, width, progress=progress, starts=sub_starts,
+                                max_iterations=max_iterations, iterations=iterations, by_channel=per)
+            return g, per
+
+        gains, per_channel = run("heldout", heldout_stage)
+        for key, rows in per_channel.items():
+            heldout_channels[key] = {"+".join(m) or "baseline": row for m, row in zip(sub, rows)}
         for key, g in gains.items():
             full = np.full(len(members), np.nan)
             for j, m in enumerate(sub):
@@ -292,7 +300,7 @@ def diagnose(dataset, base, effects: Sequence[str], *, progress: Optional[Callab
         damper_sets=improved_sets, combination=combination, notes=notes, timings=timings, baseline_sets=sets,
         residuals_before=_residuals(records, base_model, test_ids),
         residuals_after=_residuals(records, after_model, test_ids) if after_model is not None else [],
-        failed=failed, unexplained=unexplained,
+        failed=failed, unexplained=unexplained, heldout_by_channel=heldout_channels,
         n_channel={ch: int(np.sum(records.weight[ch] > 0)) * len(records.time_s) for ch in records.weight},
     )
 

@@ -296,11 +296,12 @@ def score(fits: Sequence[MemberFit], n: int, heldout: dict, chi2_channels: Seque
 
 
 def heldout_gains(layout, members, records: P.DropRecords, params_by_leg, width, progress=None, fits_out=None, starts=None,
-                  max_iterations: int = 12, iterations=None):
+                  max_iterations: int = 12, iterations=None, by_channel: Optional[dict] = None):
     """Fit on each condition alone, predict the others: gain per member ``{'c1->c2': array}``.
 
     ``iterations(name) -> (checkpoint, resume)`` (optional) checkpoints each fit between its
-    iterations (names ``heldout.cN``)."""
+    iterations (names ``heldout.cN``).  ``by_channel`` (optional dict) receives the same gains
+    per channel: ``{'c1->c2': [{channel: gain} per member]}``."""
     gains = {}
     conds = records.conditions
     if len(conds) < 2:
@@ -318,6 +319,10 @@ def heldout_gains(layout, members, records: P.DropRecords, params_by_leg, width,
                 continue
             test = records.subset([other])
             model, ok = channels(layout, fits, members, P.make_data(test, params_by_leg), width)
-            chi = np.asarray([sum(chi2_of(m, test).values()) if o else np.inf for m, o in zip(model, ok)])
+            per = [chi2_of(m, test) if o else None for m, o in zip(model, ok)]
+            chi = np.asarray([sum(x.values()) if x is not None else np.inf for x in per])
             gains[f"c{c}->c{other}"] = (chi[0] - chi) / chi[0]
+            if by_channel is not None and per[0] is not None:
+                by_channel[f"c{c}->c{other}"] = [{ch: (per[0][ch] - x[ch]) / max(per[0][ch], 1e-300) for ch in per[0]} if x is not None
+                                                 else {} for x in per]
     return gains
