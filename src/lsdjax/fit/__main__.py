@@ -84,6 +84,7 @@ def main(argv=None) -> int:
     ap.add_argument("--window", type=int, default=31, help="Savitzky-Golay window for the drop strokes")
     ap.add_argument("--resume", action="store_true", help="continue an interrupted run from its checkpoints")
     ap.add_argument("--joint", action="store_true", help="after the two stages, refit all 8 parameters on all tests at once")
+    ap.add_argument("--joint-iterations", type=int, default=15, help="Levenberg-Marquardt iterations of the joint refit")
     args = ap.parse_args(argv)
     progress = Progress()
     return run_cli(lambda: _run(args, progress), "lsdjax.fit", progress.message)
@@ -105,6 +106,8 @@ def _run(args, progress: Progress) -> int:
         raise LsdjaxError(f"--stages {args.stages!r}: choose from qs, drop, validate")
     if args.starts < 1:
         raise LsdjaxError("--starts must be at least 1")
+    if args.joint_iterations < 1:
+        raise LsdjaxError("--joint-iterations must be at least 1")
     data_dir = Path(args.data) if args.data else default_data_path()
     dataset = load_dataset(data_dir)
     dampers = _parse_dampers(args.dampers, dataset.dampers())
@@ -114,7 +117,7 @@ def _run(args, progress: Progress) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     ck = open_checkpoints(out, [str(data_dir.resolve()), dampers, stages, args.starts, args.seed, args.window, args.joint,
-                                str(cfg.resolve()), __version__], args.resume, progress.message)
+                                args.joint_iterations, str(cfg.resolve()), __version__], args.resume, progress.message)
 
     def stage_run(name, fn):
         done = ck / f"{name}.pkl"
@@ -152,7 +155,8 @@ def _run(args, progress: Progress) -> int:
             raise LsdjaxError("--joint needs both the qs and the drop stages")
         from ._stages import joint_stage
 
-        joint = stage_run("joint", lambda **kw: joint_stage(dataset, dampers, base, qs, drop, window=args.window, **kw))
+        joint = stage_run("joint", lambda **kw: joint_stage(dataset, dampers, base, qs, drop, window=args.window,
+                                                        max_iterations=args.joint_iterations, **kw))
     for stage in (qs, drop, joint):
         if stage is None:
             continue

@@ -265,8 +265,10 @@ def local_curves(dataset: Dataset, dampers, base: Parameters, sets: dict, window
 
 
 def joint_stage(dataset: Dataset, dampers: list[int], base: Parameters, qs: StageResult, drop: StageResult, *, window: int = 31,
-                progress=None, checkpoint=None, resume=None, model: DamperModel = DamperModel()) -> StageResult:
+                progress=None, checkpoint=None, resume=None, model: DamperModel = DamperModel(), max_iterations: int = 15) -> StageResult:
     """All eight parameters of each damper at once from its quasi-static test and every drop (``--joint``).
+
+    ``max_iterations``: Levenberg-Marquardt iterations (``--joint-iterations``).
 
     Starts from the two stages' results; the cost is the sum of the quasi-static RRMS^2 and the
     drop RRMS^2 of every condition, so the drops (RRMS ~5 %, dominated by the filtered inputs)
@@ -293,7 +295,7 @@ def joint_stage(dataset: Dataset, dampers: list[int], base: Parameters, qs: Stag
 
     args = (d0, qdata, ddata, jnp.asarray(u0))
     res = levenberg_marquardt(_with_prior(data_residual), u0, args, progress=progress, checkpoint=checkpoint, state=resume,
-                              max_iterations=15)
+                              max_iterations=max_iterations)
     n_eff = np.asarray(jnp.sum(qdata.weight, axis=1) + jnp.sum(ddata.weight, axis=(1, 2)))
     cov = _covariances(data_residual, names, res.u, (d0, qdata, ddata), n_eff)
     params, se = _collect(names, both, res.u, cov)
