@@ -91,10 +91,13 @@ def test_null_campaign_answers_none(null):
 
 
 def test_resume_reuses_checkpoints(bundled, baseline, capsys):
+    """Finished stages are loaded; a stage whose result is missing continues its batched fit
+    from the last iteration checkpointed (here its last: the same fits, no new iteration)."""
     before = (bundled / "diagnosis.toml").read_text()
+    (bundled / ".checkpoints" / "screen.pkl").unlink()  # as if interrupted after the screen's last iteration
     assert main(["--out", str(bundled), "--effects", EFFECTS, "--resume", "--baseline", baseline, *FAST]) == 0
     err = capsys.readouterr().err
-    assert "screen: loaded from checkpoint" in err and "heldout: loaded from checkpoint" in err
+    assert "screen: continuing from iteration" in err and "heldout: loaded from checkpoint" in err
     after = (bundled / "diagnosis.toml").read_text()
     assert tomllib.loads(after)["finding"] == tomllib.loads(before)["finding"]
     assert tomllib.loads(after)["ranking"] == tomllib.loads(before)["ranking"]
