@@ -115,6 +115,17 @@ def test_processes_share_the_blocks_and_merge(one_device, tmp_path, monkeypatch)
     assert np.array_equal(np.load(out / "samples.npz")["outputs"], np.load(one_device / "samples.npz")["outputs"])
 
 
+def test_block_files_keep_only_the_envelope_samples(one_device, paper_set, tmp_path, monkeypatch):
+    """Memory and disk stay flat in n: only the first ENVELOPE_SAMPLES time histories are kept."""
+    monkeypatch.setattr(sweep, "ENVELOPE_SAMPLES", 10)
+    samples = sweep.draw_samples(paper_set, 24, 3, (0.8, 2.5), (44.5, 44.5))
+    outputs, ok, env, t_env, _ = sweep.run_batches(samples, paper_set.parameters("mean"), batch=8, out_dir=tmp_path, resume=False)
+    assert env.shape == (10, 2, len(t_env)) and np.all(np.any(env != 0, axis=(1, 2)))
+    kept = sum(len(np.load(p)["series"]) for p in (tmp_path / ".batches").glob("block_*.npz"))
+    assert kept == 10
+    assert np.array_equal(outputs, np.load(one_device / "samples.npz")["outputs"])  # same samples, same bits
+
+
 def test_missing_process_is_named(tmp_path, monkeypatch, capsys):
     from conftest import _CACHE
 

@@ -243,8 +243,7 @@ def run_batches(samples: Samples, base, *, batch: int, out_dir: Path, resume: bo
     def take(k, data):
         idx = blocks[k]
         outputs[idx], ok[idx] = data["outputs"], data["ok"]
-        keep = idx < n_env
-        env[idx[keep]] = data["series"][keep]
+        env[idx[idx < n_env]] = data["series"]  # the block file keeps only these samples' histories
         done[k] = True
         if progress:
             progress(int(sum(len(blocks[j]) for j in np.flatnonzero(done))), n, int(np.sum(~ok[np.concatenate([blocks[j] for j in np.flatnonzero(done)])])))
@@ -267,7 +266,7 @@ def run_batches(samples: Samples, base, *, batch: int, out_dir: Path, resume: bo
                                            jax.device_put(jnp.asarray(samples.upper_mass_kg[sel]), on), rtol=rtol))
         for k, f in zip(group, futures):
             m = len(blocks[k])
-            data = {"outputs": np.asarray(f[0])[:m], "ok": np.asarray(f[1])[:m], "series": np.asarray(f[2])[:m]}
+            data = {"outputs": np.asarray(f[0])[:m], "ok": np.asarray(f[1])[:m], "series": np.asarray(f[2])[:m][blocks[k] < n_env]}
             tmp = path(k).with_name(path(k).stem + ".tmp.npz")
             np.savez(tmp, **data)
             os.replace(tmp, path(k))
