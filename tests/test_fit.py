@@ -136,7 +136,7 @@ def test_bad_data_is_a_clear_error(tmp_path):
 
 def test_joint_refit_lowers_the_combined_cost(tmp_path):
     """--joint refits all 8 parameters on every test; the combined RRMS falls below the two-stage result."""
-    r = run_fit("--dampers", "1", "--joint", "--out", tmp_path / "j")
+    r = run_fit("--dampers", "1", "--joint", "--joint-iterations", "3", "--out", tmp_path / "j")
     assert r.returncode == 0, r.stderr[-3000:]
     report = (tmp_path / "j" / "report.md").read_text()
     line = [x for x in report.splitlines() if "joint refit of all 8 parameters" in x][0]
