@@ -40,7 +40,7 @@ devices and with two processes).  An SPMD program over a ``jax.sharding`` mesh
 single-device program and changed results at ~3e-6 relative.
 
 Several hosts share one sweep through a common ``--out`` folder (a shared file system):
-process ``p`` of ``P`` computes every ``P``-th group of blocks and writes its block files;
+process ``p`` of ``P`` computes every ``P``-th block and writes its block files;
 process 0 then waits for the others' files, merges them and writes the summary.  ``P`` and
 ``p`` come from ``jax.process_count()``/``jax.process_index()`` (``--distributed`` calls
 ``jax.distributed.initialize()``, which detects SLURM, Open MPI and Cloud TPU clusters) or
@@ -214,7 +214,7 @@ def run_batches(samples: Samples, base, *, batch: int, out_dir: Path, resume: bo
     to ``out_dir/.batches/block_K_W.npz``; with ``resume`` existing block files are reused.
 
     Several processes (hosts) share the work through the block files in a common ``out_dir``:
-    process ``p`` of ``P`` computes the device groups ``g`` with ``g % P == p``.  Processes
+    process ``p`` of ``P`` computes the blocks ``k`` with ``k % P == p``.  Processes
     other than 0 return ``None`` after their share; process 0 then waits (up to ``wait_s``) for
     the others' block files and merges them.
     """
@@ -248,10 +248,10 @@ def run_batches(samples: Samples, base, *, batch: int, out_dir: Path, resume: bo
         if progress:
             progress(int(sum(len(blocks[j]) for j in np.flatnonzero(done))), n, int(np.sum(~ok[np.concatenate([blocks[j] for j in np.flatnonzero(done)])])))
 
-    groups = [list(range(g, min(g + len(devices), len(blocks)))) for g in range(0, len(blocks), len(devices))]
-    for gi, group in enumerate(groups):
-        if gi % process_count != process_index:
-            continue
+    # blocks are dealt to processes by index alone (hosts may differ in their device counts),
+    # then each process runs its own blocks one per local device at a time
+    mine = [k for k in range(len(blocks)) if k % process_count == process_index]
+    for group in (mine[i:i + len(devices)] for i in range(0, len(mine), len(devices))):
         if resume and all(path(k).exists() for k in group):
             for k in group:
                 take(k, np.load(path(k)))
@@ -282,7 +282,7 @@ def run_batches(samples: Samples, base, *, batch: int, out_dir: Path, resume: bo
             break
         if time.monotonic() > deadline:
             missing = np.flatnonzero(~done)
-            owners = sorted({int((k // len(devices)) % process_count) for k in missing})
+            owners = sorted({int(k % process_count) for k in missing})
             raise LsdjaxError(f"{len(missing)} block(s) of {bdir} never arrived (e.g. {path(missing[0]).name}) from process(es) {owners}")
         time.sleep(1.0)
     return outputs, ok, env, t_env, len(devices)
