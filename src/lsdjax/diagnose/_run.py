@@ -170,7 +170,9 @@ def diagnose(dataset, base, effects: Sequence[str], *, progress: Optional[Callab
     starts = [dict(s or {}, cd_scale=cd0) for s in starts]
     notes.append(f"all members start from the common discharge-coefficient scale {cd0:.4f} (a batched scan of the baseline).")
     # one-parameter candidates: the best of a few values of the parameter (batched, same compiled model)
+    t_scan = time.perf_counter()
     scanned = S.scan_starts(layout, effects, data, records, width, len(members), cd0)
+    timings["start scan"] = time.perf_counter() - t_scan
     for e, (x, c, c0) in scanned.items():
         starts[members.index((e,))][f"{e}.{CATALOGUE[e].fit[0]}"] = x
     if scanned:
@@ -185,7 +187,7 @@ def diagnose(dataset, base, effects: Sequence[str], *, progress: Optional[Callab
         f = float(acc[0].spectrum.peak_hz)
         starts[members.index(("body_flexibility",))]["body_flexibility.frequency_hz"] = f
         notes.append(f"body_flexibility fitted from the acceleration residual's spectral peak, {f:.1f} Hz.")
-    timings["locate"] = time.perf_counter() - t
+    timings["locate"] = time.perf_counter() - t - timings["start scan"]
 
     # ------------------------------------------------ test: every candidate at once on all drops
     t = time.perf_counter()
