@@ -25,8 +25,8 @@ print("N", records.n_residuals)
 layout = P.Layout.of([name]); width = 1 + len(CATALOGUE[name].fit)
 data = P.make_data(records, pbl)
 trials = [(v, c) for c in cds for v in vals]
-fits = [S.MemberFit("x", (name,), 0, layout.member((name,), width, {"cd_scale": c, f"{name}.{param}": v})[4], layout.neutral(), 0.0, True, False, 0, np.zeros(1)) for v, c in trials]
-models, ok = S.channels(layout, fits, [f.names for f in fits], data, width)
+rows = [((name,), layout.member((name,), width, {"cd_scale": c, f"{name}.{param}": v})[4]) for v, c in trials]
+models, ok = S.evaluate(layout, rows, data, width, len(rows))
 for (v, c), m, o in zip(trials, models, ok):
     ch = S.chi2_of(m, records)
     print(f"{param}={v:.4g} cd={c:.4f} ok={o} chi2/N={sum(ch.values())/records.n_residuals:.3f} " + " ".join(f"{k}={x/records.n_residuals:.2f}" for k, x in ch.items()))

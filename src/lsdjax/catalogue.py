@@ -69,6 +69,16 @@ class Candidate:
     def neutral(self, p: str) -> float:
         return float(self.module.parameters[p][2])
 
+    def scan_range(self, p: str) -> tuple[float, float]:
+        """The range a diagnosis scans for ``p``'s start: from the fit's start 80 % of the way to
+        the bound farther from neutral (in log when that bound is below a positive start, as the
+        ground's stiffness factor, else linearly), so the scan never sits on the bound, where the
+        bounded transform is flat."""
+        lo, hi = self.bounds(p)
+        s0 = float(self.start.get(p, self.neutral(p)))
+        far = lo if abs(self.neutral(p) - hi) < abs(self.neutral(p) - lo) else hi
+        return s0, (s0 * (far / s0) ** 0.8 if 0 < far < s0 else s0 + 0.8 * (far - s0))
+
     def unit(self, p: str) -> str:
         return self.module.parameters[p][3]
 

@@ -53,6 +53,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import json
 import os
 import sys
@@ -152,35 +153,42 @@ def _one_landing(landing, base, dvals, velocity, mass, forward_mode: bool = Fals
     return outs, ok, jnp.stack([o["main_force_N"][::4], s[::4]])
 
 
-def _simulate_batch(landing, base, dvals, velocity, mass, rtol: float = RTOL):
-    """jit(vmap) over samples of one parameter set.
+class _Constant:
+    """A pytree as a hashable compile-time constant: equal when its structure and every leaf's
+    dtype, shape and bytes are equal (the key is computed once, when made)."""
+
+    def __init__(self, tree):
+        import jax
+
+        leaves, treedef = jax.tree_util.tree_flatten(tree)
+        self.tree = tree
+        arrays = [np.asarray(x) for x in leaves]
+        self.key = (str(treedef),) + tuple((a.dtype.str, a.shape, a.tobytes()) for a in arrays)
+
+    def __hash__(self):
+        return hash(self.key)
+
+    def __eq__(self, other):
+        return isinstance(other, _Constant) and self.key == other.key
+
+
+@functools.lru_cache(maxsize=4)
+def _batch_program(landing: _Constant, base: _Constant, rtol: float):
+    """jit(vmap) over samples of one parameter set: ``fn(dvals, velocity, mass)``.
 
     The base parameter set is a compile-time constant (XLA folds the geometry and the fixed
     parameters: about 8 % faster than passing it as an argument, measured at batch 256), so
     one program is compiled per model, base set, tolerance and batch width and kept for the
-    process (at most ``_JIT_CACHE_SIZE`` of them).
+    process (the four most recently used; the model and the base set are keyed by value).
     """
     import jax
 
-    key = (type(landing), _leaves_key(base), float(rtol))
-    fn = _BATCH_JIT.pop(key, None)
-    if fn is None:
-        fn = jax.jit(jax.vmap(lambda x, y, z: _one_landing(landing, base, x, y, z, rtol=rtol)))
-    _BATCH_JIT[key] = fn  # most recently used last
-    while len(_BATCH_JIT) > _JIT_CACHE_SIZE:
-        _BATCH_JIT.pop(next(iter(_BATCH_JIT)))
-    return fn(dvals, velocity, mass)
+    return jax.jit(jax.vmap(lambda x, y, z: _one_landing(landing.tree, base.tree, x, y, z, rtol=rtol)))
 
 
-def _leaves_key(tree):
-    import jax
-
-    leaves, treedef = jax.tree_util.tree_flatten(tree)
-    return (str(treedef),) + tuple(np.asarray(x).tobytes() for x in leaves)
-
-
-_BATCH_JIT: dict = {}
-_JIT_CACHE_SIZE = 4
+def _simulate_batch(landing, base, dvals, velocity, mass, rtol: float = RTOL):
+    """One call of :func:`_batch_program` (tests and benchmarks; ``run_batches`` keeps the program)."""
+    return _batch_program(_Constant(landing), _Constant(base), float(rtol))(dvals, velocity, mass)
 
 
 def envelope_times():
@@ -229,6 +237,7 @@ def run_batches(samples: Samples, base, *, batch: int, out_dir: Path, resume: bo
     devices = jax.local_devices()
     landing, t_env = Landing(), envelope_times()
     width, blocks = plan_blocks(samples.velocity_m_s, batch)
+    program = _batch_program(_Constant(landing), _Constant(base), float(rtol))
     bdir = out_dir / ".batches"
     bdir.mkdir(parents=True, exist_ok=True)
     n_env = min(n, ENVELOPE_SAMPLES)  # time histories kept: the first n_env samples
@@ -261,9 +270,9 @@ def run_batches(samples: Samples, base, *, batch: int, out_dir: Path, resume: bo
             idx = blocks[k]
             sel = np.concatenate([idx, np.full(width - len(idx), idx[-1])])  # pad a short block to the common width
             on = jax.sharding.SingleDeviceSharding(dev)
-            futures.append(_simulate_batch(landing, base, {name: jax.device_put(jnp.asarray(v[sel]), on) for name, v in samples.damper.items()},
+            futures.append(program({name: jax.device_put(jnp.asarray(v[sel]), on) for name, v in samples.damper.items()},
                                            jax.device_put(jnp.asarray(samples.velocity_m_s[sel]), on),
-                                           jax.device_put(jnp.asarray(samples.upper_mass_kg[sel]), on), rtol=rtol))
+                                           jax.device_put(jnp.asarray(samples.upper_mass_kg[sel]), on)))
         for k, f in zip(group, futures):
             m = len(blocks[k])
             data = {"outputs": np.asarray(f[0])[:m], "ok": np.asarray(f[1])[:m], "series": np.asarray(f[2])[:m][blocks[k] < n_env]}

@@ -152,18 +152,15 @@ def diagnose(dataset, base, effects: Sequence[str], *, progress: Optional[Callab
     t = time.perf_counter()
     starts = [None] * len(members)
     u_start = S.members_arrays(layout, members, width)[1]
-    start_fits = [S.MemberFit("start", m, 0, u_start[i], layout.neutral(), 0.0, True, False, 0, np.zeros(1)) for i, m in enumerate(members)]
-    start_model, _ = S.channels(layout, start_fits, members, data, width)  # same batch as the fits: compiled once
+    start_model, _ = S.evaluate(layout, list(zip(members, u_start)), data, width, len(members))  # the fits' batch: compiled once
     qs_res = _qs_residuals(dataset, legs, base, sets)
     located0 = L.locate(_residuals(records, start_model[0], test_ids) + qs_res, phases)
     # the common Cd scale first (one batched evaluation, same compiled function): every member starts
     # from it, so no candidate's fit begins by compensating a Cd offset the baseline itself removes
     grid = np.linspace(0.97, 1.06, len(members))
     lo, hi = P.CD_SCALE_BOUNDS
-    grid_fits = [S.MemberFit("cd", (), 0, np.concatenate([[P.to_unconstrained(g, lo, hi, True)], np.zeros(width - 1)]),
-                             layout.neutral(), 0.0, True, False, 0, np.zeros(1)) for g in grid]
-    grid_models, grid_ok = S.channels(layout, grid_fits, [()] * len(members), data, width)
-    chi = np.asarray([sum(S.chi2_of(m, records).values()) if o else np.inf for m, o in zip(grid_models, grid_ok)])
+    grid_rows = [((), np.concatenate([[P.to_unconstrained(g, lo, hi, True)], np.zeros(width - 1)])) for g in grid]
+    chi = S.chi2_total(*S.evaluate(layout, grid_rows, data, width, len(members)), records)
     i = int(np.clip(np.argmin(chi), 1, len(grid) - 2))
     a, b_, c_ = np.polyfit(grid[i - 1:i + 2], chi[i - 1:i + 2], 2)
     cd0 = float(np.clip(-b_ / (2 * a) if a > 0 else grid[i], grid[0], grid[-1]))
@@ -196,7 +193,7 @@ def diagnose(dataset, base, effects: Sequence[str], *, progress: Optional[Callab
                                                progress=(lambda i, c: progress("screen", i, c)) if progress else None,
                                                checkpoint=ck_screen, resume=state_screen))
     timings["screening fit"] = time.perf_counter() - t
-    models, ok = S.channels(layout, fits, members, data, width)
+    models, ok = S.channels(layout, fits, data, width)
     chi_ch = [S.chi2_of(m, records) for m in models]
     prelim = S.score(fits, n, {}, chi_ch, layout)
     top = [s.names for s in prelim[1:] if np.isfinite(s.delta_bic) and s.delta_bic < -S.BIC_THRESHOLD][:TOP_HELDOUT]
@@ -209,13 +206,9 @@ def diagnose(dataset, base, effects: Sequence[str], *, progress: Optional[Callab
         sub_starts = [{**{"cd_scale": float(fits[members.index(m)].theta[0])},
                        **{f"{c}.{p}": float(fits[members.index(m)].theta[1 + layout.entries.index((c, p))])
                           for c in m for p in CATALOGUE[c].fit}} for m in sub]
-        def heldout_stage():
-            per = {}
-            g = S.heldout_gains(layout, sub, records, params_by_leg, width, progress=progress, starts=sub_starts,
-                                max_iterations=max_iterations, iterations=iterations, by_channel=per)
-            return g, per
-
-        gains, per_channel = run("heldout", heldout_stage)
+        chi2_by_key = run("heldout", lambda: S.heldout_chi2(layout, sub, records, params_by_leg, width, progress=progress,
+                                                            starts=sub_starts, max_iterations=max_iterations, iterations=iterations))
+        gains, per_channel = S.heldout_gains(chi2_by_key)
         for key, rows in per_channel.items():
             heldout_channels[key] = {"+".join(m) or "baseline": row for m, row in zip(sub, rows)}
         for key, g in gains.items():
@@ -252,7 +245,7 @@ def diagnose(dataset, base, effects: Sequence[str], *, progress: Optional[Callab
                                                        max_iterations=max_iterations,
                                                        progress=(lambda i, c: progress("pairs", i, c)) if progress else None,
                                                        checkpoint=ck_pairs, resume=state_pairs))
-            pm, _ = S.channels(layout, pfits, pairs, data, w2)
+            pm, _ = S.channels(layout, pfits, data, w2)
             pair_models = pm
             pscore = S.score(pfits, n, {}, [S.chi2_of(m, records) for m in pm], layout)
             combination = pscore

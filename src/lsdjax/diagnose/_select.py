@@ -101,32 +101,44 @@ def fit_members(layout: P.Layout, members: Sequence[tuple], data: P.Data, *, wid
     return out
 
 
-def channels(layout: P.Layout, fits: Sequence[MemberFit], members_all: Sequence[tuple], data: P.Data, width: int):
-    """Model channels (numpy) of each fit on ``data``: list of dicts of ``(conditions, legs, n)`` arrays."""
-    member, _, _ = members_arrays(layout, [f.names for f in fits], width)
-    u = jnp.asarray(np.stack([f.u for f in fits]))
-    out, result = _channels_fn(layout)(u, member, data)
+def evaluate(layout: P.Layout, rows: Sequence[tuple], data: P.Data, width: int, batch: int):
+    """Model channels of parameter vectors, ``batch`` at a time (the last call padded).
+
+    ``rows``: ``(names, u)`` pairs - a member (tuple of candidate names) and its unconstrained
+    vector.  Every call goes through the one compiled batched channel function, so a batch
+    equal to the fits' compiles nothing new.  Returns ``(models, ok)``: a dict of numpy
+    ``(conditions, legs, n)`` arrays per row, and whether its integration succeeded.
+    """
     import diffrax
 
-    ok = np.asarray(result == diffrax.RESULTS.successful).reshape(len(fits), -1).all(axis=1)
-    return [{k: np.asarray(v[i]) for k, v in out.items()} for i in range(len(fits))], ok
+    models, ok = [], []
+    for k in range(0, len(rows), batch):
+        chunk = list(rows[k:k + batch])
+        pad = chunk + [chunk[-1]] * (batch - len(chunk))
+        member, _, _ = members_arrays(layout, [names for names, _ in pad], width)
+        out, result = _channels_fn(layout)(jnp.asarray(np.stack([u for _, u in pad])), member, data)
+        good = np.asarray(result == diffrax.RESULTS.successful).reshape(batch, -1).all(axis=1)
+        for i in range(len(chunk)):
+            models.append({key: np.asarray(v[i]) for key, v in out.items()})
+            ok.append(bool(good[i]))
+    return models, ok
+
+
+def channels(layout: P.Layout, fits: Sequence[MemberFit], data: P.Data, width: int):
+    """Model channels of each fit on ``data``, all in one call: see :func:`evaluate`."""
+    return evaluate(layout, [(f.names, f.u) for f in fits], data, width, len(fits))
+
+
+def chi2_total(models: Sequence[dict], ok: Sequence[bool], records: P.DropRecords) -> np.ndarray:
+    """Total chi-square of each model against the records (inf where the integration failed)."""
+    return np.asarray([sum(chi2_of(m, records).values()) if o else np.inf for m, o in zip(models, ok)])
 
 
 def _start_chi2(layout: P.Layout, trials: Sequence[tuple], data: P.Data, records: P.DropRecords, width: int, batch: int,
                 cd_scale: float) -> list:
     """Chi-square of one-parameter members ``(name, value)`` at their starts, ``batch`` per call."""
-    chi = []
-    for k in range(0, len(trials), batch):
-        chunk = list(trials[k:k + batch])
-        chunk += [chunk[-1]] * (batch - len(chunk))  # fill the compiled batch
-        fits_ = []
-        for e, x in chunk:
-            start = {"cd_scale": cd_scale, f"{e}.{CATALOGUE[e].fit[0]}": x}
-            fits_.append(MemberFit("scan", (e,), 0, layout.member((e,), width, start)[4], layout.neutral(), 0.0, True, False, 0,
-                                   np.zeros(1)))
-        models, ok = channels(layout, fits_, [f.names for f in fits_], data, width)
-        chi += [sum(chi2_of(m, records).values()) if o else np.inf for m, o in zip(models, ok)][: min(batch, len(trials) - k)]
-    return chi
+    rows = [((e,), layout.member((e,), width, {"cd_scale": cd_scale, f"{e}.{CATALOGUE[e].fit[0]}": x})[4]) for e, x in trials]
+    return list(chi2_total(*evaluate(layout, rows, data, width, batch), records))
 
 
 def scan_starts(layout: P.Layout, effects: Sequence[str], data: P.Data, records: P.DropRecords, width: int, batch: int,
@@ -143,23 +155,15 @@ def scan_starts(layout: P.Layout, effects: Sequence[str], data: P.Data, records:
     Returns ``{name: (value, chi2 at value, chi2 at the start)}`` for each candidate whose
     best value beats its start.
     """
-    one = [e for e in effects if len(CATALOGUE[e].fit) == 1]
-    ranges = {}
-    for e in one:
-        c = CATALOGUE[e]
-        p = c.fit[0]
-        lo, hi = c.bounds(p)
-        s0 = float(c.start.get(p, c.neutral(p)))
-        far = lo if abs(c.neutral(p) - hi) < abs(c.neutral(p) - lo) else hi
-        ranges[e] = (s0, s0 * (far / s0) ** 0.8 if 0 < far < s0 else s0 + 0.8 * (far - s0))  # down in log (ground stiffness), else up
+    ranges = {e: CATALOGUE[e].scan_range(CATALOGUE[e].fit[0]) for e in effects if len(CATALOGUE[e].fit) == 1}
     return refine_scan(ranges, lambda trials: _start_chi2(layout, trials, data, records, width, batch, cd_scale),
                        points=points, levels=levels, per_side=per_side)
 
 
-def refine_scan(ranges: dict, evaluate: Callable, points: int = 5, levels: int = 4, per_side: int = 2) -> dict:
+def refine_scan(ranges: dict, cost: Callable, points: int = 5, levels: int = 4, per_side: int = 2) -> dict:
     """Refined grid search of one parameter per name, all names a level at a time.
 
-    ``ranges``: ``{name: (start, end)}``; ``evaluate([(name, value), ...]) -> [cost, ...]``.
+    ``ranges``: ``{name: (start, end)}``; ``cost([(name, value), ...]) -> [cost, ...]``.
     Level 1: ``points`` values spaced geometrically (linearly when a range touches zero) from
     the start to the end, and the start itself; then ``levels - 1`` times ``per_side`` values on
     each side of the best so far, between it and its neighbours.  The defaults cost 18
@@ -175,7 +179,7 @@ def refine_scan(ranges: dict, evaluate: Callable, points: int = 5, levels: int =
     for level in range(levels):
         if not pending:
             break
-        for (e, x), c in zip(pending, evaluate(pending)):
+        for (e, x), c in zip(pending, cost(pending)):
             seen[e][x] = c
         pending = []
         if level == levels - 1:
@@ -232,14 +236,8 @@ def standard_errors(layout: P.Layout, fit: MemberFit, data: P.Data, records: P.D
             u = fit.u.copy()
             u[j] += s * h
             us.append(u)
-    rows = []
-    for i0 in range(0, len(us), n_batch):
-        chunk = us[i0:i0 + n_batch]
-        pad = chunk + [chunk[-1]] * (n_batch - len(chunk))
-        mem = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x[0], (n_batch,) + x.shape[1:]), member)
-        out, _ = _channels_fn(layout)(jnp.asarray(np.stack(pad)), mem, data)
-        for i in range(len(chunk)):
-            rows.append(_residual_np({kname: np.asarray(v[i]) for kname, v in out.items()}, records))
+    models, _ = evaluate(layout, [(fit.names, u) for u in us], data, width, n_batch)
+    rows = [_residual_np(m, records) for m in models]
     r0 = rows[0]
     jac = np.stack([(rows[1 + 2 * j] - rows[2 + 2 * j]) / (2 * h) for j in range(kk)], axis=1)
     n = r0.size
@@ -295,34 +293,43 @@ def score(fits: Sequence[MemberFit], n: int, heldout: dict, chi2_channels: Seque
     return head + rest
 
 
-def heldout_gains(layout, members, records: P.DropRecords, params_by_leg, width, progress=None, fits_out=None, starts=None,
-                  max_iterations: int = 12, iterations=None, by_channel: Optional[dict] = None):
-    """Fit on each condition alone, predict the others: gain per member ``{'c1->c2': array}``.
+def heldout_chi2(layout, members, records: P.DropRecords, params_by_leg, width, progress=None, starts=None,
+                 max_iterations: int = 12, iterations=None) -> dict:
+    """Fit on each condition alone, predict the others: ``{'c1->c2': [per-channel chi-square or None, per member]}``.
 
-    ``iterations(name) -> (checkpoint, resume)`` (optional) checkpoints each fit between its
-    iterations (names ``heldout.cN``).  ``by_channel`` (optional dict) receives the same gains
-    per channel: ``{'c1->c2': [{channel: gain} per member]}``."""
-    gains = {}
+    ``None`` marks a member whose prediction failed to integrate.  ``iterations(name) ->
+    (checkpoint, resume)`` (optional) checkpoints each fit between its iterations (names
+    ``heldout.cN``).  :func:`heldout_gains` turns the result into gains against the baseline
+    (``members[0]``)."""
+    out = {}
     conds = records.conditions
     if len(conds) < 2:
-        return gains
+        return out
     for c in conds:
-        train = records.subset([c])
         ck, state = iterations(f"heldout.c{c}") if iterations else (None, None)
-        fits = fit_members(layout, members, P.make_data(train, params_by_leg), width=width, starts=starts, max_iterations=max_iterations,
+        fits = fit_members(layout, members, P.make_data(records.subset([c]), params_by_leg), width=width, starts=starts,
+                           max_iterations=max_iterations,
                            progress=(lambda i, cost, c=c: progress(f"fit on c{c}", i, cost)) if progress else None,
                            checkpoint=ck, resume=state)
-        if fits_out is not None:
-            fits_out[c] = fits
         for other in conds:
-            if other == c:
-                continue
-            test = records.subset([other])
-            model, ok = channels(layout, fits, members, P.make_data(test, params_by_leg), width)
-            per = [chi2_of(m, test) if o else None for m, o in zip(model, ok)]
-            chi = np.asarray([sum(x.values()) if x is not None else np.inf for x in per])
-            gains[f"c{c}->c{other}"] = (chi[0] - chi) / chi[0]
-            if by_channel is not None and per[0] is not None:
-                by_channel[f"c{c}->c{other}"] = [{ch: (per[0][ch] - x[ch]) / max(per[0][ch], 1e-300) for ch in per[0]} if x is not None
-                                                 else {} for x in per]
-    return gains
+            if other != c:
+                test = records.subset([other])
+                model, ok = channels(layout, fits, P.make_data(test, params_by_leg), width)
+                out[f"c{c}->c{other}"] = [chi2_of(m, test) if o else None for m, o in zip(model, ok)]
+    return out
+
+
+def heldout_gains(chi2_by_key: dict) -> tuple[dict, dict]:
+    """Gains of every member against the baseline (the first) from :func:`heldout_chi2`'s result.
+
+    Returns ``({'c1->c2': array of the fraction of the baseline's prediction chi-square gained}``,
+    ``{'c1->c2': [{channel: fraction gained} per member]})``: -inf / ``{}`` where a prediction
+    failed; no per-channel gains for a key whose baseline prediction failed."""
+    total, by_channel = {}, {}
+    for key, per in chi2_by_key.items():
+        chi = np.asarray([sum(x.values()) if x is not None else np.inf for x in per])
+        total[key] = (chi[0] - chi) / chi[0]
+        if per[0] is not None:
+            by_channel[key] = [{ch: (per[0][ch] - x[ch]) / max(per[0][ch], 1e-300) for ch in per[0]} if x is not None else {}
+                               for x in per]
+    return total, by_channel
