@@ -100,8 +100,9 @@ class AirRelease(Effect):
     state_scales: ClassVar[tuple[float, ...]] = (1.0, 1.0)
     parameters: ClassVar[dict] = {"rate_per_s": (0.0, 200.0, 0.0, "1/s")}
     signature: ClassVar[str] = ("drops: rate-dependent stiffening during compression (higher late-compression pressures "
-                                "and peak force for the same stroke), faster pressure fall on rebound; quasi-static: "
-                                "sharper, shorter air knee once k exceeds ~1 1/s")
+                                "and peak force for the same stroke), faster pressure fall on rebound.  Physically also a "
+                                "sharper, shorter quasi-static air knee once k exceeds ~1 1/s, but lsdjax's reduced "
+                                "quasi-static model does not carry it yet")
 
     def initial_state(self, params, ctx):
         return jnp.ones((2,))

@@ -78,9 +78,9 @@ class WallCompliance(Effect):
     equations: ClassVar[str] = "addition (modifies eq 10)"
     ports: ClassVar[tuple[str, ...]] = ("chamber_compliance1_m3_Pa", "chamber_compliance2_m3_Pa")
     parameters: ClassVar[dict] = {"wall_compliance_per_Pa": (0.0, 2.0e-9, 0.0, "1/Pa")}
-    signature: ClassVar[str] = ("both test kinds: lower liquid-spring stiffness at high pressure (quasi-static slope above "
-                                "the air knee, drop peak force and pressures lower, stroke larger); trades off against the "
-                                "liquid bulk modulus")
+    signature: ClassVar[str] = ("drops: peak force and pressures lower, stroke larger (the liquid spring softer at high "
+                                "pressure); trades off against the liquid bulk modulus.  Physically also a lower quasi-static "
+                                "slope above the air knee, but lsdjax's reduced quasi-static model does not carry it yet")
 
     def modify(self, ctx, state, params):
         c = params.constants
