@@ -271,7 +271,8 @@ def diagnose(dataset, base, effects: Sequence[str], *, progress: Optional[Callab
             if i < len(names):
                 values[names[i]] = float(best_fit.theta[i])
                 se[names[i]] = e
-        notes.append(f"standard errors scaled by the winner's reduced chi-square {s2:.3f}.")
+        notes.append(f"standard errors scaled by the winner's reduced chi-square {s2:.3f}; statistical only, and "
+                     "conditional on the baseline damper sets (whose own errors they do not carry).")
     located1 = L.locate(_residuals(records, after_model, test_ids) + qs_res, phases) if after_model is not None else None
     unexplained = None
     if learn == "always" or (learn == "auto" and best_fit.chi2 / n > DISCOVER_IF_REDUCED_CHI2):
