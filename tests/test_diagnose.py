@@ -75,6 +75,18 @@ def test_bundled_campaign_finds_body_flexibility(bundled):
     assert any("accel_m_s2" in s and "Hz" in s for s in doc["located"]["findings"])
 
 
+def test_improved_params_carry_the_effect(bundled):
+    """params.toml is the improved model: its damper sets (the Cd scale folded in) and the effect
+    at its fitted values, which lsdjax.simulate --config simulates (tests/test_params.py)."""
+    from lsdjax.catalogue import effects_of
+    from lsdjax.params import load_parameter_set
+
+    got = effects_of(load_parameter_set(bundled / "params.toml"))
+    model = _doc(bundled)["model"]["parameters"]
+    assert got == {"body_flexibility": {p: model[f"body_flexibility.{p}"] for p in ("mass_fraction", "frequency_hz", "damping_ratio")}}
+    assert effects_of(load_parameter_set(bundled / "baseline_params.toml")) == {}
+
+
 def test_report_and_figures(bundled):
     text = (bundled / "report.md").read_text()
     assert "**body_flexibility**" in text and "Candidate ranking" in text and "Table 6" in text

@@ -84,3 +84,47 @@ def test_simulate_cli_refuses_bad_config(tmp_path):
     assert r.returncode == 2
     assert "air_content" in r.stderr and "Traceback" not in r.stderr
     assert not (tmp_path / "x").exists()
+
+
+BODY_MODE = "\n[lsdjax.effects.body_flexibility]\nmass_fraction = 0.2\nfrequency_hz = 31.5\ndamping_ratio = 0.05\n"
+
+
+def test_simulate_carries_the_parameter_files_effects(tmp_path, capsys):
+    """A params.toml with an [lsdjax.effects.NAME] table (as lsdjax.diagnose writes for the improved
+    model) is simulated with that effect: here a 31.5 Hz body mode, which shows as a 31.5 Hz
+    oscillation in the difference from the paper's model."""
+    from lsdjax.catalogue import effects_of
+    from lsdjax.simulate import main
+
+    cfg = tmp_path / "improved.toml"
+    cfg.write_text((ROOT / "configs" / "paper.toml").read_text() + BODY_MODE)
+    assert effects_of(L.load_parameter_set(cfg)) == {
+        "body_flexibility": {"mass_fraction": 0.2, "frequency_hz": 31.5, "damping_ratio": 0.05}}
+    assert main(["--out", str(tmp_path / "with"), "--config", str(cfg), "--conditions", "1"]) == 0
+    assert "body_flexibility (mass_fraction = 0.2" in capsys.readouterr().out
+    assert main(["--out", str(tmp_path / "without"), "--conditions", "1"]) == 0
+    with_, without = (load_dataset(tmp_path / k).drops()[0] for k in ("with", "without"))
+    assert "body_flexibility" in load_dataset(tmp_path / "with").description
+    diff = with_.accel_m_s2 - without.accel_m_s2
+    assert np.std(diff) > 0.02 * np.max(np.abs(without.accel_m_s2))  # measured 0.97 m/s^2 against a 36.7 m/s^2 peak
+    t = with_.time_s
+    after = t > t[np.argmax(np.abs(diff) > 0.5)]  # from the touchdown on
+    spec = np.abs(np.fft.rfft(diff[after] * np.hanning(after.sum())))
+    f = np.fft.rfftfreq(after.sum(), t[1] - t[0])
+    assert abs(f[np.argmax(spec)] - 31.5) < 3.0
+
+
+@pytest.mark.parametrize("table, needle", [
+    ("\n[lsdjax.effects.body_flexibilty]\nmass_fraction = 0.2\n", "unknown candidate effect 'body_flexibilty'"),
+    ("\n[lsdjax.effects.body_flexibility]\nmass_fraction = 5.0\n", "mass_fraction = 5"),
+    ("\n[lsdjax.effects.body_flexibility]\nmass = 0.2\n", "unknown parameter 'mass'"),
+], ids=["unknown-effect", "out-of-range", "unknown-parameter"])
+def test_simulate_refuses_bad_effects(tmp_path, capsys, table, needle):
+    from lsdjax.simulate import main
+
+    cfg = tmp_path / "bad.toml"
+    cfg.write_text((ROOT / "configs" / "paper.toml").read_text() + table)
+    assert main(["--out", str(tmp_path / "x"), "--config", str(cfg)]) == 2
+    err = capsys.readouterr().err
+    assert needle in err and "[lsdjax.effects]" in err and str(cfg) in err and "Traceback" not in err
+    assert not (tmp_path / "x").exists()

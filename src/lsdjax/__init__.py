@@ -25,7 +25,7 @@ _LAZY = {
     "DamperModel": "systems", "Landing": "systems", "LocalDamper": "systems", "QuasiStatic": "systems",
     "Simulation": "simulation", "headline_numbers": "simulation",
 }
-_SUBMODULES = {"physics", "systems", "params", "solver", "simulation", "data", "plots", "fit", "synth"}
+_SUBMODULES = {"physics", "systems", "params", "solver", "simulation", "data", "plots", "fit", "synth", "catalogue"}
 
 __all__ = ["LsdjaxError", "ParameterError", "SolverError", *_LAZY, *sorted(_SUBMODULES)]
 

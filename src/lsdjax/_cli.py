@@ -38,7 +38,8 @@ def open_checkpoints(out: Path, options: list, resume: bool, message) -> Path:
     fingerprint = hashlib.sha256(json.dumps(options).encode()).hexdigest()
     if resume and (ck / "meta.json").exists():
         if json.loads((ck / "meta.json").read_text()).get("fingerprint") != fingerprint:
-            raise LsdjaxError(f"--resume: the checkpoints in {ck} belong to a run with other data or options")
+            raise LsdjaxError(f"--resume: the checkpoints in {ck} belong to a run with other data or options, or to another "
+                              "version of lsdjax; run again without --resume")
         message(f"resuming from {ck}")
     else:
         shutil.rmtree(ck, ignore_errors=True)

@@ -163,6 +163,45 @@ def get(name: str) -> Candidate:
     return CATALOGUE[name]
 
 
+def check_values(values: Mapping[str, Mapping[str, Any]], where: str) -> dict[str, dict[str, float]]:
+    """Catalogue effects and parameter values ``{name: {parameter: value}}``, checked: known
+    names and parameters, finite numbers inside the catalogue's bounds.  ``where`` names the
+    source in the error (a file and table, an option)."""
+    out = {}
+    for name, vals in values.items():
+        if name not in CATALOGUE:
+            raise ParameterError(f"{where}: unknown candidate effect {name!r}; the catalogue has: {', '.join(CATALOGUE)}")
+        cand = CATALOGUE[name]
+        if not isinstance(vals, Mapping):
+            raise ParameterError(f"{where}.{name}: expected a table of parameter values, got {vals!r}")
+        out[name] = {}
+        for k, v in vals.items():
+            if k not in cand.module.parameters:
+                raise ParameterError(f"{where}.{name}: unknown parameter {k!r}; {name} has {sorted(cand.module.parameters)}")
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
+                raise ParameterError(f"{where}.{name}.{k} = {v!r}: expected a finite number")
+            lo, hi = cand.bounds(k)
+            if not lo <= float(v) <= hi:
+                raise ParameterError(f"{where}.{name}.{k} = {v:g} {cand.unit(k)}: outside the catalogue's range [{lo:g}, {hi:g}]")
+            out[name][k] = float(v)
+    return out
+
+
+def effects_of(pset) -> dict[str, dict[str, float]]:
+    """The catalogue effects a parameter file carries, ``{name: {parameter: value}}`` (checked).
+
+    They live in the file's ``[lsdjax.effects.NAME]`` tables (a table of lsdjax's own, which
+    the lsd-params/1 contract lets a file carry): ``lsdjax.diagnose`` writes the effect it
+    found there, with its fitted values, in the improved model's ``params.toml``, and
+    ``lsdjax.simulate`` simulates it.  Empty for a file without them (the paper's model).
+    """
+    table = pset.extra.get("lsdjax", {}).get("effects", {})
+    where = f"{pset.source or 'parameter set'} [lsdjax.effects]"
+    if not isinstance(table, Mapping):
+        raise ParameterError(f"{where}: expected tables [lsdjax.effects.NAME], got {table!r}")
+    return check_values(table, where)
+
+
 def parse_effects(text: str) -> list[str]:
     """``all`` or comma-separated catalogue names (validated)."""
     if text.strip() == "all":

@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import Optional
 
 import numpy as np
 
@@ -47,10 +48,16 @@ def _parse_dampers(text: str, available: list[int]) -> list:
     return out
 
 
-def build_campaign(pset, dampers: list, conditions: list[int], quasi_static: bool):
-    """Simulate; return (tests, drops-by-condition of the first leg, its quasi-static run, headline numbers)."""
+def build_campaign(pset, dampers: list, conditions: list[int], quasi_static: bool, effects: Optional[dict] = None):
+    """Simulate; return (tests, drops-by-condition of the first leg, its quasi-static run, headline numbers).
+
+    ``effects``: catalogue effects ``{name: {parameter: value}}`` added to the paper's model
+    (default: those the parameter file carries, :func:`lsdjax.catalogue.effects_of`)."""
+    from .catalogue import effects_of
+
     legs = ["mean"] * 4 if dampers == ["mean"] else list(dampers)
-    tests, raw = simulate_campaign(pset, legs, conditions=conditions, quasi_static=quasi_static)
+    effects = effects_of(pset) if effects is None else effects
+    tests, raw = simulate_campaign(pset, legs, conditions=conditions, quasi_static=quasi_static, conceal=effects)
     drops = {c: raw[f"drop-c{c}"] for c in conditions}
     heads: dict = {c: headline_numbers(d) for c, d in drops.items()}
     qs_first = next((raw[t.id] for t in tests if t.kind == "quasi_static"), None)
@@ -98,8 +105,14 @@ def main(argv=None) -> int:
         bad = [c for c in conditions if c not in CONDITIONS]
         if bad or not conditions:
             raise LsdjaxError(f"--conditions {args.conditions!r}: known conditions are 1 (0.04 m) and 2 (0.10 m)")
-        tests, drops, qs, heads = build_campaign(pset, dampers, conditions, args.quasi_static)
+        from .catalogue import effects_of
+
+        effects = effects_of(pset)  # checked before anything is simulated
+        tests, drops, qs, heads = build_campaign(pset, dampers, conditions, args.quasi_static, effects)
         label = "mean damper on every leg" if dampers == ["mean"] else f"dampers {dampers}"
+        if effects:
+            label += "; with " + ", ".join(f"{n} ({', '.join(f'{k} = {v:.4g}' for k, v in vals.items())})" for n, vals in effects.items())
+            print(f"the parameter file carries catalogue effects, simulated with the paper's model: {label.split('; with ')[1]}")
         out = write_dataset(
             args.out, "lsdjax-simulate", f"SYNTHETIC noise-free predictions of lsdjax {__version__} ({label}), config {cfg}",
             tests, synthetic=True, overwrite=args.overwrite, extra_manifest={"generator": f"lsdjax.simulate {__version__}"},

@@ -25,6 +25,11 @@ from .._cli import run_cli
 from .._errors import LsdjaxError
 
 
+# bumped whenever a stage's checkpointed result changes form, so --resume refuses (with a clear
+# error) checkpoints an older lsdjax wrote instead of failing on them; 2: held-out per-channel chi-squares
+CHECKPOINT_LAYOUT = 2
+
+
 class Progress:
     def __init__(self, stream=None):
         self.stream, self.t0 = stream or sys.stderr, time.perf_counter()  # sys.stderr when called, not when defined
@@ -95,7 +100,7 @@ def _run(args, progress) -> int:
         bset = load_parameter_set(Path(args.baseline))
         given = {d: {k: float(getattr(p, k)) for k in IDENTIFIED} for d, p in bset.dampers.items()}
     ck = open_checkpoints(out, [str(data_dir.resolve()), effects, str(cfg.resolve()), args.max_iterations, str(args.baseline),
-                                args.learn, args.learn_steps, __version__], args.resume, progress.message)
+                                args.learn, args.learn_steps, __version__, CHECKPOINT_LAYOUT], args.resume, progress.message)
 
     def stage_cache(name, fn):
         path = ck / f"{name}.pkl"

@@ -157,8 +157,14 @@ def write_outputs(out: Path, diag, *, dataset, data_dir, effects, pset) -> list[
     _write_sets(out / "baseline_params.toml", diag.baseline_sets, pset, {**src, "lsdjax": {"diagnose": {"role": "baseline"}}})
     written = [out / "baseline_params.toml"]
     if diag.finding != "none":
+        effects: dict = {}
+        for key, v in diag.winner_values.items():  # "name.parameter" (and the Cd scale, folded into the sets)
+            name, dot, par = key.partition(".")
+            if dot:
+                effects.setdefault(name, {})[par] = float(v)
         _write_sets(out / "params.toml", diag.damper_sets, pset,
-                    {**src, "lsdjax": {"diagnose": {"role": "improved", "effect": diag.finding,
+                    {**src, "lsdjax": {"effects": effects,  # what lsdjax.simulate --config params.toml simulates
+                                       "diagnose": {"role": "improved", "effect": diag.finding,
                                                     "effect_parameters": {k: float(v) for k, v in diag.winner_values.items()}}}})
         written.append(out / "params.toml")
     figs = [L.mismatch_map_figure(diag.located_before, out / "mismatch_map.png")]
