@@ -126,6 +126,27 @@ def test_block_files_keep_only_the_envelope_samples(one_device, paper_set, tmp_p
     assert np.array_equal(outputs, np.load(one_device / "samples.npz")["outputs"])  # same samples, same bits
 
 
+def test_parameter_file_effects_enter_the_sweep(one_device, paper_set, tmp_path, capsys):
+    """A params.toml carrying catalogue effects (an improved model from lsdjax.diagnose) is swept with
+    them: a body mode changes every landing's peak acceleration; transducer dynamics, which act
+    on recordings only, are left out with a message."""
+    from lsdjax.params import load_parameter_set
+
+    cfg = tmp_path / "improved.toml"
+    cfg.write_text((ROOT / "configs" / "paper.toml").read_text()
+                   + "\n[lsdjax.effects.body_flexibility]\nmass_fraction = 0.2\nfrequency_hz = 31.5\ndamping_ratio = 0.05\n"
+                   + "\n[lsdjax.effects.transducer_dynamics]\nforce_lag_s = 1e-3\n")
+    landing, effects = sweep._landing_of(load_parameter_set(cfg))
+    assert list(effects) == ["body_flexibility"] and "transducer_dynamics" in capsys.readouterr().err
+    samples = sweep.draw_samples(paper_set, 24, 3, (0.8, 2.5), (44.5, 44.5))  # one_device's samples
+    outputs, ok, _, _, _ = sweep.run_batches(samples, paper_set.parameters("mean"), batch=8, out_dir=tmp_path / "s", resume=False,
+                                             landing=landing)
+    plain = np.load(one_device / "samples.npz")
+    j = list(plain["output_names"]).index("peak_accel_m_s2")
+    change = outputs[:, j] / plain["outputs"][:, j] - 1.0
+    assert ok.all() and np.all(np.abs(change) > 0.01), change
+
+
 def test_missing_process_is_named(tmp_path, monkeypatch, capsys):
     from conftest import _CACHE
 

@@ -214,7 +214,7 @@ def plan_blocks(velocity_m_s, batch: int):
 
 
 def run_batches(samples: Samples, base, *, batch: int, out_dir: Path, resume: bool, progress=None, rtol: float = RTOL,
-                process_index: int = 0, process_count: int = 1, wait_s: float = 86400.0):
+                process_index: int = 0, process_count: int = 1, wait_s: float = 86400.0, landing=None):
     """Simulate every sample, block by block, on all local devices; returns ``(outputs, ok, envelopes, t_env, n_devices)``.
 
     Blocks (see :func:`plan_blocks`) go ``len(jax.local_devices())`` at a time, one per device,
@@ -235,7 +235,7 @@ def run_batches(samples: Samples, base, *, batch: int, out_dir: Path, resume: bo
         raise LsdjaxError(f"process index {process_index} is outside 0..{process_count - 1}")
     n = len(samples.velocity_m_s)
     devices = jax.local_devices()
-    landing, t_env = Landing(), envelope_times()
+    landing, t_env = (Landing() if landing is None else landing), envelope_times()
     width, blocks = plan_blocks(samples.velocity_m_s, batch)
     program = _batch_program(_Constant(landing), _Constant(base), float(rtol))
     bdir = out_dir / ".batches"
@@ -316,14 +316,14 @@ LIMIT_ALIASES = {"force_N": "peak_main_force_N", "aux_force_N": "peak_aux_force_
                  "accel_m_s2": "peak_accel_m_s2"}
 
 
-def sensitivities(base, velocity_m_s: float, mass_kg: float):
+def sensitivities(base, velocity_m_s: float, mass_kg: float, landing=None):
     """``d log(output) / d log(parameter)`` at the mean set and the middle landing condition (forward-mode autodiff)."""
     import jax
     import jax.numpy as jnp
 
     from .systems import Landing
 
-    landing = Landing()
+    landing = Landing() if landing is None else landing
     names = SPREAD_PARAMS + ("velocity_m_s", "upper_mass_kg")
     x0 = jnp.asarray([float(getattr(base.damper, k)) for k in SPREAD_PARAMS] + [velocity_m_s, mass_kg])
 
@@ -388,6 +388,25 @@ def main(argv=None) -> int:
                    interrupted="\ninterrupted: rerun with --resume to keep the finished blocks")
 
 
+def _landing_of(pset):
+    """The landing model of a parameter file: the paper's, plus the catalogue effects the file
+    carries (:func:`lsdjax.catalogue.effects_of`, e.g. an improved model from lsdjax.diagnose).
+    Returns ``(landing, effects)``; ``landing`` is ``None`` for the paper's model.  Sensor
+    dynamics and an asymmetric (tilted) landing act on recordings and across legs, not on one
+    quarter vehicle's loads: the sweep leaves them out and says so."""
+    from .catalogue import CATALOGUE, build_variant, effects_of
+
+    effects = effects_of(pset)
+    if not effects:
+        return None, {}
+    left_out = [n for n in effects if CATALOGUE[n].where in ("sensors", "initial")]
+    if left_out:
+        print(f"lsdjax.sweep: {', '.join(left_out)} from {pset.source} left out: they do not act on one quarter "
+              "vehicle's loads", file=sys.stderr)
+    kept = {n: v for n, v in effects.items() if n not in left_out}
+    return (build_variant(kept).landing if kept else None), kept
+
+
 def _run(args) -> int:
     import tomli_w
 
@@ -402,6 +421,7 @@ def _run(args) -> int:
     cfg = Path(args.params or args.config or default_config_path())
     pset = load_parameter_set(cfg)
     base = pset.parameters("mean")
+    landing, effects = _landing_of(pset)
     velocity, mass = _range(args.velocity, "velocity"), _range(args.mass, "mass")
     height = _range(args.height, "height") if args.height else None
     if height is not None:
@@ -429,7 +449,8 @@ def _run(args) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     bdir = out / ".batches"
-    meta = json.dumps([str(cfg.resolve()), args.n, args.velocity, args.mass, args.dispersion, args.seed, args.batch, args.rtol, args.height])
+    meta = json.dumps([str(cfg.resolve()), args.n, args.velocity, args.mass, args.dispersion, args.seed, args.batch, args.rtol, args.height,
+                       effects])
     old_meta = (bdir / "meta.json").read_text() if (bdir / "meta.json").exists() else None
     if old_meta is not None and old_meta != meta and (args.resume or nproc > 1):
         raise LsdjaxError(f"{'--resume' if args.resume else '--process-count'}: {bdir} belongs to a sweep with other options"
@@ -451,7 +472,7 @@ def _run(args) -> int:
         sys.stderr.flush()
 
     result = run_batches(samples, base, batch=args.batch, out_dir=out, resume=args.resume or nproc > 1, progress=progress,
-                         rtol=args.rtol, process_index=proc, process_count=nproc, wait_s=args.wait_s)
+                         rtol=args.rtol, process_index=proc, process_count=nproc, wait_s=args.wait_s, landing=landing)
     if tty:
         sys.stderr.write("\n")
     if result is None:
@@ -461,12 +482,12 @@ def _run(args) -> int:
     if not np.any(ok):
         raise LsdjaxError("every sample failed to integrate; nothing to report")
     stats, exceed = statistics(outputs, ok, limits)
-    sens = sensitivities(base, float(np.mean(velocity)), float(np.mean(mass)))
+    sens = sensitivities(base, float(np.mean(velocity)), float(np.mean(mass)), landing)
     reg = regression_check(samples, outputs, ok)
     failures = [samples.row(i) for i in np.flatnonzero(~ok)]
     t_sim = time.perf_counter() - t0
     summary = {
-        "format": "lsd-sweep/1", "params": str(cfg), "n": args.n, "succeeded": int(np.sum(ok)), "failed": int(np.sum(~ok)),
+        "format": "lsd-sweep/1", "params": str(cfg), "effects": effects, "n": args.n, "succeeded": int(np.sum(ok)), "failed": int(np.sum(~ok)),
         "failures": failures[:100], "dispersion": args.dispersion, "velocity_m_s": list(velocity), "upper_mass_kg": list(mass),
         **({"drop_height_m": list(height)} if height is not None else {}),
         "seed": args.seed, "devices": n_dev, "processes": nproc, "rtol": args.rtol, "wall_time_s": t_sim, "statistics": stats, "exceedance": exceed,
