@@ -3,31 +3,51 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 import lsdjax as L
+from lsdjax.physics.wall_compliance import WallCompliance
 from lsdjax.systems import triangle_stroke
 
 
-def test_reduced_form_agrees_with_full_model(mean_params, qs_fn):
-    """Full 6-state damper (orifice, inertance, two pressures; Kvaerno5) driven by the machine motion
-    over the first compression and reversal (0-230 s) against the reduced form.
+WALL = L.DamperModel(effects=L.DamperModel().effects + (WallCompliance(wall_compliance_per_Pa=jnp.asarray(8.3e-11)),))
 
-    Measured: force RRMS 2.7e-4 (max 8.7 N of 8.4 kN, at the reversal where the
-    cubic interpolation of the velocity step rounds the corner); the pressure
-    difference across the orifice stays below 7 Pa.
+
+@pytest.mark.parametrize("model", [L.DamperModel(), WALL], ids=["paper", "wall_compliance"])
+def test_reduced_form_agrees_with_full_model(mean_params, qs_fn, model):
+    """Full 6-state damper (orifice, inertance, two pressures; Kvaerno5) driven by the machine motion
+    over the first compression and reversal (0-230 s) against the reduced form; the paper's model,
+    and with an elastic steel cylinder wall (an addition; 8.3e-11 1/Pa, the Table 1 bore with a
+    3 mm wall): the reduced form adds the wall's volume C (P - Patm), the full model its
+    compliance in eq 10.
+
+    Measured, paper's model: force RRMS 2.7e-4 (max 8.7 N of 8.4 kN, at the reversal where the
+    cubic interpolation of the velocity step rounds the corner); the pressure difference across
+    the orifice stays below 10 Pa.  With the wall, the full model leaves the wall's extra volume,
+    a fraction ``c_w (P - Patm)`` of the chamber's, out of its fluid volume (as
+    :mod:`lsdjax.physics.wall_compliance` says), so the two forms may differ by up to that
+    fraction more.  Measured at 8.3e-11 1/Pa: force RRMS 1.2e-3; at the peak the wall lowers the
+    force by 11 % (8429 -> 7492 N), the pressures differ by 0.15 % against ``c_w P`` = 0.34 %
+    (at 5e-10 1/Pa: 0.42 % against 1.3 %).
     """
     tin = jnp.linspace(0.0, 230.0, 4601)
     s, v = triangle_stroke(tin)
-    local = L.LocalDamper.from_samples(tin, s, v, quasi_static=True)
+    local = L.LocalDamper.from_samples(tin, s, v, model=model, quasi_static=True)
     ts = jnp.linspace(0.0, 230.0, 461)
     cfg = L.SolverConfig(solver="kvaerno5", rtol=1e-7, atol=1e-9, dt0=1e-4, max_steps=200_000)
     full = L.check(jax.jit(lambda p: L.solve(local, p, local.initial_state(p), 0.0, 230.0, ts, cfg))(mean_params), "full qs")
-    qs = L.QuasiStatic()
+    qs = L.QuasiStatic(model=model)
     red = L.check(jax.jit(lambda p: L.solve(qs, p, qs.initial_state(p), 0.0, 230.0, ts, L.SolverConfig(dt0=1e-3, max_steps=100_000),
                                              jump_ts=qs.jump_times(1)))(mean_params), "reduced qs")
     a, b = np.asarray(full.outputs["damper_force_N"]), np.asarray(red.outputs["damper_force_N"])
-    assert np.sqrt(np.sum((a - b) ** 2) / np.sum(b**2)) < 1e-3
+    pa, pb = np.asarray(full.outputs["p1_Pa"]), np.asarray(red.outputs["p1_Pa"])
+    i = int(np.argmax(b))
+    omitted = float(model.effects[-1].wall_compliance_per_Pa) * pb[i] if model is WALL else 0.0  # the full model's c_w P
+    assert np.sqrt(np.sum((a - b) ** 2) / np.sum(b**2)) < 1e-3 + omitted
+    assert abs(pa[i] / pb[i] - 1.0) < 1e-3 + omitted
     assert np.max(np.abs(np.asarray(full.outputs["p1_Pa"] - full.outputs["p2_Pa"]))) < 20.0
+    if model is WALL:  # and the wall acts: a softer liquid spring than the paper's rigid chambers
+        assert b[i] < 0.95 * np.max(np.asarray(qs_fn(mean_params).outputs["damper_force_N"]))
 
 
 def test_quasi_static_loop(mean_params, qs_fn):

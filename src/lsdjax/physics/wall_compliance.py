@@ -40,9 +40,12 @@ not), so ``c_w`` trades off against ``liquid_bulk_modulus_Pa`` and ``bulk_modulu
 Mean damper, 0.04 m drop, ``c_w = 1e-9 1/Pa``: peak force -23 %, maximum stroke 25.9 mm
 instead of 16.8 mm, rebound -2.7 mm.
 
-Note: the reduced quasi-static system (:mod:`lsdjax.systems.quasi_static`) does not
-evaluate input-port modifiers (its pressure is algebraic, from the rigid chamber
-volumes), so there this effect currently acts on nothing.
+The reduced quasi-static system (:mod:`lsdjax.systems.quasi_static`) adds the wall's volume
+``(C_w,1 + C_w,2) (P - Patm)`` to its algebraic mass balance: exact at its one common
+pressure, since the total ``c_w A_P1 (V1/A_P1 + V2/A_P2)`` does not change with the stroke.
+Against the full model (which leaves that volume out of its fluid volume, above) it differs
+by a fraction below ``c_w P`` (``tests/test_quasi_static.py``: peak pressure 0.15 % at
+8.3e-11 1/Pa, where the wall lowers the quasi-static peak force by 11 %).
 """
 
 from __future__ import annotations
@@ -78,9 +81,9 @@ class WallCompliance(Effect):
     equations: ClassVar[str] = "addition (modifies eq 10)"
     ports: ClassVar[tuple[str, ...]] = ("chamber_compliance1_m3_Pa", "chamber_compliance2_m3_Pa")
     parameters: ClassVar[dict] = {"wall_compliance_per_Pa": (0.0, 2.0e-9, 0.0, "1/Pa")}
-    signature: ClassVar[str] = ("drops: peak force and pressures lower, stroke larger (the liquid spring softer at high "
-                                "pressure); trades off against the liquid bulk modulus.  Physically also a lower quasi-static "
-                                "slope above the air knee, but lsdjax's reduced quasi-static model does not carry it yet")
+    signature: ClassVar[str] = ("both test kinds: lower liquid-spring stiffness at high pressure (quasi-static slope above "
+                                "the air knee, drop peak force and pressures lower, stroke larger); trades off against the "
+                                "liquid bulk modulus")
 
     def modify(self, ctx, state, params):
         c = params.constants
