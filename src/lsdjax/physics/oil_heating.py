@@ -29,9 +29,8 @@ not hundreds of J), so ``T`` rises by 0.03-0.07 K per drop; with ``b = 0.1`` 1/K
 viscosity falls by < 1 %, and the viscous (laminar) part is < 1 % of the orifice loss in
 the drops.  Over a series of drops without cooling the rises would add up (0.03 K per drop).
 
-Note: the effect acts only where the damper applies its ``viscosity_scale`` input to the
-liquid viscosity (``lsdjax.systems.damper.chamber_fluid``; at the time of writing it
-ignores it, so the temperature rises but nothing else changes).
+The damper applies the ``viscosity_scale`` input to the liquid viscosity of both chambers
+(``lsdjax.systems.damper.chamber_fluid``), hence to the orifice's viscous loss.
 
 Signature: expected to be nearly undetectable in single drops (a force change of order
 1e-4 relative, late in the drop: 0.6 N of the 3.2 kN peak for the mean damper's 0.04 m
