@@ -6,7 +6,8 @@
 For every (true effect, seed) a campaign is made with ``lsdjax.synth`` (amplitude drawn from the
 catalogue's concealment range with that seed; "none" conceals nothing, "a+b" two effects), then diagnosed with the
 candidate set ``--effects``.  Prints a markdown confusion matrix (rows: concealed, columns: found)
-and each run's finding, criterion and time; writes ``results.json`` to ``--out`` (rerunning
+and each run's finding, criterion, time and the concealed effect's signal chi-square
+(``benchmarks/effect_signal.py``: below the threshold, "none" is the right answer); writes ``results.json`` to ``--out`` (rerunning
 skips the finished runs).  ``--baseline`` passes damper sets fitted once (e.g. a diagnosis's
 ``baseline_params.toml``; every synthetic campaign records the same four dampers) instead of
 identifying them again in every run.
@@ -34,6 +35,9 @@ def main(argv=None) -> int:
     from lsdjax.diagnose.__main__ import main as diagnose
     from lsdjax.synth import make_campaign, parse_conceal
 
+    sys.path.insert(0, str(Path(__file__).parent))
+    from effect_signal import signal_chi2
+
     truths = [t.strip() for t in args.truths.split(",")]
     effects = parse_effects(args.effects)
     seeds = [int(s) for s in args.seeds.split(",")]
@@ -55,14 +59,15 @@ def main(argv=None) -> int:
             rc = diagnose(argv + (["--baseline", args.baseline] if args.baseline else []))
             wall = time.perf_counter() - t
             doc = tomllib.loads((camp.parent / "diagnosis" / "diagnosis.toml").read_text()) if rc == 0 else {}
+            signal = signal_chi2(camp)[1] if conceal else 0.0  # what the best fit of the truth could gain at most
             rank = doc.get("ranking", [])
             results.append({"truth": truth, "seed": seed, "effects": effects, "finding": doc.get("finding", f"error rc={rc}"),
-                            "concealed": conceal, "wall_s": wall,
+                            "concealed": conceal, "wall_s": wall, "signal_chi2": signal,
                             "best_delta_bic": rank[1]["delta_bic"] if len(rank) > 1 else None,
                             "best_label": rank[1]["label"] if len(rank) > 1 else None,
                             "heldout": {k: v for k, v in (rank[1] if len(rank) > 1 else {}).items() if k.startswith("heldout")}})
             results_path.write_text(json.dumps(results, indent=1))
-            print(f"{truth} seed {seed}: found {results[-1]['finding']} ({wall:.0f} s)", flush=True)
+            print(f"{truth} seed {seed}: found {results[-1]['finding']} ({wall:.0f} s; signal chi-square {signal:.1f})", flush=True)
     cols = ["none"] + effects + sorted({r["finding"] for r in results if "+" in r["finding"]})
     rows = [t for t in dict.fromkeys(r["truth"] for r in results)]
     print("\n| concealed \\ found | " + " | ".join(cols) + " |")
