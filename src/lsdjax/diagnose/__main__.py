@@ -26,8 +26,9 @@ from .._errors import LsdjaxError
 
 
 # bumped whenever a stage's checkpointed result changes form, so --resume refuses (with a clear
-# error) checkpoints an older lsdjax wrote instead of failing on them; 2: held-out per-channel chi-squares
-CHECKPOINT_LAYOUT = 2
+# error) checkpoints an older lsdjax wrote instead of failing on them; 2: held-out per-channel
+# chi-squares; 3: the polishing fit
+CHECKPOINT_LAYOUT = 3
 
 
 class Progress:
@@ -59,6 +60,8 @@ def main(argv=None) -> int:
     ap.add_argument("--learn", default="auto", choices=("auto", "always", "never"),
                     help="fit a learned residual term and state its sparse form: when the best model leaves structure (auto), always, never")
     ap.add_argument("--learn-steps", type=int, default=150, help="Adam steps for the learned residual term")
+    ap.add_argument("--no-polish", action="store_true", help="name the winner's values from the screening fit, without "
+                    "refitting it with each damper's discharge coefficient free")
     args = ap.parse_args(argv)
     progress = Progress()
 
@@ -100,7 +103,8 @@ def _run(args, progress) -> int:
         bset = load_parameter_set(Path(args.baseline))
         given = {d: {k: float(getattr(p, k)) for k in IDENTIFIED} for d, p in bset.dampers.items()}
     ck = open_checkpoints(out, [str(data_dir.resolve()), effects, str(cfg.resolve()), args.max_iterations, str(args.baseline),
-                                args.learn, args.learn_steps, __version__, CHECKPOINT_LAYOUT], args.resume, progress.message)
+                                args.learn, args.learn_steps, args.no_polish, __version__, CHECKPOINT_LAYOUT], args.resume,
+                          progress.message)
 
     def stage_cache(name, fn):
         path = ck / f"{name}.pkl"
@@ -130,7 +134,7 @@ def _run(args, progress) -> int:
 
     diag = diagnose(dataset, base, effects, progress=progress, message=progress.message, stage_cache=stage_cache,
                     max_iterations=args.max_iterations, given_sets=given, learn=args.learn, learn_steps=args.learn_steps,
-                    iterations=iterations)
+                    iterations=iterations, polish=not args.no_polish)
     files = write_outputs(out, diag, dataset=dataset, data_dir=data_dir, effects=effects, pset=load_parameter_set(cfg))
     progress.message(f"finding: {diag.finding}")
     for line in diag.located_before.findings[:3]:

@@ -31,6 +31,7 @@ from ._locate import noise_rms
 
 LEG_CHANNELS = ("stroke_m", "main_force_N", "aux_force_N")
 CD_SCALE_BOUNDS = (0.8, 1.25)
+LEG_CD_BOUNDS = (0.9, 1.1)  # a leg's Cd relative to the first leg's, after the local damper stage's estimates
 
 
 @dataclasses.dataclass
@@ -92,26 +93,40 @@ def drop_records(dataset, legs: Sequence[int]) -> DropRecords:
 
 @dataclasses.dataclass(frozen=True)
 class Layout:
-    """Where each (candidate, parameter) sits in the full parameter vector; entry 0 is the Cd scale."""
+    """Where each (candidate, parameter) sits in the full parameter vector; entry 0 is the Cd scale.
+
+    ``leg_cd`` (0 by default): the number of legs after the first whose discharge coefficient
+    gets a factor of its own, relative to the first leg's (which the common scale sets); they
+    sit after the candidates' entries and every member of such a layout frees them (the
+    polishing fit of a diagnosis's winner, :func:`lsdjax.diagnose._run.diagnose`).
+    """
 
     candidates: tuple
     entries: tuple  # ((candidate, parameter), ...) after the Cd scale
+    leg_cd: int = 0
 
     @classmethod
-    def of(cls, names: Sequence[str]) -> "Layout":
+    def of(cls, names: Sequence[str], leg_cd: int = 0) -> "Layout":
         entries = tuple((n, p) for n in names for p in CATALOGUE[n].fit)
-        return cls(tuple(names), entries)
+        return cls(tuple(names), entries, int(leg_cd))
 
     @property
     def size(self) -> int:
+        return 1 + len(self.entries) + self.leg_cd
+
+    @property
+    def leg_cd_index(self) -> int:
+        """Index of the second leg's Cd factor in the full vector (the others follow)."""
         return 1 + len(self.entries)
 
     def neutral(self) -> np.ndarray:
-        return np.asarray([1.0] + [CATALOGUE[n].neutral(p) for n, p in self.entries])
+        return np.asarray([1.0] + [CATALOGUE[n].neutral(p) for n, p in self.entries] + [1.0] * self.leg_cd)
 
     def bounds(self, i: int):
         if i == 0:
             return (*CD_SCALE_BOUNDS, True)
+        if i >= self.leg_cd_index:
+            return (*LEG_CD_BOUNDS, True)
         n, p = self.entries[i - 1]
         lo, hi = CATALOGUE[n].bounds(p)
         return lo, hi, p in CATALOGUE[n].log
@@ -123,8 +138,11 @@ class Layout:
         return out
 
     def member(self, names: Sequence[str], width: int, start: Optional[dict] = None):
-        """Index, bounds and start (unconstrained) of a member freeing ``names`` (plus the Cd scale), padded to ``width``."""
+        """Index, bounds and start (unconstrained) of a member freeing ``names`` (plus the Cd scale, and the
+        legs' Cd factors of a ``leg_cd`` layout: start keys ``cd_leg_factor.K``, K = 2, 3, ... the leg's
+        position), padded to ``width``."""
         idx = [0] + [1 + self.entries.index((n, p)) for n in names for p in CATALOGUE[n].fit]
+        idx += list(range(self.leg_cd_index, self.leg_cd_index + self.leg_cd))
         if len(idx) > width:
             raise ValueError(f"member {names} has {len(idx)} parameters, more than the batch width {width}")
         lo, hi, lg, u0 = [], [], [], []
@@ -132,6 +150,8 @@ class Layout:
             a, b, is_log = self.bounds(i)
             if i == 0:
                 x = (start or {}).get("cd_scale", 1.0)
+            elif i >= self.leg_cd_index:
+                x = (start or {}).get(f"cd_leg_factor.{i - self.leg_cd_index + 2}", 1.0)
             else:
                 n, p = self.entries[i - 1]
                 x = (start or {}).get(f"{n}.{p}", CATALOGUE[n].start.get(p, CATALOGUE[n].neutral(p)))
@@ -192,15 +212,26 @@ def model_channels(layout: Layout, theta, data: Data, mode: str = "forward", key
     """Channels (and any other outputs in ``keys``) of every (condition, leg) for the full parameter
     vector ``theta``; and the solver results."""
     variant = build_variant(layout.values(theta))
-    scale = theta[0]
+    scales = cd_scales(layout, theta, data.legs.shape[0])
     adjoint = diffrax.ForwardMode() if mode == "forward" else None
 
-    def leg(p, leg_no, h):
+    def leg(p, leg_no, scale, h):
         p = p.replace(discharge_coefficient=p.damper.discharge_coefficient * scale)
         return drop_channels(variant, p, h, leg_no, data.ts, adjoint=adjoint, keys=keys)
 
-    per_cond = lambda h: jax.vmap(lambda p, l: leg(p, l, h))(data.params_legs, data.legs)
+    per_cond = lambda h: jax.vmap(lambda p, l, c: leg(p, l, c, h))(data.params_legs, data.legs, scales)
     return jax.vmap(per_cond)(data.heights_m)
+
+
+def cd_scales(layout: Layout, theta, n_legs: int, xp=jnp):
+    """Each leg's factor on its discharge coefficient: the common scale ``theta[0]``, times the
+    leg's own factor in a ``leg_cd`` layout (the first leg's is 1)."""
+    if not layout.leg_cd:
+        return theta[0] * xp.ones(n_legs)
+    if layout.leg_cd != n_legs - 1:
+        raise ValueError(f"layout frees {layout.leg_cd} legs' Cd factors; the data has {n_legs} legs")
+    i = layout.leg_cd_index
+    return theta[0] * xp.concatenate([xp.ones(1), theta[i:i + layout.leg_cd]])
 
 
 def residual_parts(model: dict, measured: dict, sigma: dict, weight: dict, xp=jnp) -> dict:

@@ -111,13 +111,15 @@ def baseline_sets(dataset, legs, base, progress=None):
 
 def diagnose(dataset, base, effects: Sequence[str], *, progress: Optional[Callable] = None, message: Callable = print,
              stage_cache: Optional[Callable] = None, max_iterations: int = 10, given_sets: Optional[dict] = None,
-             learn: str = "auto", learn_steps: int = 150, iterations: Optional[Callable] = None) -> Diagnosis:
+             learn: str = "auto", learn_steps: int = 150, iterations: Optional[Callable] = None, polish: bool = True) -> Diagnosis:
     """Run the whole loop on ``dataset`` for the catalogue ``effects``.
 
     ``stage_cache(name, fn)`` (optional) runs ``fn()`` or returns its checkpointed result;
     ``iterations(name) -> (checkpoint, resume)`` (optional) checkpoints the batched fits between
     their iterations (every candidate's state at once: the candidates are fitted together), so
     an interrupted stage continues from its last iteration;
+    ``polish``: refit the winner with each damper's discharge coefficient free (relative to the
+    first damper's) before naming its values;
     ``given_sets`` (damper -> identified parameters, e.g. from an earlier ``lsdjax.fit``)
     replaces the baseline identification; ``learn``: ``"auto"`` fits a learned residual term
     when the best model still leaves ``chi2/N > DISCOVER_IF_REDUCED_CHI2``, ``"always"``, ``"never"``.
@@ -260,13 +262,37 @@ def diagnose(dataset, base, effects: Sequence[str], *, progress: Optional[Callab
                 after_model = pair_models[pairs.index(second.names)]
     finding = winner.label if winner is not None else "none"
 
-    # ------------------------------------------------ name and model: values, errors, before/after
+    # ------------------------------------------------ name and model: polish, values, errors, before/after
     se, values = {}, {}
     if winner is not None:
         if after_model is None:
             after_model = models[members.index(best_fit.names)]
+        if polish and len(legs) > 1:
+            # the winner alone, with each leg's discharge coefficient free relative to the first's: the
+            # baseline's per-damper Cd errors (the local damper stage's, 0.1-0.2 % apart after the common
+            # scale) otherwise pass into the effect's parameters (measured: docs/diagnose.md)
+            t = time.perf_counter()
+            lay_w = P.Layout.of(best_fit.names, leg_cd=len(legs) - 1)
+            w_w = lay_w.size
+            start = {"cd_scale": float(best_fit.theta[0]),
+                     **{f"{c}.{p}": float(best_fit.theta[1 + layout.entries.index((c, p))]) for c in best_fit.names for p in CATALOGUE[c].fit}}
+            ck_pol, state_pol = its("polish")
+            pol = run("polish", lambda: S.fit_members(lay_w, [best_fit.names], data, width=w_w, starts=[start],
+                                                      max_iterations=max_iterations,
+                                                      progress=(lambda i, c: progress("polish", i, c)) if progress else None,
+                                                      checkpoint=ck_pol, resume=state_pol))[0]
+            timings["polishing fit"] = time.perf_counter() - t
+            if not pol.failed and pol.chi2 < best_fit.chi2:
+                notes.append(f"polished with each damper's discharge coefficient free relative to damper {legs[0]}'s: "
+                             f"chi2/N {best_fit.chi2 / n:.4f} -> {pol.chi2 / n:.4f}; the values, errors and damper sets below are the "
+                             "polished fit's.")
+                layout, width, batch, best_fit = lay_w, w_w, 1, pol
+                after_model = S.channels(layout, [pol], data, width)[0][0]
+            else:
+                notes.append("the polishing fit (each damper's Cd free) did not lower the chi-square; the screening fit stands.")
         se_idx, s2 = S.standard_errors(layout, best_fit, data, records, width, n_batch=batch)
-        names = ["cd_scale"] + [f"{c}.{p}" for c, p in layout.entries]
+        names = (["cd_scale"] + [f"{c}.{p}" for c, p in layout.entries]
+                 + [f"cd_factor_damper_{d}" for d in legs[1:1 + layout.leg_cd]])
         for i, e in se_idx.items():
             if i < len(names):
                 values[names[i]] = float(best_fit.theta[i])
@@ -284,9 +310,8 @@ def diagnose(dataset, base, effects: Sequence[str], *, progress: Optional[Callab
                      + unexplained.text + ".")
     base_model = models[0]
     improved_sets = {d: dict(sets[d]) for d in legs}
-    scale = float(best_fit.theta[0])
-    for d in legs:
-        improved_sets[d]["discharge_coefficient"] = sets[d]["discharge_coefficient"] * scale
+    for d, scale in zip(legs, np.asarray(P.cd_scales(layout, best_fit.theta, len(legs), np))):
+        improved_sets[d]["discharge_coefficient"] = sets[d]["discharge_coefficient"] * float(scale)
     timings["total"] = time.perf_counter() - t0
     return Diagnosis(
         finding=finding, ranking=ranking, located_before=located0, located_after=located1,
@@ -352,8 +377,8 @@ def learn_residual(layout, fit, records: P.DropRecords, params_by_leg: dict, loc
         fscale = 10.0 * float(np.mean(records.sigma["main_force_N"]))
     learned0 = LearnedForce.init(port, inputs, scales, fscale, jax.random.PRNGKey(0), width=16, depth=2)
     values = {c: {p: fit.theta[1 + layout.entries.index((c, p))] for p in CATALOGUE[c].fit} for c in fit.names}
-    scale = float(fit.theta[0])
-    data = P.make_data(records, {d: p.replace(discharge_coefficient=p.damper.discharge_coefficient * scale)
+    scales = dict(zip(records.legs, np.asarray(P.cd_scales(layout, fit.theta, len(records.legs), np))))
+    data = P.make_data(records, {d: p.replace(discharge_coefficient=p.damper.discharge_coefficient * float(scales[d]))
                                  for d, p in params_by_leg.items()})
 
     def variant_of(lrn):
