@@ -67,6 +67,8 @@ def toml_document(diag, data_dir, effects) -> dict:
             "dampers": {str(d): {k: float(v) for k, v in vals.items()} for d, vals in diag.damper_sets.items()},
         }
         doc["rrms_after"] = {f"c{c}": row for c, row in diag.rrms_after.items()}
+        if diag.quasi_static_check:
+            doc["quasi_static_check"] = dict(diag.quasi_static_check)
         if diag.combination:
             doc["pairs"] = [{"label": s.label, "k": s.k, "chi2_per_sample": s.chi2 / diag.n_residuals,
                              "delta_bic_vs_single": _finite(s.delta_bic)} for s in diag.combination]
@@ -203,6 +205,11 @@ def write_outputs(out: Path, diag, *, dataset, data_dir, effects, pset) -> list[
         for name in diag.finding.split("+"):
             if name in CATALOGUE:
                 lines.append(f"* documented signature of {name}: {CATALOGUE[name].signature}.")
+        q = diag.quasi_static_check
+        if q:
+            lines.append(f"* quasi-static tests (not fitted; {q['n_samples']} samples): chi2/N {q['chi2_per_sample_before']:.4f} with the "
+                         f"paper's model and the baseline sets, {q['chi2_per_sample_after']:.4f} with {', '.join(q['effects'])} and the "
+                         "improved sets (the baseline's compressibility and friction came from these tests without the effect).")
         lines += ["", "| parameter | value | standard error |", "|---|---|---|"]
         for k, v in diag.winner_values.items():
             lines.append(f"| {k} | {v:.4g} | {diag.winner_std_error.get(k, float('nan')):.2g} |")

@@ -50,6 +50,7 @@ class Diagnosis:
     unexplained: Optional[object] = None
     n_channel: dict = dataclasses.field(default_factory=dict)  # residual samples per channel
     heldout_by_channel: dict = dataclasses.field(default_factory=dict)  # 'c1->c2' -> label -> channel -> gain
+    quasi_static_check: dict = dataclasses.field(default_factory=dict)  # a damper-side winner against the quasi-static tests
 
 
 def _residuals(records: P.DropRecords, model: dict, test_ids) -> list:
@@ -87,6 +88,38 @@ def _qs_residuals(dataset, legs, base, sets) -> list:
             out.append(L.ChannelResidual(t.id, "quasi_static", None, t.damper, "qs_force_N", t.time_s, meas, model,
                                          {"stroke_m": stroke, "velocity_m_s": v}))
     return out
+
+
+def quasi_static_check(dataset, legs, base, sets, improved_sets, layout, fit) -> dict:
+    """A damper-side winner's prediction of the quasi-static tests (which it was not fitted to).
+
+    The quasi-static tests predicted by the paper's model with the baseline sets, and by the
+    improved model (the improved sets, the winner's damper-side effects at their fitted values),
+    as chi-square per sample under each record's noise (:func:`._locate.noise_rms`).  Only the
+    effects the reduced quasi-static model carries change it (viscous friction, the wall's
+    compliance); the baseline's compressibility and friction parameters were identified from
+    these tests without the effect, so a real compliance they absorbed shows here as a worse
+    prediction.  Empty when there is nothing to check.
+    """
+    from ..fit._stages import qs_curves
+    from ..systems import DamperModel
+
+    damper_side = [c for c in fit.names if CATALOGUE[c].where == "damper"]
+    tested = [d for d in legs if any(t.damper == d for t in dataset.quasi_static())]
+    if not damper_side or not tested:
+        return {}
+    mods = tuple(CATALOGUE[c].make({p: float(fit.theta[1 + layout.entries.index((c, p))]) for p in CATALOGUE[c].fit})
+                 for c in damper_side)
+
+    def chi2(model, s):
+        curves = qs_curves(dataset, tested, base, s, model=model)
+        total = sum(float(np.sum(((mod - meas) / max(L.noise_rms(meas), 1e-12)) ** 2)) for _, meas, mod in curves.values())
+        return total / sum(len(c[1]) for c in curves.values())
+
+    before = chi2(DamperModel(), sets)
+    after = chi2(DamperModel(effects=DamperModel().effects + mods), improved_sets)
+    return {"effects": damper_side, "chi2_per_sample_before": before, "chi2_per_sample_after": after,
+            "n_samples": int(sum(len(t.force_N) for t in dataset.quasi_static() if t.damper in tested))}
 
 
 def _phases(dataset) -> dict:
@@ -312,6 +345,15 @@ def diagnose(dataset, base, effects: Sequence[str], *, progress: Optional[Callab
     improved_sets = {d: dict(sets[d]) for d in legs}
     for d, scale in zip(legs, np.asarray(P.cd_scales(layout, best_fit.theta, len(legs), np))):
         improved_sets[d]["discharge_coefficient"] = sets[d]["discharge_coefficient"] * float(scale)
+    qs_check = {}
+    if winner is not None:
+        t = time.perf_counter()
+        qs_check = quasi_static_check(dataset, legs, base, sets, improved_sets, layout, best_fit)
+        if qs_check:
+            timings["quasi-static check"] = time.perf_counter() - t
+            notes.append(f"the quasi-static tests, which the candidates were not fitted to: chi2/N "
+                         f"{qs_check['chi2_per_sample_before']:.4f} (paper's model) -> {qs_check['chi2_per_sample_after']:.4f} "
+                         f"(with {', '.join(qs_check['effects'])}).")
     timings["total"] = time.perf_counter() - t0
     return Diagnosis(
         finding=finding, ranking=ranking, located_before=located0, located_after=located1,
@@ -321,7 +363,7 @@ def diagnose(dataset, base, effects: Sequence[str], *, progress: Optional[Callab
         damper_sets=improved_sets, combination=combination, notes=notes, timings=timings, baseline_sets=sets,
         residuals_before=_residuals(records, base_model, test_ids),
         residuals_after=_residuals(records, after_model, test_ids) if after_model is not None else [],
-        failed=failed, unexplained=unexplained, heldout_by_channel=heldout_channels,
+        failed=failed, unexplained=unexplained, heldout_by_channel=heldout_channels, quasi_static_check=qs_check,
         n_channel={ch: int(np.sum(records.weight[ch] > 0)) * len(records.time_s) for ch in records.weight},
     )
 
