@@ -6,9 +6,9 @@ Run by hand (a campaign made with ``lsdjax.synth --conceal``, and the damper set
              0.0015,0.00151,0.00152,0.00155,0.002,0.0021 1.026 out/diagnose/baseline_params.toml
 Prints chi2/N in total and per channel at every (value, Cd scale), all in one batched evaluation.
 """
-import sys, numpy as np
+import sys
 from pathlib import Path
-import lsdjax as L
+import lsdjax  # noqa: F401  (float64)
 from lsdjax.data import load_dataset
 from lsdjax.params import DamperParams, IDENTIFIED, load_parameter_set, default_config_path
 from lsdjax.catalogue import CATALOGUE
