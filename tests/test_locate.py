@@ -343,3 +343,28 @@ def test_refined_scan_finds_a_narrow_valley_in_a_rugged_landscape():
     assert abs(found["other"][0] / 3.0 - 1) < 0.05
     assert sum(calls) == 2 * 18 and len(calls) == 4  # all names batched a level at a time
     assert refine_scan({"flat": (1.0, 2.0)}, lambda t: [5.0] * len(t)) == {}  # nothing beats the start
+
+
+def test_tilt_start_from_touchdown_times():
+    """asymmetric_landing's start: legs dropped from h + dh_k touch down dh_k / v_td later; the tilt
+    follows from the legs' stroke onsets (lsdjax.diagnose._run.tilt_start)."""
+    from types import SimpleNamespace
+
+    from lsdjax.diagnose._run import tilt_start
+
+    g, h, tx, ty = 9.81, 0.04, -2.5e-3, 8.0e-3
+    t = np.arange(0.0, 0.3, 2e-4)
+    drops = []
+    for h_c in (0.04, 0.10):
+        strokes = {}
+        for k in (1, 2, 3, 4):
+            psi = (k - 1) * np.pi / 2
+            t_td = np.sqrt(2 * (h_c + tx * np.cos(psi) + ty * np.sin(psi)) / g)
+            strokes[k] = np.where(t > t_td, 0.5 * (t - t_td), 0.0)  # a stroke rising at 0.5 m/s from touchdown
+        drops.append(SimpleNamespace(stroke_m=strokes, time_s=t, drop_height_m=h_c))
+    ds = SimpleNamespace(drops=lambda: drops)
+    got = tilt_start(ds, [1, 2, 3, 4], g)
+    assert got["asymmetric_landing.tilt_x_m"] == pytest.approx(tx, abs=3e-4)
+    assert got["asymmetric_landing.tilt_y_m"] == pytest.approx(ty, abs=3e-4)
+    level = [SimpleNamespace(stroke_m={k: np.where(t > 0.09, 0.5 * (t - 0.09), 0.0) for k in (1, 2, 3, 4)}, time_s=t, drop_height_m=h)]
+    assert tilt_start(SimpleNamespace(drops=lambda: level), [1, 2, 3, 4], g) is None  # level: nothing to start from

@@ -122,6 +122,42 @@ def quasi_static_check(dataset, legs, base, sets, improved_sets, layout, fit) ->
             "n_samples": int(sum(len(t.force_N) for t in dataset.quasi_static() if t.damper in tested))}
 
 
+def tilt_start(dataset, legs, gravity_m_s2: float, threshold_m: float = 2.0e-4):
+    """The tilt (``asymmetric_landing.tilt_x_m``, ``tilt_y_m``) the legs' touchdown times imply, or ``None``.
+
+    A leg dropped from ``h + dh_k`` touches down ``dh_k / v_td`` later (``v_td = sqrt(2 g h)``);
+    each leg's touchdown is taken as its stroke's first rise above ``threshold_m`` (4x the
+    stroke noise of the bundled campaigns; the same lag for every leg, so it cancels in the
+    differences).  With ``dh_k = t_x cos(psi_k) + t_y sin(psi_k)``, ``t_x = (dh_1 - dh_3) / 2``
+    and ``t_y = (dh_2 - dh_4) / 2``, averaged over the drops.  ``None`` without all four legs,
+    or when the implied offsets stay within 0.2 mm (nothing to start from).
+    """
+    if sorted(legs) != [1, 2, 3, 4]:
+        return None
+    tx, ty = [], []
+    for t in dataset.drops():
+        if not all(k in t.stroke_m for k in legs):
+            return None
+        v_td = float(np.sqrt(2.0 * gravity_m_s2 * t.drop_height_m))
+        times = {}
+        for k in legs:
+            above = np.flatnonzero(np.asarray(t.stroke_m[k]) > threshold_m)
+            if not len(above):
+                return None
+            times[k] = float(t.time_s[above[0]])
+        dh = {k: v_td * (times[k] - np.mean(list(times.values()))) for k in legs}
+        tx.append(0.5 * (dh[1] - dh[3]))
+        ty.append(0.5 * (dh[2] - dh[4]))
+    if not tx:
+        return None
+    x, y = float(np.mean(tx)), float(np.mean(ty))
+    if max(abs(x), abs(y)) < 2.0e-4:
+        return None
+    lo, hi = CATALOGUE["asymmetric_landing"].bounds("tilt_x_m")
+    clip = lambda v: float(np.clip(v, 0.95 * lo, 0.95 * hi))
+    return {"asymmetric_landing.tilt_x_m": clip(x), "asymmetric_landing.tilt_y_m": clip(y)}
+
+
 def _phases(dataset) -> dict:
     ph = {t.id: L.detect_quasi_static_phases(t.time_s, t.stroke_m) for t in dataset.quasi_static()}
     for t in dataset.drops():
@@ -219,6 +255,13 @@ def diagnose(dataset, base, effects: Sequence[str], *, progress: Optional[Callab
         f = float(acc[0].spectrum.peak_hz)
         starts[members.index(("body_flexibility",))]["body_flexibility.frequency_hz"] = f
         notes.append(f"body_flexibility fitted from the acceleration residual's spectral peak, {f:.1f} Hz.")
+    # a tilted landing's start: the tilt that the legs' touchdown times imply (a large tilt is far
+    # from the catalogue's near-level start; measured: 10 iterations reached 1.3 of 10.3 mm)
+    tilt = tilt_start(dataset, legs, float(base.vehicle.gravity_m_s2)) if "asymmetric_landing" in effects else None
+    if tilt:
+        starts[members.index(("asymmetric_landing",))].update(tilt)
+        notes.append("asymmetric_landing fitted from the tilt the legs' touchdown times imply: "
+                     + ", ".join(f"{k.split('.')[1]} {1e3 * v:.2f} mm" for k, v in tilt.items()) + ".")
     timings["locate"] = time.perf_counter() - t - timings["start scan"]
 
     # ------------------------------------------------ test: every candidate at once on all drops
