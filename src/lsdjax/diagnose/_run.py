@@ -108,8 +108,8 @@ def quasi_static_check(dataset, legs, base, sets, improved_sets, layout, fit) ->
     tested = [d for d in legs if any(t.damper == d for t in dataset.quasi_static())]
     if not damper_side or not tested:
         return {}
-    mods = tuple(CATALOGUE[c].make({p: float(fit.theta[1 + layout.entries.index((c, p))]) for p in CATALOGUE[c].fit})
-                 for c in damper_side)
+    values = layout.values(fit.theta)
+    mods = tuple(CATALOGUE[c].make({p: float(v) for p, v in values[c].items()}) for c in damper_side)
 
     def chi2(model, s):
         curves = qs_curves(dataset, tested, base, s, model=model)
@@ -461,7 +461,7 @@ def learn_residual(layout, fit, records: P.DropRecords, params_by_leg: dict, loc
         port, inputs, outs, scales = "damper_force_N", ("stroke_m", "velocity_m_s"), ("stroke_m", "velocity_m_s"), (0.02, 1.0)
         fscale = 10.0 * float(np.mean(records.sigma["main_force_N"]))
     learned0 = LearnedForce.init(port, inputs, scales, fscale, jax.random.PRNGKey(0), width=16, depth=2)
-    values = {c: {p: fit.theta[1 + layout.entries.index((c, p))] for p in CATALOGUE[c].fit} for c in fit.names}
+    values = {c: v for c, v in layout.values(fit.theta).items() if c in fit.names}
     scales = dict(zip(records.legs, np.asarray(P.cd_scales(layout, fit.theta, len(records.legs), np))))
     data = P.make_data(records, {d: p.replace(discharge_coefficient=p.damper.discharge_coefficient * float(scales[d]))
                                  for d, p in params_by_leg.items()})
