@@ -90,6 +90,9 @@ def test_improved_params_carry_the_effect(bundled):
 def test_report_and_figures(bundled):
     text = (bundled / "report.md").read_text()
     assert "**body_flexibility**" in text and "Candidate ranking" in text and "Table 6" in text
+    # what was tested, in the report and the file (once shadowed by the found effects' table: "1 candidate")
+    assert _doc(bundled)["effects_tested"] == EFFECTS.split(",")
+    assert f"{len(EFFECTS.split(','))} candidate effects tested" in text
     for png in ("mismatch_map.png", "residual_spectra.png", "overlays.png"):
         assert (bundled / png).stat().st_size > 10_000
 

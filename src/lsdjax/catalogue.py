@@ -46,7 +46,10 @@ class Candidate:
     ``conceal`` the uniform range per parameter that :mod:`lsdjax.synth` draws from;
     ``start`` the fit's start values: close to neutral (a candidate starts as nearly the paper's
     model, so its fit can only improve on the baseline), off the bound where the bounded
-    transform is flat.
+    transform is flat.  ``quasi_static``: the quasi-static tests see the effect (the reduced
+    quasi-static model carries it and it changes the recorded force), so a diagnosis refits the
+    quasi-static parameters along its parameter (:mod:`lsdjax.diagnose._carry`) instead of
+    taking the baseline's, which were identified without it.
     """
 
     name: str
@@ -57,6 +60,7 @@ class Candidate:
     conceal: Mapping[str, tuple[float, float]]
     start: Mapping[str, float]
     log: tuple[str, ...] = ()
+    quasi_static: bool = False
 
     @property
     def signature(self) -> str:
@@ -118,7 +122,7 @@ def _damper_candidates() -> list[Candidate]:
         Candidate("air_release", "entrained-air dissolution and release", AirRelease, "damper", ("rate_per_s",),
                   {"rate_per_s": (30.0, 150.0)}, {"rate_per_s": 0.5}),
         Candidate("wall_compliance", "cylinder wall compliance", WallCompliance, "damper", ("wall_compliance_per_Pa",),
-                  {"wall_compliance_per_Pa": (4.0e-10, 1.2e-9)}, {"wall_compliance_per_Pa": 1.0e-11}),
+                  {"wall_compliance_per_Pa": (4.0e-10, 1.2e-9)}, {"wall_compliance_per_Pa": 1.0e-11}, quasi_static=True),
         Candidate("oil_heating", "oil heating and viscosity change", OilHeating, "damper",
                   ("viscosity_temperature_coefficient_per_K",), {"viscosity_temperature_coefficient_per_K": (0.03, 0.08)},
                   {"viscosity_temperature_coefficient_per_K": 1.0e-3}),

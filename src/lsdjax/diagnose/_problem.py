@@ -99,16 +99,23 @@ class Layout:
     gets a factor of its own, relative to the first leg's (which the common scale sets); they
     sit after the candidates' entries and every member of such a layout frees them (the
     polishing fit of a diagnosis's winner, :func:`lsdjax.diagnose._run.diagnose`).
+    ``carry``: for candidates the quasi-static tests see, how their parameter moves the legs'
+    quasi-static parameters (:mod:`._carry`; applied by :func:`carried`).
     """
 
     candidates: tuple
     entries: tuple  # ((candidate, parameter), ...) after the Cd scale
     leg_cd: int = 0
+    carry: tuple = ()  # ._carry.Carry of the candidates that carry the quasi-static tests along
 
     @classmethod
-    def of(cls, names: Sequence[str], leg_cd: int = 0) -> "Layout":
+    def of(cls, names: Sequence[str], leg_cd: int = 0, carry: Sequence = ()) -> "Layout":
         entries = tuple((n, p) for n in names for p in CATALOGUE[n].fit)
-        return cls(tuple(names), entries, int(leg_cd))
+        return cls(tuple(names), entries, int(leg_cd), tuple(c for c in carry if c.candidate in names))
+
+    def carried(self, name: str):
+        """The :class:`._carry.Carry` of candidate ``name``, or ``None``."""
+        return next((c for c in self.carry if c.candidate == name), None)
 
     @property
     def size(self) -> int:
@@ -213,14 +220,32 @@ def model_channels(layout: Layout, theta, data: Data, mode: str = "forward", key
     vector ``theta``; and the solver results."""
     variant = build_variant(layout.values(theta))
     scales = cd_scales(layout, theta, data.legs.shape[0])
+    params_legs = carried(layout, theta, data.params_legs)
     adjoint = diffrax.ForwardMode() if mode == "forward" else None
 
     def leg(p, leg_no, scale, h):
         p = p.replace(discharge_coefficient=p.damper.discharge_coefficient * scale)
         return drop_channels(variant, p, h, leg_no, data.ts, adjoint=adjoint, keys=keys)
 
-    per_cond = lambda h: jax.vmap(lambda p, l, c: leg(p, l, c, h))(data.params_legs, data.legs, scales)
+    per_cond = lambda h: jax.vmap(lambda p, l, c: leg(p, l, c, h))(params_legs, data.legs, scales)
     return jax.vmap(per_cond)(data.heights_m)
+
+
+def carried(layout: Layout, theta, params_legs):
+    """The legs' stacked parameters with the quasi-static re-identification of the layout's carried
+    candidates at ``theta`` (:mod:`._carry`): each quasi-static parameter shifted in the fit's
+    unconstrained coordinate by the carry's interpolated shift.  Addition (the diagnosis's, not the
+    paper's).  A shift of exactly 0 (every member at the candidate's neutral value, so every member
+    that does not free it) leaves the value untouched, bit for bit."""
+    from ..fit import _transforms as T
+
+    for c in layout.carry:
+        du = c.delta_u(theta[1 + layout.entries.index((c.candidate, c.parameter))])
+        for j, q in enumerate(c.names):
+            old = getattr(params_legs.damper, q)
+            new = T.to_physical(q, T.to_unconstrained(q, old) + du[:, j])
+            params_legs = params_legs.replace(**{q: jnp.where(du[:, j] == 0.0, old, new)})
+    return params_legs
 
 
 def cd_scales(layout: Layout, theta, n_legs: int, xp=jnp):
@@ -249,8 +274,14 @@ def residual_parts(model: dict, measured: dict, sigma: dict, weight: dict, xp=jn
 
 
 def residual(layout: Layout, u, member: Member, data: Data):
-    """Noise-normalised residuals of one member over every channel, leg and condition (NaN on solver failure)."""
-    out, result = model_channels(layout, full_theta(layout, u, member), data)
-    r = jnp.concatenate([x.reshape(-1) for x in residual_parts(out, data.measured, data.sigma, data.weight).values()])
+    """Noise-normalised residuals of one member over every channel, leg and condition (NaN on solver failure),
+    and one per candidate that carries the quasi-static tests (the same for every member that does
+    not free it: a constant)."""
+    theta = full_theta(layout, u, member)
+    out, result = model_channels(layout, theta, data)
+    r = [x.reshape(-1) for x in residual_parts(out, data.measured, data.sigma, data.weight).values()]
+    # the quasi-static tests carried along: one residual per carried candidate (._carry.Carry.qs_residual)
+    r += [c.qs_residual(theta[1 + layout.entries.index((c.candidate, c.parameter))])[None] for c in layout.carry]
+    r = jnp.concatenate(r)
     ok = jnp.all(result == diffrax.RESULTS.successful)
     return jnp.where(ok, r, jnp.nan)

@@ -159,13 +159,13 @@ def write_outputs(out: Path, diag, *, dataset, data_dir, effects, pset) -> list[
     _write_sets(out / "baseline_params.toml", diag.baseline_sets, pset, {**src, "lsdjax": {"diagnose": {"role": "baseline"}}})
     written = [out / "baseline_params.toml"]
     if diag.finding != "none":
-        effects: dict = {}
+        found: dict = {}
         for key, v in diag.winner_values.items():  # "name.parameter" (and the Cd scale, folded into the sets)
             name, dot, par = key.partition(".")
             if dot:
-                effects.setdefault(name, {})[par] = float(v)
+                found.setdefault(name, {})[par] = float(v)
         _write_sets(out / "params.toml", diag.damper_sets, pset,
-                    {**src, "lsdjax": {"effects": effects,  # what lsdjax.simulate --config params.toml simulates
+                    {**src, "lsdjax": {"effects": found,  # what lsdjax.simulate --config params.toml simulates
                                        "diagnose": {"role": "improved", "effect": diag.finding,
                                                     "effect_parameters": {k: float(v) for k, v in diag.winner_values.items()}}}})
         written.append(out / "params.toml")
@@ -206,17 +206,29 @@ def write_outputs(out: Path, diag, *, dataset, data_dir, effects, pset) -> list[
             if name in CATALOGUE:
                 lines.append(f"* documented signature of {name}: {CATALOGUE[name].signature}.")
         q = diag.quasi_static_check
-        if q:
+        if q and q.get("carried"):
+            lines.append(f"* quasi-static tests (carried along: their parameters refitted with {', '.join(q['carried'])}; "
+                         f"{q['n_samples']} samples): chi2/N {q['chi2_per_sample_before']:.4f} with the paper's model and the "
+                         f"baseline sets, {q['chi2_per_sample_after']:.4f} with {', '.join(q['effects'])} and the re-identified sets.")
+        elif q:
             lines.append(f"* quasi-static tests (not fitted; {q['n_samples']} samples): chi2/N {q['chi2_per_sample_before']:.4f} with the "
                          f"paper's model and the baseline sets, {q['chi2_per_sample_after']:.4f} with {', '.join(q['effects'])} and the "
                          "improved sets (the baseline's compressibility and friction came from these tests without the effect).")
         lines += ["", "| parameter | value | standard error |", "|---|---|---|"]
         for k, v in diag.winner_values.items():
             lines.append(f"| {k} | {v:.4g} | {diag.winner_std_error.get(k, float('nan')):.2g} |")
-        lines += ["", "Improved damper parameters (discharge coefficient rescaled with the effect in the model):", "",
-                  "| damper | discharge coefficient |", "|---|---|"]
+        # every damper parameter the winner changed: the discharge coefficient (rescaled), and the
+        # quasi-static ones a carried candidate re-identified (baseline -> improved)
+        changed = ["discharge_coefficient"] + [k for k in next(iter(diag.damper_sets.values()), {}) if k != "discharge_coefficient"
+                                               and any(abs(diag.damper_sets[d][k] - diag.baseline_sets[d][k]) > 1e-9 * abs(diag.baseline_sets[d][k])
+                                                       for d in diag.damper_sets)]
+        lines += ["", "Improved damper parameters (" + ("discharge coefficient rescaled" if len(changed) == 1 else
+                                                         "baseline -> improved; the discharge coefficient rescaled, the quasi-static "
+                                                         "parameters re-identified") + " with the effect in the model):", "",
+                  "| damper | " + " | ".join(changed) + " |", "|---|" + "---|" * len(changed)]
         for d, vals in diag.damper_sets.items():
-            lines.append(f"| {d} | {vals['discharge_coefficient']:.4f} |")
+            cells = [f"{vals['discharge_coefficient']:.4f}"] + [f"{diag.baseline_sets[d][k]:.4g} -> {vals[k]:.4g}" for k in changed[1:]]
+            lines.append(f"| {d} | " + " | ".join(cells) + " |")
     if diag.unexplained is not None:
         u = diag.unexplained
         lines += ["", "## Beyond the catalogue", "",

@@ -19,6 +19,7 @@ import numpy as np
 
 from ..catalogue import CATALOGUE
 from ..params import DamperParams
+from . import _carry as C
 from . import _locate as L
 from . import _problem as P
 from . import _select as S
@@ -97,9 +98,11 @@ def quasi_static_check(dataset, legs, base, sets, improved_sets, layout, fit) ->
     improved model (the improved sets, the winner's damper-side effects at their fitted values),
     as chi-square per sample under each record's noise (:func:`._locate.noise_rms`).  Only the
     effects the reduced quasi-static model carries change it (viscous friction, the wall's
-    compliance); the baseline's compressibility and friction parameters were identified from
-    these tests without the effect, so a real compliance they absorbed shows here as a worse
-    prediction.  Empty when there is nothing to check.
+    compliance).  For a candidate that carried the quasi-static tests along (``carried``,
+    :mod:`._carry`) the improved sets hold its re-identified quasi-static parameters, so this is
+    the interpolated re-identification checked against the tests themselves; for the others the
+    baseline's parameters, identified without the effect, stand.  Empty when there is nothing
+    to check.
     """
     from ..fit._stages import qs_curves
     from ..systems import DamperModel
@@ -118,7 +121,8 @@ def quasi_static_check(dataset, legs, base, sets, improved_sets, layout, fit) ->
 
     before = chi2(DamperModel(), sets)
     after = chi2(DamperModel(effects=DamperModel().effects + mods), improved_sets)
-    return {"effects": damper_side, "chi2_per_sample_before": before, "chi2_per_sample_after": after,
+    return {"effects": damper_side, "carried": [c.candidate for c in layout.carry if c.candidate in fit.names],
+            "chi2_per_sample_before": before, "chi2_per_sample_after": after,
             "n_samples": int(sum(len(t.force_N) for t in dataset.quasi_static() if t.damper in tested))}
 
 
@@ -212,7 +216,20 @@ def diagnose(dataset, base, effects: Sequence[str], *, progress: Optional[Callab
     params_by_leg = {d: base.replace(damper=DamperParams(**sets[d])) for d in legs}
     records = P.drop_records(dataset, legs)
     n = records.n_residuals
-    layout = P.Layout.of(effects)
+    # the quasi-static tests carried along: a candidate they see re-identifies the quasi-static
+    # parameters along its own parameter (else the baseline's sets, fitted without it, absorb it)
+    t = time.perf_counter()
+    carries = []
+    for e in effects:
+        if CATALOGUE[e].quasi_static and dataset.quasi_static():
+            cb = (lambda k, i, c, e=e: progress(f"quasi-static refit {e} {k + 1}/{C.CARRY_KNOTS}", i, c)) if progress else None
+            carry = run(f"carry.{e}", lambda e=e, cb=cb: C.profile(dataset, legs, base, sets, e, progress=cb))
+            if carry is not None:
+                carries.append(carry)
+                notes.append(C.describe(carry, sets))
+    if carries:
+        timings["quasi-static refits"] = time.perf_counter() - t
+    layout = P.Layout.of(effects, carry=carries)
     width = 1 + max(len(CATALOGUE[e].fit) for e in effects)
     members = [()] + [(e,) for e in effects]
     data = P.make_data(records, params_by_leg)
@@ -348,7 +365,7 @@ def diagnose(dataset, base, effects: Sequence[str], *, progress: Optional[Callab
             # baseline's per-damper Cd errors (the local damper stage's, 0.1-0.2 % apart after the common
             # scale) otherwise pass into the effect's parameters (measured: docs/diagnose.md)
             t = time.perf_counter()
-            lay_w = P.Layout.of(best_fit.names, leg_cd=len(legs) - 1)
+            lay_w = P.Layout.of(best_fit.names, leg_cd=len(legs) - 1, carry=layout.carry)
             w_w = lay_w.size
             start = {"cd_scale": float(best_fit.theta[0]),
                      **{f"{c}.{p}": float(best_fit.theta[1 + layout.entries.index((c, p))]) for c in best_fit.names for p in CATALOGUE[c].fit}}
@@ -386,6 +403,9 @@ def diagnose(dataset, base, effects: Sequence[str], *, progress: Optional[Callab
                      + unexplained.text + ".")
     base_model = models[0]
     improved_sets = {d: dict(sets[d]) for d in legs}
+    for c in layout.carry:
+        if c.candidate in best_fit.names:
+            improved_sets = c.sets_at(best_fit.theta[1 + layout.entries.index((c.candidate, c.parameter))], improved_sets)
     for d, scale in zip(legs, np.asarray(P.cd_scales(layout, best_fit.theta, len(legs), np))):
         improved_sets[d]["discharge_coefficient"] = sets[d]["discharge_coefficient"] * float(scale)
     qs_check = {}
@@ -441,6 +461,7 @@ def learn_residual(layout, fit, records: P.DropRecords, params_by_leg: dict, loc
     The trained term, evaluated along the fitted trajectories, is then regressed on a library
     of state functions (:func:`._discover.sparse_form`).
     """
+    import equinox as eqx
     import jax
     import jax.numpy as jnp
 
@@ -465,6 +486,8 @@ def learn_residual(layout, fit, records: P.DropRecords, params_by_leg: dict, loc
     scales = dict(zip(records.legs, np.asarray(P.cd_scales(layout, fit.theta, len(records.legs), np))))
     data = P.make_data(records, {d: p.replace(discharge_coefficient=p.damper.discharge_coefficient * float(scales[d]))
                                  for d, p in params_by_leg.items()})
+    if layout.carry:  # a carried winner's quasi-static parameters, at its fitted value
+        data = eqx.tree_at(lambda x: x.params_legs, data, P.carried(layout, jnp.asarray(fit.theta), data.params_legs))
 
     def variant_of(lrn):
         if port == "damper_force_N":
@@ -486,7 +509,6 @@ def learn_residual(layout, fit, records: P.DropRecords, params_by_leg: dict, loc
 
     trained, history = train(loss, learned0, steps=steps, learning_rate=learning_rate,
                              progress=(lambda i, c: progress("learned term", i, np.asarray([c]))) if progress else None)
-    import equinox as eqx
 
     feats = eqx.filter_jit(lambda l: outputs(l, outs))(trained)
     features = {name: np.asarray(feats[o]).reshape(-1) for name, o in zip(inputs, outs)}

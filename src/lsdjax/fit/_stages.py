@@ -9,7 +9,8 @@ Gauss-Newton standard errors -> :mod:`._report`.
 from __future__ import annotations
 
 import dataclasses
-from typing import Callable, Optional
+import functools
+from typing import Callable, Optional, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -18,7 +19,7 @@ import numpy as np
 from ..data import Dataset, rrms
 from ..params import IDENTIFIED, DamperParams, Parameters
 from ..simulation import Simulation
-from ..systems import DamperModel
+from ..systems import DamperModel, QuasiStatic
 from . import _problems as P
 from . import _transforms as T
 from ._optimize import gauss_newton_covariance, levenberg_marquardt
@@ -121,6 +122,65 @@ def qs_stage(dataset: Dataset, dampers: list[int], base: Parameters, *, starts: 
                        {d: {f"qs-d{d}": float(x)} for d, x in zip(fit_d, r0)},
                        {d: bool(c) for d, c in zip(fit_d, conv)}, res.iterations,
                        {d: int(k) for d, k in zip(fit_d, reach)}, starts, hist, skipped)
+
+
+@functools.lru_cache(maxsize=8)
+def _qs_effect_residual(speed_m_s: float, amplitude_m: float, names: tuple):
+    """The quasi-static residual (with the prior) whose model carries one extra effect, passed as data:
+    one compiled program for every value of the effect's parameters."""
+    def residual(u, a):
+        d0, dat, effect, base, u_start = a
+        system = QuasiStatic(model=DamperModel(effects=DamperModel().effects + (effect,)), speed_m_s=speed_m_s,
+                             amplitude_m=amplitude_m)
+        r = P.qs_residual(base.replace(damper=T.unpack(u, names, d0)), system, dat)
+        return jnp.concatenate([r, PRIOR_WEIGHT * (u - u_start)])
+
+    return residual
+
+
+def qs_refits(dataset: Dataset, dampers: list[int], base: Parameters, sets: dict, effects: Sequence,
+              *, max_iterations: int = 25, progress: Optional[Callable] = None) -> list[dict]:
+    """Each damper's quasi-static parameters refitted with an extra effect, along a path of its values.
+
+    ``effects``: modules of one effect class (one value of its parameters each), in path order;
+    ``sets``: damper -> identified parameters, the first step's start.  Each step refits
+    :data:`T.QS_NAMES` of every damper with a quasi-static test (one vmapped
+    Levenberg-Marquardt problem, the reduced quasi-static model carrying the effect) from the
+    previous step's optimum: a continuation, since the optimum moves far along the path (a
+    cylinder wall of 1.2e-9 1/Pa is absorbed by a bulk modulus 2.8 times the rigid wall's) and a
+    cold start can stop in a worse minimum.  Returns one dict per step: ``{damper: (params,
+    sse_N2, n_samples)}``, ``sse_N2`` the sum of squared force residuals at the optimum.
+    """
+    tests = {t.damper: t for t in dataset.quasi_static() if t.damper in dampers}
+    fit_d = [d for d in dampers if d in tests]
+    if not fit_d or not len(effects):
+        return [{} for _ in effects]
+    system = P.qs_motion([tests[d] for d in fit_d])
+    data = P.qs_data([tests[d] for d in fit_d], system)
+    names = T.QS_NAMES
+    residual = _qs_effect_residual(float(system.speed_m_s), float(system.amplitude_m), tuple(names))
+    d0 = _stack_params([DamperParams(**{**T.PAPER_START, **{k: v for k, v in sets[d].items() if k in T.PAPER_START}})
+                        for d in fit_d])
+    bases = _stack_params([base] * len(fit_d))
+    u = np.asarray(T.pack(d0, names))
+    norm2 = np.asarray(data.norm) ** 2
+    out = []
+    for k, effect in enumerate(effects):
+        args = (d0, data, _stack_params([effect] * len(fit_d)), bases, jnp.asarray(u))
+        res = levenberg_marquardt(residual, u, args, max_iterations=max_iterations,
+                                  progress=(lambda i, c, k=k: progress(k, i, c)) if progress else None)
+        cost = np.asarray(res.cost) - PRIOR_WEIGHT**2 * np.sum((res.u - u) ** 2, axis=1)
+        if not np.all(np.isfinite(res.u)) or not np.all(np.isfinite(cost)):
+            bad = [d for d, c in zip(fit_d, cost) if not np.isfinite(c)]
+            raise P.FitError(f"quasi-static refit with {type(effect).__name__} (step {k + 1} of {len(effects)}): the reduced "
+                             f"quasi-static model failed to integrate for damper(s) {bad}")
+        u = np.asarray(res.u)
+        step = {}
+        for i, d in enumerate(fit_d):
+            vals = {n: float(T.to_physical(n, jnp.asarray(u[i, j]))) for j, n in enumerate(names)}
+            step[d] = (vals, float(cost[i] * norm2[i]), int(tests[d].n_samples))
+        out.append(step)
+    return out
 
 
 def _collect(names, dampers, u, cov):
