@@ -23,6 +23,9 @@ from lsdjax.synth import make_campaign
 ROOT = Path(__file__).resolve().parents[1]
 BUNDLED = ROOT / "data" / "synthetic-campaign"
 EFFECTS = "body_flexibility,strut_compliance"
+# the null campaign also tests the candidate that carries the quasi-static tests along (a false
+# positive there would be the carry's: its refitted sets cannot buy a fit the rigid walls do not give)
+NULL_EFFECTS = "strut_compliance,wall_compliance"
 FAST = ["--max-iterations", "6"]  # the fits converge in about 6 iterations here (the default 10 is for harder campaigns)
 
 
@@ -42,7 +45,7 @@ def bundled(tmp_path_factory, baseline):
 def null(tmp_path_factory, baseline):
     data = make_campaign(tmp_path_factory.mktemp("null") / "campaign", seed=5)
     out = tmp_path_factory.mktemp("diag_null")
-    assert main(["--data", str(data), "--out", str(out), "--effects", EFFECTS, "--baseline", baseline, *FAST]) == 0
+    assert main(["--data", str(data), "--out", str(out), "--effects", NULL_EFFECTS, "--baseline", baseline, *FAST]) == 0
     return out
 
 
@@ -103,6 +106,10 @@ def test_null_campaign_answers_none(null):
     assert not any(r["significant"] for r in doc["ranking"])
     assert doc["ranking"][0]["chi2_per_sample"] < 1.1  # the paper's model is at the noise floor
     assert "No missing physics found" in (null / "report.md").read_text()
+    # the wall was tested with the quasi-static tests carried along, and they hold it near zero
+    assert any("wall_compliance carries the quasi-static tests along" in n for n in doc["notes"])
+    wall = next(r for r in doc["ranking"] if r["label"] == "wall_compliance")
+    assert wall["parameters"]["wall_compliance.wall_compliance_per_Pa"] < 1.0e-10  # a steel wall is 8e-11
 
 
 def test_resume_reuses_checkpoints(bundled, baseline, capsys):

@@ -103,6 +103,8 @@ class Candidate:
         for p in self.fit:
             lo, hi = self.bounds(p)
             lines.append(f"    {p} in [{lo:g}, {hi:g}] {self.unit(p)}, neutral {self.neutral(p):g}")
+        if self.quasi_static:
+            lines.append("    quasi-static tests: carried along (a diagnosis refits their parameters along this one's)")
         lines.append(f"    signature: {self.signature}")
         return "\n".join(lines)
 

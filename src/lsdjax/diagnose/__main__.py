@@ -27,8 +27,8 @@ from .._errors import LsdjaxError
 
 # bumped whenever a stage's checkpointed result changes form, so --resume refuses (with a clear
 # error) checkpoints an older lsdjax wrote instead of failing on them; 2: held-out per-channel
-# chi-squares; 3: the polishing fit
-CHECKPOINT_LAYOUT = 3
+# chi-squares; 3: the polishing fit; 4: the quasi-static tests carried along (a residual more per member)
+CHECKPOINT_LAYOUT = 4
 
 
 class Progress:

@@ -113,6 +113,17 @@ class Layout:
         entries = tuple((n, p) for n in names for p in CATALOGUE[n].fit)
         return cls(tuple(names), entries, int(leg_cd), tuple(c for c in carry if c.candidate in names))
 
+    def index(self, name: str, parameter: str) -> int:
+        """Where candidate ``name``'s ``parameter`` sits in the full vector."""
+        return 1 + self.entries.index((name, parameter))
+
+    def starts_of(self, theta, names: Sequence[str], cd_scale: bool = True) -> dict:
+        """Start values (the keys :meth:`member` reads) of the candidates ``names`` at a fit's ``theta``,
+        and its Cd scale unless ``cd_scale`` is false: one fit's optimum starting another."""
+        out = {"cd_scale": float(theta[0])} if cd_scale else {}
+        out.update({f"{n}.{p}": float(theta[self.index(n, p)]) for n in names for p in CATALOGUE[n].fit})
+        return out
+
     def carried(self, name: str):
         """The :class:`._carry.Carry` of candidate ``name``, or ``None``."""
         return next((c for c in self.carry if c.candidate == name), None)
@@ -148,7 +159,7 @@ class Layout:
         """Index, bounds and start (unconstrained) of a member freeing ``names`` (plus the Cd scale, and the
         legs' Cd factors of a ``leg_cd`` layout: start keys ``cd_leg_factor.K``, K = 2, 3, ... the leg's
         position), padded to ``width``."""
-        idx = [0] + [1 + self.entries.index((n, p)) for n in names for p in CATALOGUE[n].fit]
+        idx = [0] + [self.index(n, p) for n in names for p in CATALOGUE[n].fit]
         idx += list(range(self.leg_cd_index, self.leg_cd_index + self.leg_cd))
         if len(idx) > width:
             raise ValueError(f"member {names} has {len(idx)} parameters, more than the batch width {width}")
@@ -240,7 +251,7 @@ def carried(layout: Layout, theta, params_legs):
     from ..fit import _transforms as T
 
     for c in layout.carry:
-        du = c.delta_u(theta[1 + layout.entries.index((c.candidate, c.parameter))])
+        du = c.delta_u(theta[layout.index(c.candidate, c.parameter)])
         for j, q in enumerate(c.names):
             old = getattr(params_legs.damper, q)
             new = T.to_physical(q, T.to_unconstrained(q, old) + du[:, j])
@@ -281,7 +292,7 @@ def residual(layout: Layout, u, member: Member, data: Data):
     out, result = model_channels(layout, theta, data)
     r = [x.reshape(-1) for x in residual_parts(out, data.measured, data.sigma, data.weight).values()]
     # the quasi-static tests carried along: one residual per carried candidate (._carry.Carry.qs_residual)
-    r += [c.qs_residual(theta[1 + layout.entries.index((c.candidate, c.parameter))])[None] for c in layout.carry]
+    r += [c.qs_residual(theta[layout.index(c.candidate, c.parameter)])[None] for c in layout.carry]
     r = jnp.concatenate(r)
     ok = jnp.all(result == diffrax.RESULTS.successful)
     return jnp.where(ok, r, jnp.nan)

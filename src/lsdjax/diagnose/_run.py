@@ -285,6 +285,7 @@ def diagnose(dataset, base, effects: Sequence[str], *, progress: Optional[Callab
     t = time.perf_counter()
     ck_screen, state_screen = its("screen")
     fits = run("screen", lambda: S.fit_members(layout, members, data, width=width, starts=starts, max_iterations=max_iterations,
+                                               tol=S.RANK_TOL,
                                                progress=(lambda i, c: progress("screen", i, c)) if progress else None,
                                                checkpoint=ck_screen, resume=state_screen))
     timings["screening fit"] = time.perf_counter() - t
@@ -298,9 +299,7 @@ def diagnose(dataset, base, effects: Sequence[str], *, progress: Optional[Callab
     heldout, heldout_channels = {}, {}
     if top:
         sub = [()] + top
-        sub_starts = [{**{"cd_scale": float(fits[members.index(m)].theta[0])},
-                       **{f"{c}.{p}": float(fits[members.index(m)].theta[1 + layout.entries.index((c, p))])
-                          for c in m for p in CATALOGUE[c].fit}} for m in sub]
+        sub_starts = [layout.starts_of(fits[members.index(m)].theta, m) for m in sub]
         chi2_by_key = run("heldout", lambda: S.heldout_chi2(layout, sub, records, params_by_leg, width, progress=progress,
                                                             starts=sub_starts, max_iterations=max_iterations, iterations=iterations))
         gains, per_channel = S.heldout_gains(chi2_by_key)
@@ -329,15 +328,13 @@ def diagnose(dataset, base, effects: Sequence[str], *, progress: Optional[Callab
             others = [s.names[0] for s in ranking[1:] if s.names != winner.names and not s.failed][:4]
             pairs = [winner.names] + [winner.names + (o,) for o in others]
             w2 = 1 + max(sum(len(CATALOGUE[c].fit) for c in m) for m in pairs)
-            ws = {**{"cd_scale": float(best_fit.theta[0])},
-                  **{f"{c}.{p}": float(best_fit.theta[1 + layout.entries.index((c, p))]) for c in winner.names for p in CATALOGUE[c].fit}}
+            ws = layout.starts_of(best_fit.theta, winner.names)
             ck_pairs, state_pairs = its("pairs")
             # each pair starts from the winner's fit and the second effect's own screening fit
-            own = {o: {f"{o}.{p}": float(fits[members.index((o,))].theta[1 + layout.entries.index((o, p))]) for p in CATALOGUE[o].fit}
-                   for o in others}
+            own = {o: layout.starts_of(fits[members.index((o,))].theta, (o,), cd_scale=False) for o in others}
             pair_starts = [ws] + [{**ws, **own[o]} for o in others]
             pfits = run("pairs", lambda: S.fit_members(layout, pairs, data, width=w2, starts=pair_starts,
-                                                       max_iterations=max_iterations,
+                                                       max_iterations=max_iterations, tol=S.RANK_TOL,
                                                        progress=(lambda i, c: progress("pairs", i, c)) if progress else None,
                                                        checkpoint=ck_pairs, resume=state_pairs))
             pm, _ = S.channels(layout, pfits, data, w2)
@@ -367,8 +364,7 @@ def diagnose(dataset, base, effects: Sequence[str], *, progress: Optional[Callab
             t = time.perf_counter()
             lay_w = P.Layout.of(best_fit.names, leg_cd=len(legs) - 1, carry=layout.carry)
             w_w = lay_w.size
-            start = {"cd_scale": float(best_fit.theta[0]),
-                     **{f"{c}.{p}": float(best_fit.theta[1 + layout.entries.index((c, p))]) for c in best_fit.names for p in CATALOGUE[c].fit}}
+            start = layout.starts_of(best_fit.theta, best_fit.names)
             ck_pol, state_pol = its("polish")
             pol = run("polish", lambda: S.fit_members(lay_w, [best_fit.names], data, width=w_w, starts=[start],
                                                       max_iterations=max_iterations,
@@ -405,7 +401,7 @@ def diagnose(dataset, base, effects: Sequence[str], *, progress: Optional[Callab
     improved_sets = {d: dict(sets[d]) for d in legs}
     for c in layout.carry:
         if c.candidate in best_fit.names:
-            improved_sets = c.sets_at(best_fit.theta[1 + layout.entries.index((c.candidate, c.parameter))], improved_sets)
+            improved_sets = c.sets_at(best_fit.theta[layout.index(c.candidate, c.parameter)], improved_sets)
     for d, scale in zip(legs, np.asarray(P.cd_scales(layout, best_fit.theta, len(legs), np))):
         improved_sets[d]["discharge_coefficient"] = sets[d]["discharge_coefficient"] * float(scale)
     qs_check = {}

@@ -139,7 +139,7 @@ def _qs_effect_residual(speed_m_s: float, amplitude_m: float, names: tuple):
 
 
 def qs_refits(dataset: Dataset, dampers: list[int], base: Parameters, sets: dict, effects: Sequence,
-              *, max_iterations: int = 25, progress: Optional[Callable] = None) -> list[dict]:
+              *, max_iterations: int = 12, progress: Optional[Callable] = None) -> list[dict]:
     """Each damper's quasi-static parameters refitted with an extra effect, along a path of its values.
 
     ``effects``: modules of one effect class (one value of its parameters each), in path order;
@@ -148,7 +148,10 @@ def qs_refits(dataset: Dataset, dampers: list[int], base: Parameters, sets: dict
     Levenberg-Marquardt problem, the reduced quasi-static model carrying the effect) from the
     previous step's optimum: a continuation, since the optimum moves far along the path (a
     cylinder wall of 1.2e-9 1/Pa is absorbed by a bulk modulus 2.8 times the rigid wall's) and a
-    cold start can stop in a worse minimum.  Returns one dict per step: ``{damper: (params,
+    cold start can stop in a worse minimum.  ``max_iterations`` 12: from the previous step the
+    refits converge in 1-10 iterations where the effect can be absorbed (measured on the
+    bundled and a wall campaign); where it cannot, the parameters run to their bounds and more
+    iterations only refine a chi-square already far above the noise (an upper bound there).  Returns one dict per step: ``{damper: (params,
     sse_N2, n_samples)}``, ``sse_N2`` the sum of squared force residuals at the optimum.
     """
     tests = {t.damper: t for t in dataset.quasi_static() if t.damper in dampers}
