@@ -19,7 +19,9 @@ from lsdjax.catalogue import CATALOGUE
 from lsdjax.data import load_dataset
 from lsdjax.diagnose import _carry as C
 from lsdjax.diagnose import _problem as P
-from lsdjax.fit._stages import qs_refits
+from lsdjax.diagnose._locate import noise_rms
+from lsdjax.fit._stages import qs_curves, qs_refits
+from lsdjax.systems import DamperModel
 from lsdjax.params import IDENTIFIED, DamperParams
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -58,13 +60,19 @@ def test_the_interpolated_path_agrees_with_a_direct_refit(setup):
     dataset, base, sets, carry = setup
     v = 0.5 * (carry.knots[1] + carry.knots[2])  # between two knots, a steel wall's 8e-11 1/Pa
     wall = CATALOGUE["wall_compliance"]
-    direct = qs_refits(dataset, LEGS, base, sets, [wall.make({"wall_compliance_per_Pa": x}) for x in (0.0, 0.5 * v, v)])
+    direct = qs_refits(dataset, LEGS, base, sets, wall.module, "wall_compliance_per_Pa", [0.0, 0.5 * v, v])
     at = carry.sets_at(v, sets)
     for d in LEGS:
         # relative to the refit at neutral (the carry's own reference): the paper's sets are not this campaign's optimum
         shift_direct = direct[-1][d][0][Q] / direct[0][d][0][Q]
         shift_carry = at[d][Q] / carry.sets_at(0.0, sets)[d][Q]
         assert abs(shift_carry / shift_direct - 1.0) < 2e-3, (d, shift_carry, shift_direct)
+    # what matters is the quasi-static fit: the interpolated sets fit the tests as well as the direct refit
+    model = DamperModel(effects=DamperModel().effects + (wall.make({"wall_compliance_per_Pa": v}),))
+    curves = qs_curves(dataset, LEGS, base, at, model=model)
+    chi_interp = sum(float(np.sum(((m - f) / noise_rms(f)) ** 2)) for _, f, m in curves.values()) / carry.n_qs
+    chi_direct = sum(sse / noise_rms(curves[d][1]) ** 2 for d, (_, sse, *_r) in direct[-1].items()) / carry.n_qs
+    assert abs(chi_interp - chi_direct) < 5e-3, (chi_interp, chi_direct)
 
 
 def test_members_that_do_not_free_it_keep_their_sets(setup, paper_set):

@@ -13,9 +13,9 @@ was a false "none".
 What.  :func:`profile` refits every damper's quasi-static parameters with the effect in the
 reduced quasi-static model at a path of values of its parameter (:func:`lsdjax.fit._stages.qs_refits`,
 a continuation from the baseline sets) and records, per damper, how far each parameter moved
-(in the fit's unconstrained coordinate) and the quasi-static chi-square at each value.  The
-:class:`Carry` interpolates both (monotone piecewise cubic, PCHIP: local, no overshoot where the
-quasi-static fit reaches a bound).  In a diagnosis layout (:class:`._problem.Layout`) every
+(log for the parameters the fit bounds on a log scale), how fast (the implicit-function theorem) and the
+quasi-static chi-square at each value.  The :class:`Carry` interpolates both by cubic Hermite
+segments.  In a diagnosis layout (:class:`._problem.Layout`) every
 member that frees the candidate gets damper sets that follow its parameter
 (:func:`._problem.carried`), inside the same compiled program; the quasi-static chi-square's
 change is added to the member's chi-square (:func:`qs_delta_chi2`), so the criterion counts
@@ -48,8 +48,8 @@ class Carry:
     """How one candidate's parameter moves every damper's quasi-static parameters (hashable: tuples).
 
     ``knots``: the parameter's values (from its neutral value towards its far bound) where the
-    quasi-static tests were refitted; ``coef``: PCHIP coefficients ``(4, knots - 1, legs, names)``
-    of the shift of each leg's parameter in the fit's unconstrained coordinate (0 at the first
+    quasi-static tests were refitted; ``coef``: cubic Hermite coefficients ``(4, knots - 1, legs, names)``
+    of the shift of each leg's parameter in :func:`to_natural`'s coordinate (0 at the first
     knot; 0 for a leg without a quasi-static test), in ``t = (x - knots[0]) / (knots[-1] -
     knots[0])``; ``qs_chi2``: the same for the quasi-static tests' total chi-square
     (``(4, knots - 1)``); ``qs_chi2_knots``: its values at the knots; ``n_qs``: their samples.
@@ -79,7 +79,8 @@ class Carry:
         return ((ci[0] * dt + ci[1]) * dt + ci[2]) * dt + ci[3]
 
     def delta_u(self, value, xp=jnp):
-        """The shift ``(legs, names)`` of each leg's quasi-static parameters (unconstrained) at ``value``.
+        """The shift ``(legs, names)`` of each leg's quasi-static parameters (in :func:`to_natural`'s
+        coordinate) at ``value``.
 
         Values beyond the knots are clipped to them: the parameter's other side of neutral shifts
         nothing, and the catalogue's bound is the last knot or near it."""
@@ -104,8 +105,27 @@ class Carry:
         for i, d in enumerate(self.legs):
             for j, q in enumerate(self.names):
                 if du[i, j] != 0.0 and d in out:
-                    out[d][q] = float(T.to_physical(q, T.to_unconstrained(q, out[d][q]) + du[i, j]))
+                    out[d][q] = float(from_natural(q, to_natural(q, out[d][q]) + du[i, j]))
         return out
+
+
+def to_natural(q: str, x, xp=np):
+    """The coordinate the path is interpolated in: ``log x`` for a parameter the fit bounds on a log
+    scale, ``x`` itself for a linear one.  Not the fit's bounded coordinate: near a bound (C_B runs
+    to 40 where the wall can no longer be absorbed) that one steepens without limit, and a cubic
+    through it overshoots (measured: C_B 16 % off a direct refit at 1e-9 1/Pa)."""
+    return xp.log(x) if T.BOUNDS[q][2] == "log" else x
+
+
+def from_natural(q: str, y, xp=np):
+    return xp.exp(y) if T.BOUNDS[q][2] == "log" else y
+
+
+def _natural_slope(q: str, u: float) -> float:
+    """d(natural coordinate)/du of :func:`lsdjax.fit._transforms.to_physical` at ``u``."""
+    lo, hi, kind = T.BOUNDS[q]
+    s = 1.0 / (1.0 + np.exp(-u))
+    return (np.log(hi) - np.log(lo) if kind == "log" else hi - lo) * s * (1.0 - s)
 
 
 def knots_of(name: str, n: int = CARRY_KNOTS) -> np.ndarray:
@@ -129,9 +149,14 @@ def profile(dataset, legs, base, sets: dict, name: str, *, n_knots: int = CARRY_
     ``sets``: the baseline damper sets (the refits start from them; the shifts are relative
     to the refit at the neutral value, so a baseline given from another campaign is shifted
     consistently).  The chi-square uses each quasi-static record's own noise estimate
-    (:func:`._locate.noise_rms`), as the drops' does.
+    (:func:`._locate.noise_rms`), as the drops' does.  Between the knots the path is a cubic
+    Hermite segment on the refits' values *and* their exact slopes (implicit-function theorem,
+    :func:`lsdjax.fit._stages.qs_refits`): the quasi-static tests pin the liquid to a narrow
+    valley, and a monotone interpolant of the values alone (PCHIP) left C_B 1.4 % off a direct
+    refit half way between two knots, which raised the quasi-static chi2/N from 1.00 to 1.20
+    and pulled a fitted wall 19 % low (measured on the wall campaign of docs/diagnose.md).
     """
-    from scipy.interpolate import PchipInterpolator
+    from scipy.interpolate import CubicHermiteSpline, PchipInterpolator
 
     from ..fit._stages import qs_refits
 
@@ -141,22 +166,47 @@ def profile(dataset, legs, base, sets: dict, name: str, *, n_knots: int = CARRY_
     tests = {t.damper: t for t in dataset.quasi_static() if t.damper in legs}
     if not tests:
         return None
-    steps = qs_refits(dataset, list(legs), base, sets, [cand.make({p: float(v)}) for v in knots], progress=progress)
+    steps = qs_refits(dataset, list(legs), base, sets, cand.module, p, [float(v) for v in knots], progress=progress)
     names = tuple(T.QS_NAMES)
-    u = np.zeros((len(knots), len(legs), len(names)))
+    u, du_dv = (np.zeros((len(knots), len(legs), len(names))) for _ in range(2))
     chi2 = np.zeros(len(knots))
     for k, step in enumerate(steps):
         for i, d in enumerate(legs):
             if d in step:
-                vals, sse, _ = step[d]
-                u[k, i] = [float(T.to_unconstrained(q, vals[q])) for q in names]
-                chi2[k] += sse / max(noise_rms(tests[d].force_N), 1e-12) ** 2
-    du = u - u[:1]
-    t = (knots - knots[0]) / (knots[-1] - knots[0])
-    c = PchipInterpolator(t, du, axis=0).c  # (4, knots - 1, legs, names)
+                vals, sse, _, du, _ = step[d]
+                s2 = max(noise_rms(tests[d].force_N), 1e-12) ** 2
+                u[k, i] = [float(to_natural(q, vals[q])) for q in names]
+                uu = [float(T.to_unconstrained(q, vals[q])) for q in names]
+                du_dv[k, i] = [_natural_slope(q, x) * du[q] for q, x in zip(names, uu)]
+                chi2[k] += sse / s2
+    span = knots[-1] - knots[0]
+    t = (knots - knots[0]) / span
+    c = CubicHermiteSpline(t, u - u[:1], du_dv * span, axis=0).c  # (4, knots - 1, legs, names)
+    # the chi-square by its values alone (PCHIP: within its knots' range on every segment). Its slope from
+    # the refits (qs_refits's dsse_dvalue) is exact only at a converged refit, and a Hermite segment through it dipped
+    # 210 units (0.005 per sample) below both knots it joined: a gain no wall gives
     c_chi = PchipInterpolator(t, chi2).c
     return Carry(name, p, tuple(float(x) for x in knots), tuple(legs), names, _tuples(c), _tuples(c_chi),
                  tuple(float(x) for x in chi2), int(sum(len(tests[d].force_N) for d in tests)))
+
+
+def exact_sets(carry: Carry, dataset, base, sets: dict, value: float) -> tuple[dict, float]:
+    """``sets`` with the quasi-static parameters refitted *at* ``value`` (one more refit, from the
+    interpolated path's nearest knot below it): the improved model's sets, and the quasi-static
+    chi-square there.  Returns ``(sets, chi2)``."""
+    from ..fit._stages import qs_refits
+
+    cand = CATALOGUE[carry.candidate]
+    k = max(int(np.searchsorted(carry.knots, value, side="right")) - 1, 0)
+    start = carry.sets_at(carry.knots[k], sets)
+    step = qs_refits(dataset, list(carry.legs), base, start, cand.module, carry.parameter, [carry.knots[k], float(value)])[-1]
+    tests = {t.damper: t for t in dataset.quasi_static()}
+    out = {d: dict(v) for d, v in sets.items()}
+    chi2 = 0.0
+    for d, (vals, sse, *_rest) in step.items():
+        out[d].update(vals)
+        chi2 += sse / max(noise_rms(tests[d].force_N), 1e-12) ** 2
+    return out, chi2
 
 
 def _tuples(a):

@@ -244,17 +244,17 @@ def model_channels(layout: Layout, theta, data: Data, mode: str = "forward", key
 
 def carried(layout: Layout, theta, params_legs):
     """The legs' stacked parameters with the quasi-static re-identification of the layout's carried
-    candidates at ``theta`` (:mod:`._carry`): each quasi-static parameter shifted in the fit's
-    unconstrained coordinate by the carry's interpolated shift.  Addition (the diagnosis's, not the
+    candidates at ``theta`` (:mod:`._carry`): each quasi-static parameter shifted by the carry's
+    interpolated shift (in log for the log-scaled ones).  Addition (the diagnosis's, not the
     paper's).  A shift of exactly 0 (every member at the candidate's neutral value, so every member
     that does not free it) leaves the value untouched, bit for bit."""
-    from ..fit import _transforms as T
+    from ._carry import from_natural, to_natural
 
     for c in layout.carry:
         du = c.delta_u(theta[layout.index(c.candidate, c.parameter)])
         for j, q in enumerate(c.names):
             old = getattr(params_legs.damper, q)
-            new = T.to_physical(q, T.to_unconstrained(q, old) + du[:, j])
+            new = from_natural(q, to_natural(q, old, jnp) + du[:, j], jnp)
             params_legs = params_legs.replace(**{q: jnp.where(du[:, j] == 0.0, old, new)})
     return params_legs
 

@@ -400,8 +400,11 @@ def diagnose(dataset, base, effects: Sequence[str], *, progress: Optional[Callab
     base_model = models[0]
     improved_sets = {d: dict(sets[d]) for d in legs}
     for c in layout.carry:
-        if c.candidate in best_fit.names:
-            improved_sets = c.sets_at(best_fit.theta[layout.index(c.candidate, c.parameter)], improved_sets)
+        if c.candidate in best_fit.names:  # the improved model's quasi-static parameters: refitted at the winner's value
+            v = float(best_fit.theta[layout.index(c.candidate, c.parameter)])
+            improved_sets, q_exact = C.exact_sets(c, dataset, base, improved_sets, v)
+            notes.append(f"{c.candidate}'s quasi-static parameters refitted at its value {v:.5g}: quasi-static chi2/N "
+                         f"{q_exact / c.n_qs:.4f} (the interpolated path's {(c.qs_chi2_knots[0] + c.qs_delta_chi2(v)) / c.n_qs:.4f}).")
     for d, scale in zip(legs, np.asarray(P.cd_scales(layout, best_fit.theta, len(legs), np))):
         improved_sets[d]["discharge_coefficient"] = sets[d]["discharge_coefficient"] * float(scale)
     qs_check = {}
