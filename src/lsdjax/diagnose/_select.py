@@ -77,26 +77,29 @@ def members_arrays(layout: P.Layout, members: Sequence[tuple], width: int, start
 
 
 FIT_TOL = 1.0e-5  # relative: a member is done when an iteration gains, or its linear model promises, less
-# ranking tolerance (the screen, held-out and pair fits): 5e-5 of a chi-square of 0.6-1.3e5 (the bundled campaign's
-# members) is 3-7, a tenth of the criterion's threshold; measured there, the members' last gains under 1e-5 were
-# 0.2-6.6 and cost the screen a tenth iteration (32 s).  The values named come from the polishing fit (FIT_TOL).
+# ranking tolerance on the gain of an accepted step (the screen, held-out and pair fits): 5e-5 of a chi-square
+# of 0.6-1.3e5 (the bundled campaign's members) is 3-7, a tenth of the criterion's threshold; measured there,
+# the members' last gains under 1e-5 were 0.2-6.6 and cost the screen a tenth iteration (32 s).  The promise
+# of the linear model stays at FIT_TOL: at 5e-5 it also stopped transducer dynamics after one rejected step,
+# 330 chi-square units above the baseline (measured).  The values named come from the polishing fit (FIT_TOL).
 RANK_TOL = 5.0e-5
 
 
 def fit_members(layout: P.Layout, members: Sequence[tuple], data: P.Data, *, width: int, starts=None, max_iterations: int = 12,
                 progress: Optional[Callable] = None, checkpoint=None, resume=None, tol: float = FIT_TOL) -> list[MemberFit]:
     """Fit every member (a tuple of candidate names; () is the baseline) at once; ``tol``: the relative
-    stopping tolerance (:data:`FIT_TOL`, or :data:`RANK_TOL` where a fit only ranks)."""
+    stopping tolerance on an accepted step's gain (:data:`FIT_TOL`, or :data:`RANK_TOL` where a fit only
+    ranks; the linear model's promise is always held to :data:`FIT_TOL`)."""
     member, u0, k = members_arrays(layout, members, width, starts)
     b = len(members)
     args = (member, _batch(data, b), jnp.asarray(u0))
-    # ftol = ptol = tol (1e-5 by default): a member stops when an iteration gains, or the linear model promises,
+    # ftol = tol, ptol = FIT_TOL (1e-5 by default): a member stops when an iteration gains, or the linear model promises,
     # < 1e-5 of its chi-square (~1 for the bundled campaign, far below the significance
     # threshold of 50); steps capped at 1.5 in the
     # unconstrained coordinates, so a wild trial cannot drive a whole batch to the step limit;
     # a member whose steps keep failing (damping above 1e3: steps of ~1e-3 of Gauss-Newton's) is done
     res = levenberg_marquardt(_residual_fn(layout), u0, args, max_iterations=max_iterations, ftol=tol, trials=(1.0, 10.0),
-                              max_step=1.5, lam_max=1e3, ptol=tol,
+                              max_step=1.5, lam_max=1e3, ptol=FIT_TOL,
                               progress=progress,
                               checkpoint=checkpoint, state=resume)
     theta = np.asarray(jax.vmap(lambda u, m: P.full_theta(layout, u, m))(jnp.asarray(res.u), member))
