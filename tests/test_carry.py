@@ -9,8 +9,10 @@ for bit.  (The absorbed case, a wall campaign whose baseline took a soft liquid,
 docs/diagnose.md.)
 """
 
+import dataclasses
 from pathlib import Path
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -51,8 +53,8 @@ def test_the_quasi_static_tests_bound_a_wall_the_liquid_cannot_absorb(setup):
     k = int(np.searchsorted(knots, 2.5e-10))  # the first knot past 2.5e-10 1/Pa (2.9e-10)
     assert per[k] - per[0] > 1.0 and per[-1] > 100.0, per
     # the residual the fits carry: its square is the chi-square above the path's lowest, plus 1
-    assert float(carry.qs_residual(0.0, np)) == pytest.approx(1.0)
-    assert float(carry.qs_residual(knots[2], np)) ** 2 == pytest.approx(carry.qs_chi2_knots[2] - carry.qs_chi2_knots[0] + 1.0)
+    assert float(C.qs_residual(carry, 0.0, np)) == pytest.approx(1.0)
+    assert float(C.qs_residual(carry, knots[2], np)) ** 2 == pytest.approx(carry.qs_chi2_knots[2] - carry.qs_chi2_knots[0] + 1.0)
     assert carry.qs_delta_chi2(knots[1]) == pytest.approx(carry.qs_chi2_knots[1] - carry.qs_chi2_knots[0])
 
 
@@ -80,14 +82,23 @@ def test_members_that_do_not_free_it_keep_their_sets(setup, paper_set):
     layout = P.Layout.of(["body_flexibility", "wall_compliance"], carry=[carry])
     assert P.Layout.of(["body_flexibility"], carry=[carry]).carry == ()  # only the candidates it names
     legs = P.stack([base.replace(damper=DamperParams(**sets[d])) for d in LEGS])
+    arrays = {carry.candidate: carry.arrays()}
     theta = jnp.asarray(layout.neutral())
-    same = P.carried(layout, theta, legs)
+    same = P.carried(layout, theta, legs, arrays)
     for q in carry.names:
         assert np.array_equal(np.asarray(getattr(same.damper, q)), np.asarray(getattr(legs.damper, q))), q
     v = 6.0e-10
-    theta = theta.at[1 + layout.entries.index(("wall_compliance", "wall_compliance_per_Pa"))].set(v)
-    moved = P.carried(layout, theta, legs)
+    theta = theta.at[layout.index("wall_compliance", "wall_compliance_per_Pa")].set(v)
+    moved = P.carried(layout, theta, legs, arrays)
     at = carry.sets_at(v, sets)
     for i, d in enumerate(LEGS):
         assert float(moved.damper.liquid_bulk_modulus_Pa[i]) == pytest.approx(at[d][Q], rel=1e-12)
         assert at[d][Q] > 1.2 * sets[d][Q]
+    # the carry's numbers are data, not constants of the compiled program: another campaign's carry
+    # (here: the same path, twice as far) reuses it (as constants they cost ~90 s of compilation per campaign)
+    other = dataclasses.replace(carry, coef=C._tuples(2.0 * np.asarray(carry.coef)))
+    f = jax.jit(lambda th, lg, c: P.carried(layout, th, lg, c).damper.liquid_bulk_modulus_Pa)
+    b1 = np.asarray(f(theta, legs, arrays))
+    b2 = np.asarray(f(theta, legs, {carry.candidate: other.arrays()}))
+    assert f._cache_size() == 1
+    assert np.allclose(np.log(b2 / [sets[d][Q] for d in LEGS]), 2.0 * np.log(b1 / [sets[d][Q] for d in LEGS]), rtol=1e-12)

@@ -33,6 +33,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Callable, Optional
 
+import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 
@@ -43,16 +44,72 @@ from ._locate import noise_rms
 CARRY_KNOTS = 8  # values of the candidate's parameter along which the quasi-static parameters are refitted
 
 
+class CarryArrays(eqx.Module):
+    """A :class:`Carry`'s numbers as arrays, which the compiled fits read as data (:class:`._problem.Data`'s
+    ``carry``): a new campaign's carry then reuses the programs another campaign compiled (as
+    compile-time constants they cost about 90 s of compilation per campaign, measured).
+
+    ``knots`` ``(K,)``; ``coef`` ``(4, K - 1, legs, names)``; ``qs_chi2`` ``(4, K - 1)``;
+    ``qs_min``: the lowest quasi-static chi-square at the knots."""
+
+    knots: jnp.ndarray
+    coef: jnp.ndarray
+    qs_chi2: jnp.ndarray
+    qs_min: jnp.ndarray
+
+
+def hermite(knots, coef, value, xp=jnp):
+    """A piecewise cubic ``coef`` ``(4, K - 1, ...)`` (highest power first, in ``t = (x - knots[0]) /
+    (knots[-1] - knots[0])`` from each segment's start) at ``value``, clipped to the knots' range."""
+    knots = xp.asarray(knots)
+    t_knots = (knots - knots[0]) / (knots[-1] - knots[0])
+    t = xp.clip((value - knots[0]) / (knots[-1] - knots[0]), 0.0, 1.0)
+    i = xp.clip(xp.searchsorted(t_knots, t, side="right") - 1, 0, knots.shape[0] - 2)
+    ci = xp.asarray(coef)[:, i]
+    dt = t - t_knots[i]
+    return ((ci[0] * dt + ci[1]) * dt + ci[2]) * dt + ci[3]
+
+
+def delta_u(arrays: CarryArrays, value, xp=jnp):
+    """(On a :class:`CarryArrays`, traced, or a :class:`Carry` with ``xp=numpy``.)  The shift ``(legs, names)`` of each leg's quasi-static parameters (in :func:`to_natural`'s
+    coordinate) at ``value``.
+
+    Values beyond the knots are clipped to them: the parameter's other side of neutral shifts
+    nothing, and the catalogue's bound is the last knot or near it."""
+    return hermite(arrays.knots, arrays.coef, value, xp)
+
+
+def qs_residual(arrays: CarryArrays, value, xp=jnp):
+    """(On a :class:`CarryArrays`, traced, or a :class:`Carry` with ``xp=numpy``.)  One residual whose square is the quasi-static tests' chi-square at ``value`` above its lowest
+    along the path, plus 1 (which keeps the square root smooth at that lowest point, where the
+    interpolant's slope is 0): appended to every member's residuals, so the fits and the
+    criterion count the quasi-static tests."""
+    q = hermite(arrays.knots, arrays.qs_chi2, value, xp) - arrays.qs_min
+    return xp.sqrt(xp.maximum(q, 0.0) + 1.0)
+
+
+@dataclasses.dataclass(frozen=True)
+class CarrySpec:
+    """What a :class:`._problem.Layout` keeps of a :class:`Carry`: its structure (which candidate's
+    parameter moves which quasi-static parameters), not its numbers."""
+
+    candidate: str
+    parameter: str
+    names: tuple
+
+
 @dataclasses.dataclass(frozen=True)
 class Carry:
-    """How one candidate's parameter moves every damper's quasi-static parameters (hashable: tuples).
+    """How one candidate's parameter moves every damper's quasi-static parameters.
 
     ``knots``: the parameter's values (from its neutral value towards its far bound) where the
     quasi-static tests were refitted; ``coef``: cubic Hermite coefficients ``(4, knots - 1, legs, names)``
     of the shift of each leg's parameter in :func:`to_natural`'s coordinate (0 at the first
     knot; 0 for a leg without a quasi-static test), in ``t = (x - knots[0]) / (knots[-1] -
-    knots[0])``; ``qs_chi2``: the same for the quasi-static tests' total chi-square
+    knots[0])`` (:func:`hermite`); ``qs_chi2``: the same for the quasi-static tests' total chi-square
     (``(4, knots - 1)``); ``qs_chi2_knots``: its values at the knots; ``n_qs``: their samples.
+    The compiled fits see :attr:`spec` (in the layout) and :meth:`arrays` (in the data); :func:`delta_u`
+    and :func:`qs_residual` evaluate either.
     """
 
     candidate: str
@@ -65,42 +122,25 @@ class Carry:
     qs_chi2_knots: tuple
     n_qs: int
 
-    def _t(self, value, xp):
-        k0, k1 = self.knots[0], self.knots[-1]
-        return xp.clip((value - k0) / (k1 - k0), 0.0, 1.0)
+    @property
+    def spec(self) -> CarrySpec:
+        return CarrySpec(self.candidate, self.parameter, self.names)
 
-    def _eval(self, coef, value, xp):
-        t_knots = (np.asarray(self.knots) - self.knots[0]) / (self.knots[-1] - self.knots[0])
-        t = self._t(value, xp)
-        i = xp.clip(xp.searchsorted(xp.asarray(t_knots), t, side="right") - 1, 0, len(self.knots) - 2)
-        c = xp.asarray(coef)
-        dt = t - xp.asarray(t_knots)[i]
-        ci = c[:, i]
-        return ((ci[0] * dt + ci[1]) * dt + ci[2]) * dt + ci[3]
+    def arrays(self) -> CarryArrays:
+        return CarryArrays(jnp.asarray(self.knots), jnp.asarray(self.coef), jnp.asarray(self.qs_chi2),
+                           jnp.asarray(self.qs_min))
 
-    def delta_u(self, value, xp=jnp):
-        """The shift ``(legs, names)`` of each leg's quasi-static parameters (in :func:`to_natural`'s
-        coordinate) at ``value``.
-
-        Values beyond the knots are clipped to them: the parameter's other side of neutral shifts
-        nothing, and the catalogue's bound is the last knot or near it."""
-        return self._eval(self.coef, value, xp)
-
-    def qs_residual(self, value, xp=jnp):
-        """One residual whose square is the quasi-static tests' chi-square at ``value`` above its lowest
-        along the path, plus 1 (which keeps the square root smooth at that lowest point, where the
-        interpolant's slope is 0): appended to every member's residuals, so the fits and the
-        criterion count the quasi-static tests."""
-        q = self._eval(self.qs_chi2, value, xp) - min(self.qs_chi2_knots)
-        return xp.sqrt(xp.maximum(q, 0.0) + 1.0)
+    @property
+    def qs_min(self) -> float:
+        return min(self.qs_chi2_knots)
 
     def qs_delta_chi2(self, value) -> float:
         """The quasi-static tests' chi-square at ``value`` minus at the first knot (the paper's model)."""
-        return float(self._eval(self.qs_chi2, float(value), np)) - float(self.qs_chi2_knots[0])
+        return float(hermite(self.knots, self.qs_chi2, float(value), np)) - float(self.qs_chi2_knots[0])
 
     def sets_at(self, value, sets: dict) -> dict:
         """``sets`` (damper -> parameters) with the quasi-static parameters shifted to ``value`` (host)."""
-        du = np.asarray(self.delta_u(float(value), np))
+        du = np.asarray(delta_u(self, float(value), np))
         out = {d: dict(v) for d, v in sets.items()}
         for i, d in enumerate(self.legs):
             for j, q in enumerate(self.names):
@@ -173,7 +213,7 @@ def profile(dataset, legs, base, sets: dict, name: str, *, n_knots: int = CARRY_
     for k, step in enumerate(steps):
         for i, d in enumerate(legs):
             if d in step:
-                vals, sse, _, du, _ = step[d]
+                vals, sse, _, du = step[d]
                 s2 = max(noise_rms(tests[d].force_N), 1e-12) ** 2
                 u[k, i] = [float(to_natural(q, vals[q])) for q in names]
                 uu = [float(T.to_unconstrained(q, vals[q])) for q in names]
@@ -182,9 +222,9 @@ def profile(dataset, legs, base, sets: dict, name: str, *, n_knots: int = CARRY_
     span = knots[-1] - knots[0]
     t = (knots - knots[0]) / span
     c = CubicHermiteSpline(t, u - u[:1], du_dv * span, axis=0).c  # (4, knots - 1, legs, names)
-    # the chi-square by its values alone (PCHIP: within its knots' range on every segment). Its slope from
-    # the refits (qs_refits's dsse_dvalue) is exact only at a converged refit, and a Hermite segment through it dipped
-    # 210 units (0.005 per sample) below both knots it joined: a gain no wall gives
+    # the chi-square by its values alone (PCHIP: within its knots' range on every segment). Its slope (the
+    # optimum's partial derivative) is exact only at a converged refit, and a Hermite segment through it dipped
+    # 210 units (0.005 per sample) below both knots it joined (measured): a gain no wall gives
     c_chi = PchipInterpolator(t, chi2).c
     return Carry(name, p, tuple(float(x) for x in knots), tuple(legs), names, _tuples(c), _tuples(c_chi),
                  tuple(float(x) for x in chi2), int(sum(len(tests[d].force_N) for d in tests)))

@@ -27,6 +27,7 @@ import numpy as np
 
 from ..catalogue import CATALOGUE, CHANNELS, build_variant, drop_channels
 from ..fit._problems import FitError, stack
+from ._carry import delta_u, from_natural, qs_residual, to_natural
 from ._locate import noise_rms
 
 LEG_CHANNELS = ("stroke_m", "main_force_N", "aux_force_N")
@@ -99,19 +100,23 @@ class Layout:
     gets a factor of its own, relative to the first leg's (which the common scale sets); they
     sit after the candidates' entries and every member of such a layout frees them (the
     polishing fit of a diagnosis's winner, :func:`lsdjax.diagnose._run.diagnose`).
-    ``carry``: for candidates the quasi-static tests see, how their parameter moves the legs'
-    quasi-static parameters (:mod:`._carry`; applied by :func:`carried`).
+    ``carry``: the candidates the quasi-static tests see, whose parameter moves the legs'
+    quasi-static parameters (:mod:`._carry`; applied by :func:`carried`): their structure only
+    (:class:`._carry.CarrySpec`); the numbers are data (:class:`Data`'s ``carry``), so one
+    compiled program serves every campaign.
     """
 
     candidates: tuple
     entries: tuple  # ((candidate, parameter), ...) after the Cd scale
     leg_cd: int = 0
-    carry: tuple = ()  # ._carry.Carry of the candidates that carry the quasi-static tests along
+    carry: tuple = ()  # ._carry.CarrySpec of the candidates that carry the quasi-static tests along
 
     @classmethod
     def of(cls, names: Sequence[str], leg_cd: int = 0, carry: Sequence = ()) -> "Layout":
+        """``carry``: :class:`._carry.Carry` (or their specs); only those of candidates in ``names`` are kept."""
         entries = tuple((n, p) for n in names for p in CATALOGUE[n].fit)
-        return cls(tuple(names), entries, int(leg_cd), tuple(c for c in carry if c.candidate in names))
+        specs = tuple(getattr(c, "spec", c) for c in carry)
+        return cls(tuple(names), entries, int(leg_cd), tuple(c for c in specs if c.candidate in names))
 
     def index(self, name: str, parameter: str) -> int:
         """Where candidate ``name``'s ``parameter`` sits in the full vector."""
@@ -123,10 +128,6 @@ class Layout:
         out = {"cd_scale": float(theta[0])} if cd_scale else {}
         out.update({f"{n}.{p}": float(theta[self.index(n, p)]) for n in names for p in CATALOGUE[n].fit})
         return out
-
-    def carried(self, name: str):
-        """The :class:`._carry.Carry` of candidate ``name``, or ``None``."""
-        return next((c for c in self.carry if c.candidate == name), None)
 
     @property
     def size(self) -> int:
@@ -209,13 +210,19 @@ class Data(eqx.Module):
     measured: dict
     sigma: dict
     weight: dict
+    carry: dict  # candidate -> ._carry.CarryArrays: the quasi-static tests carried along
 
 
-def make_data(records: DropRecords, params_by_leg: dict) -> Data:
+def make_data(records: DropRecords, params_by_leg: dict, carries: Sequence = ()) -> Data:
+    """The records and the legs' parameters as arrays; ``carries``: the :class:`._carry.Carry` of
+    the candidates that carry the quasi-static tests along (their legs must be the records')."""
+    for c in carries:
+        if tuple(c.legs) != tuple(records.legs):
+            raise ValueError(f"{c.candidate}: its quasi-static carry is for dampers {c.legs}, the records' are {records.legs}")
     j = lambda d: {k: jnp.asarray(v) for k, v in d.items()}
     return Data(stack([params_by_leg[l] for l in records.legs]), jnp.asarray(records.heights_m),
                 jnp.asarray(records.legs, dtype=jnp.float64), jnp.asarray(records.time_s), j(records.measured),
-                j(records.sigma), j(records.weight))
+                j(records.sigma), j(records.weight), {c.candidate: c.arrays() for c in carries})
 
 
 def full_theta(layout: Layout, u, member: Member):
@@ -231,7 +238,7 @@ def model_channels(layout: Layout, theta, data: Data, mode: str = "forward", key
     vector ``theta``; and the solver results."""
     variant = build_variant(layout.values(theta))
     scales = cd_scales(layout, theta, data.legs.shape[0])
-    params_legs = carried(layout, theta, data.params_legs)
+    params_legs = carried(layout, theta, data.params_legs, data.carry)
     adjoint = diffrax.ForwardMode() if mode == "forward" else None
 
     def leg(p, leg_no, scale, h):
@@ -242,16 +249,16 @@ def model_channels(layout: Layout, theta, data: Data, mode: str = "forward", key
     return jax.vmap(per_cond)(data.heights_m)
 
 
-def carried(layout: Layout, theta, params_legs):
+def carried(layout: Layout, theta, params_legs, carry: dict):
     """The legs' stacked parameters with the quasi-static re-identification of the layout's carried
     candidates at ``theta`` (:mod:`._carry`): each quasi-static parameter shifted by the carry's
-    interpolated shift (in log for the log-scaled ones).  Addition (the diagnosis's, not the
-    paper's).  A shift of exactly 0 (every member at the candidate's neutral value, so every member
-    that does not free it) leaves the value untouched, bit for bit."""
-    from ._carry import from_natural, to_natural
-
+    interpolated shift (in log for the log-scaled ones); ``carry``: :class:`Data`'s.  Addition (the
+    diagnosis's, not the paper's).  A shift of exactly 0 (every member at the candidate's neutral
+    value, so every member that does not free it) leaves the value untouched, bit for bit."""
     for c in layout.carry:
-        du = c.delta_u(theta[layout.index(c.candidate, c.parameter)])
+        if c.candidate not in carry:
+            raise ValueError(f"the layout carries {c.candidate}'s quasi-static tests; the data holds no carry for it")
+        du = delta_u(carry[c.candidate], theta[layout.index(c.candidate, c.parameter)])
         for j, q in enumerate(c.names):
             old = getattr(params_legs.damper, q)
             new = from_natural(q, to_natural(q, old, jnp) + du[:, j], jnp)
@@ -292,7 +299,7 @@ def residual(layout: Layout, u, member: Member, data: Data):
     out, result = model_channels(layout, theta, data)
     r = [x.reshape(-1) for x in residual_parts(out, data.measured, data.sigma, data.weight).values()]
     # the quasi-static tests carried along: one residual per carried candidate (._carry.Carry.qs_residual)
-    r += [c.qs_residual(theta[layout.index(c.candidate, c.parameter)])[None] for c in layout.carry]
+    r += [qs_residual(data.carry[c.candidate], theta[layout.index(c.candidate, c.parameter)])[None] for c in layout.carry]
     r = jnp.concatenate(r)
     ok = jnp.all(result == diffrax.RESULTS.successful)
     return jnp.where(ok, r, jnp.nan)

@@ -91,8 +91,8 @@ def _qs_residuals(dataset, legs, base, sets) -> list:
     return out
 
 
-def quasi_static_check(dataset, legs, base, sets, improved_sets, layout, fit) -> dict:
-    """A damper-side winner's prediction of the quasi-static tests (which it was not fitted to).
+def quasi_static_check(dataset, legs, base, sets, improved_sets, layout, fit, carried_chi2=None) -> dict:
+    """A damper-side winner's prediction of the quasi-static tests (which it was not fitted to, unless carried).
 
     The quasi-static tests predicted by the paper's model with the baseline sets, and by the
     improved model (the improved sets, the winner's damper-side effects at their fitted values),
@@ -100,9 +100,11 @@ def quasi_static_check(dataset, legs, base, sets, improved_sets, layout, fit) ->
     effects the reduced quasi-static model carries change it (viscous friction, the wall's
     compliance).  For a candidate that carried the quasi-static tests along (``carried``,
     :mod:`._carry`) the improved sets hold its re-identified quasi-static parameters, so this is
-    the interpolated re-identification checked against the tests themselves; for the others the
-    baseline's parameters, identified without the effect, stand.  Empty when there is nothing
-    to check.
+    the re-identification at the winner's value; for the others the baseline's parameters,
+    identified without the effect, stand.  ``carried_chi2``: candidate -> the quasi-static
+    chi-square of that re-identification (:func:`._carry.exact_sets`, on the same sets): where the
+    carried candidate is the winner's only damper-side effect it is the answer, not recomputed.
+    Empty when there is nothing to check.
     """
     from ..fit._stages import qs_curves
     from ..systems import DamperModel
@@ -120,7 +122,10 @@ def quasi_static_check(dataset, legs, base, sets, improved_sets, layout, fit) ->
         return total / sum(len(c[1]) for c in curves.values())
 
     before = chi2(DamperModel(), sets)
-    after = chi2(DamperModel(effects=DamperModel().effects + mods), improved_sets)
+    if carried_chi2 and list(carried_chi2) == damper_side:
+        after = carried_chi2[damper_side[0]] / sum(len(t.force_N) for t in dataset.quasi_static() if t.damper in tested)
+    else:
+        after = chi2(DamperModel(effects=DamperModel().effects + mods), improved_sets)
     return {"effects": damper_side, "carried": [c.candidate for c in layout.carry if c.candidate in fit.names],
             "chi2_per_sample_before": before, "chi2_per_sample_after": after,
             "n_samples": int(sum(len(t.force_N) for t in dataset.quasi_static() if t.damper in tested))}
@@ -232,7 +237,7 @@ def diagnose(dataset, base, effects: Sequence[str], *, progress: Optional[Callab
     layout = P.Layout.of(effects, carry=carries)
     width = 1 + max(len(CATALOGUE[e].fit) for e in effects)
     members = [()] + [(e,) for e in effects]
-    data = P.make_data(records, params_by_leg)
+    data = P.make_data(records, params_by_leg, carries)
     test_ids = {t.condition: t.id for t in dataset.drops()}
     phases = _phases(dataset)
 
@@ -301,7 +306,8 @@ def diagnose(dataset, base, effects: Sequence[str], *, progress: Optional[Callab
         sub = [()] + top
         sub_starts = [layout.starts_of(fits[members.index(m)].theta, m) for m in sub]
         chi2_by_key = run("heldout", lambda: S.heldout_chi2(layout, sub, records, params_by_leg, width, progress=progress,
-                                                            starts=sub_starts, max_iterations=max_iterations, iterations=iterations))
+                                                            starts=sub_starts, max_iterations=max_iterations, iterations=iterations,
+                                                            carries=carries))
         gains, per_channel = S.heldout_gains(chi2_by_key)
         for key, rows in per_channel.items():
             heldout_channels[key] = {"+".join(m) or "baseline": row for m, row in zip(sub, rows)}
@@ -392,28 +398,32 @@ def diagnose(dataset, base, effects: Sequence[str], *, progress: Optional[Callab
     unexplained = None
     if learn == "always" or (learn == "auto" and best_fit.chi2 / n > DISCOVER_IF_REDUCED_CHI2):
         t = time.perf_counter()
-        unexplained = run("learned", lambda: learn_residual(layout, best_fit, records, params_by_leg, located1 or located0,
+        unexplained = run("learned", lambda: learn_residual(layout, best_fit, records, params_by_leg, located1 or located0, carries=carries,
                                                             steps=learn_steps, progress=progress))
         timings["learned residual"] = time.perf_counter() - t
         notes.append(("unexplained structure: " if unexplained.significant else "no significant unexplained structure: ")
                      + unexplained.text + ".")
     base_model = models[0]
     improved_sets = {d: dict(sets[d]) for d in legs}
-    for c in layout.carry:
-        if c.candidate in best_fit.names:  # the improved model's quasi-static parameters: refitted at the winner's value
-            v = float(best_fit.theta[layout.index(c.candidate, c.parameter)])
-            improved_sets, q_exact = C.exact_sets(c, dataset, base, improved_sets, v)
-            notes.append(f"{c.candidate}'s quasi-static parameters refitted at its value {v:.5g}: quasi-static chi2/N "
-                         f"{q_exact / c.n_qs:.4f} (the interpolated path's {(c.qs_chi2_knots[0] + c.qs_delta_chi2(v)) / c.n_qs:.4f}).")
     for d, scale in zip(legs, np.asarray(P.cd_scales(layout, best_fit.theta, len(legs), np))):
         improved_sets[d]["discharge_coefficient"] = sets[d]["discharge_coefficient"] * float(scale)
+    carried_chi2 = {}
+    for c in carries:
+        if c.candidate in best_fit.names:  # the improved model's quasi-static parameters: refitted at the winner's value
+            v = float(best_fit.theta[layout.index(c.candidate, c.parameter)])
+            improved_sets, carried_chi2[c.candidate] = C.exact_sets(c, dataset, base, improved_sets, v)
+            notes.append(f"{c.candidate}'s quasi-static parameters refitted at its value {v:.5g}: quasi-static chi2/N "
+                         f"{carried_chi2[c.candidate] / c.n_qs:.4f} (the interpolated path's "
+                         f"{(c.qs_chi2_knots[0] + c.qs_delta_chi2(v)) / c.n_qs:.4f}).")
     qs_check = {}
     if winner is not None:
         t = time.perf_counter()
-        qs_check = quasi_static_check(dataset, legs, base, sets, improved_sets, layout, best_fit)
+        qs_check = quasi_static_check(dataset, legs, base, sets, improved_sets, layout, best_fit, carried_chi2)
         if qs_check:
             timings["quasi-static check"] = time.perf_counter() - t
-            notes.append(f"the quasi-static tests, which the candidates were not fitted to: chi2/N "
+            how = ("which the fits counted (carried along)" if qs_check["carried"]
+                   else "which the candidates were not fitted to")
+            notes.append(f"the quasi-static tests, {how}: chi2/N "
                          f"{qs_check['chi2_per_sample_before']:.4f} (paper's model) -> {qs_check['chi2_per_sample_after']:.4f} "
                          f"(with {', '.join(qs_check['effects'])}).")
     timings["total"] = time.perf_counter() - t0
@@ -447,7 +457,7 @@ class Unexplained:
     text: str
 
 
-def learn_residual(layout, fit, records: P.DropRecords, params_by_leg: dict, located, *, steps: int = 150,
+def learn_residual(layout, fit, records: P.DropRecords, params_by_leg: dict, located, *, carries=(), steps: int = 150,
                    learning_rate: float = 3e-2, progress: Optional[Callable] = None) -> Unexplained:
     """A small network term fitted with the physics, then the sparse form of what it learned.
 
@@ -484,9 +494,9 @@ def learn_residual(layout, fit, records: P.DropRecords, params_by_leg: dict, loc
     values = {c: v for c, v in layout.values(fit.theta).items() if c in fit.names}
     scales = dict(zip(records.legs, np.asarray(P.cd_scales(layout, fit.theta, len(records.legs), np))))
     data = P.make_data(records, {d: p.replace(discharge_coefficient=p.damper.discharge_coefficient * float(scales[d]))
-                                 for d, p in params_by_leg.items()})
+                                 for d, p in params_by_leg.items()}, carries)
     if layout.carry:  # a carried winner's quasi-static parameters, at its fitted value
-        data = eqx.tree_at(lambda x: x.params_legs, data, P.carried(layout, jnp.asarray(fit.theta), data.params_legs))
+        data = eqx.tree_at(lambda x: x.params_legs, data, P.carried(layout, jnp.asarray(fit.theta), data.params_legs, data.carry))
 
     def variant_of(lrn):
         if port == "damper_force_N":

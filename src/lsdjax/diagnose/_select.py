@@ -305,12 +305,12 @@ def score(fits: Sequence[MemberFit], n: int, heldout: dict, chi2_channels: Seque
 
 
 def heldout_chi2(layout, members, records: P.DropRecords, params_by_leg, width, progress=None, starts=None,
-                 max_iterations: int = 12, iterations=None) -> dict:
+                 max_iterations: int = 12, iterations=None, carries=()) -> dict:
     """Fit on each condition alone, predict the others: ``{'c1->c2': [per-channel chi-square or None, per member]}``.
 
     ``None`` marks a member whose prediction failed to integrate.  ``iterations(name) ->
     (checkpoint, resume)`` (optional) checkpoints each fit between its iterations (names
-    ``heldout.cN``).  :func:`heldout_gains` turns the result into gains against the baseline
+    ``heldout.cN``); ``carries``: the layout's quasi-static carries (:func:`._problem.make_data`).  :func:`heldout_gains` turns the result into gains against the baseline
     (``members[0]``)."""
     out = {}
     conds = records.conditions
@@ -318,14 +318,14 @@ def heldout_chi2(layout, members, records: P.DropRecords, params_by_leg, width, 
         return out
     for c in conds:
         ck, state = iterations(f"heldout.c{c}") if iterations else (None, None)
-        fits = fit_members(layout, members, P.make_data(records.subset([c]), params_by_leg), width=width, starts=starts,
+        fits = fit_members(layout, members, P.make_data(records.subset([c]), params_by_leg, carries), width=width, starts=starts,
                            max_iterations=max_iterations, tol=RANK_TOL,
                            progress=(lambda i, cost, c=c: progress(f"fit on c{c}", i, cost)) if progress else None,
                            checkpoint=ck, resume=state)
         for other in conds:
             if other != c:
                 test = records.subset([other])
-                model, ok = channels(layout, fits, P.make_data(test, params_by_leg), width)
+                model, ok = channels(layout, fits, P.make_data(test, params_by_leg, carries), width)
                 out[f"c{c}->c{other}"] = [chi2_of(m, test) if o else None for m, o in zip(model, ok)]
     return out
 

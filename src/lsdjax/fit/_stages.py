@@ -153,13 +153,12 @@ def qs_refits(dataset: Dataset, dampers: list[int], base: Parameters, sets: dict
     bundled and a wall campaign); where it cannot, the parameters run to their bounds and more
     iterations only refine a chi-square already far above the noise (an upper bound there).
 
-    Returns one dict per step: ``{damper: (params, sse_N2, n_samples, du_dvalue, dsse_dvalue)}``:
+    Returns one dict per step: ``{damper: (params, sse_N2, n_samples, du_dvalue)}``:
     ``sse_N2`` the sum of squared force residuals at the optimum; ``du_dvalue`` (per name) how the
     optimum moves with the value in the fit's unconstrained coordinates, by the implicit-function
-    theorem on the Gauss-Newton normal equations, ``-(J_u^T J_u)^-1 J_u^T dr/dvalue``; and
-    ``dsse_dvalue`` the optimum's sum of squares' derivative (its partial one, the optimum being
-    stationary in the parameters).  Both are exact where the refit converged, and let
-    :mod:`lsdjax.diagnose._carry` interpolate the path by cubic Hermite segments.
+    theorem on the Gauss-Newton normal equations, ``-(J_u^T J_u)^-1 J_u^T dr/dvalue``: exact where
+    the refit converged, it lets :mod:`lsdjax.diagnose._carry` interpolate the path by cubic
+    Hermite segments.
     """
     tests = {t.damper: t for t in dataset.quasi_static() if t.damper in dampers}
     fit_d = [d for d in dampers if d in tests]
@@ -187,29 +186,26 @@ def qs_refits(dataset: Dataset, dampers: list[int], base: Parameters, sets: dict
             bad = [d for d, c in zip(fit_d, cost) if not np.isfinite(c)]
             raise P.FitError(f"quasi-static refit with {effect_type.__name__}.{parameter} = {value:g} (step {k + 1} of "
                              f"{len(values)}): the reduced quasi-static model failed to integrate for damper(s) {bad}")
-        du, dcost = (np.asarray(x) for x in path_derivative(jnp.asarray(res.u), jnp.asarray(float(value)), d0, data, bases,
-                                                            jnp.asarray(u)))
+        du = np.asarray(path_derivative(jnp.asarray(res.u), jnp.asarray(float(value)), d0, data, bases, jnp.asarray(u)))
         u = np.asarray(res.u)
         step = {}
         for i, d in enumerate(fit_d):
             vals = {n: float(T.to_physical(n, jnp.asarray(u[i, j]))) for j, n in enumerate(names)}
-            step[d] = (vals, float(cost[i] * norm2[i]), int(tests[d].n_samples), dict(zip(names, map(float, du[i]))),
-                       float(dcost[i] * norm2[i]))
+            step[d] = (vals, float(cost[i] * norm2[i]), int(tests[d].n_samples), dict(zip(names, map(float, du[i]))))
         out.append(step)
     return out
 
 
 @functools.lru_cache(maxsize=8)
 def _qs_path_derivative(speed_m_s: float, amplitude_m: float, names: tuple, effect_type, parameter: str):
-    """``(du/dvalue, dcost/dvalue)`` of each damper's quasi-static optimum (see :func:`qs_refits`), vmapped."""
+    """``du/dvalue`` of each damper's quasi-static optimum (see :func:`qs_refits`), vmapped."""
     residual = _qs_effect_residual(speed_m_s, amplitude_m, names)
 
     def one(u, value, d0, dat, base, u_start):
         f = lambda uu, vv: residual(uu, (d0, dat, effect_type(**{parameter: vv}), base, u_start))
-        r = f(u, value)
         ju = jax.jacfwd(f, argnums=0)(u, value)
         jv = jax.jacfwd(f, argnums=1)(u, value)
-        return -jnp.linalg.solve(ju.T @ ju, ju.T @ jv), 2.0 * r @ jv
+        return -jnp.linalg.solve(ju.T @ ju, ju.T @ jv)
 
     return jax.jit(jax.vmap(one, in_axes=(0, None, 0, 0, 0, 0)))
 
