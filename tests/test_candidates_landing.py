@@ -10,7 +10,7 @@ from lsdjax.physics.transducer import TransducerDynamics
 from lsdjax.synth import parse_conceal
 
 TS = np.linspace(0.0, 0.4, 2001)
-LANDING_SIDE = ("body_flexibility", "strut_compliance", "main_joint_freeplay", "aux_joint_freeplay", "compliant_ground",
+LANDING_SIDE = ("body_flexibility", "second_body_mode", "strut_compliance", "main_joint_freeplay", "aux_joint_freeplay", "compliant_ground",
                 "transducer_dynamics", "asymmetric_landing")
 
 
@@ -109,3 +109,38 @@ def test_conceal_draws_within_range_and_is_seeded():
         parse_conceal("aux_joint_freeplay:gap_m=1.0", 1)
     with pytest.raises(LsdjaxError, match="warp"):
         parse_conceal("warp", 1)
+
+
+def test_a_second_body_mode_adds_its_own_oscillation(mean_params):
+    """Two modes (the catalogue's body_flexibility + second_body_mode): against the first mode alone,
+    the acceleration gains an oscillation near the second mode's frequency; the momentum stays the
+    rigid model's (the two modal masses come out of the rigid part, so the free-fall phase is unchanged)."""
+    one = {"body_flexibility": {"mass_fraction": 0.3, "frequency_hz": 30.0, "damping_ratio": 0.05}}
+    two = {**one, "second_body_mode": {"mass_fraction": 0.12, "frequency_hz": 62.0, "damping_ratio": 0.03}}
+    a = simulate_drops(build_variant(one), {1: mean_params}, 0.10, TS)[1]
+    b = simulate_drops(build_variant(two), {1: mean_params}, 0.10, TS)[1]
+    d = b["accel_m_s2"] - a["accel_m_s2"]
+    spec = np.abs(np.fft.rfft(d * np.hanning(len(d))))
+    f = np.fft.rfftfreq(len(d), TS[1] - TS[0])
+    assert 50.0 < f[np.argmax(spec)] < 70.0 and np.std(d) > 1.0
+    free = TS < 0.1  # before touchdown (0.143 s from 0.10 m): the body falls at -g with or without the modes
+    assert np.allclose(b["accel_m_s2"][free], a["accel_m_s2"][free], atol=1e-9)
+
+
+def test_an_extension_is_tried_only_with_what_it_extends():
+    from types import SimpleNamespace
+
+    from lsdjax._errors import ParameterError
+    from lsdjax.catalogue import parse_effects
+    from lsdjax.diagnose._run import pair_partners
+
+    assert CATALOGUE["second_body_mode"].extends == "body_flexibility"
+    assert "extends body_flexibility" in CATALOGUE["second_body_mode"].describe()
+    with pytest.raises(ParameterError, match="second_body_mode extends body_flexibility"):
+        parse_effects("strut_compliance,second_body_mode")
+    assert parse_effects("body_flexibility,second_body_mode") == ["body_flexibility", "second_body_mode"]
+    ranking = [SimpleNamespace(names=n, failed=f) for n, f in
+               [((), False), (("body_flexibility",), False), (("strut_compliance",), True), (("compliant_ground",), False)]]
+    effects = ["body_flexibility", "second_body_mode", "strut_compliance", "compliant_ground"]
+    assert pair_partners(("body_flexibility",), ranking, effects) == (["second_body_mode"], ["compliant_ground"])
+    assert pair_partners(("compliant_ground",), ranking, effects) == ([], ["body_flexibility"])

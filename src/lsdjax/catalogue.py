@@ -26,7 +26,7 @@ import numpy as np
 from . import _x64  # noqa: F401
 from ._errors import ParameterError
 from .physics.asymmetric_landing import AsymmetricLanding
-from .physics.body_flexibility import BodyMode
+from .physics.body_flexibility import BodyMode, SecondBodyMode
 from .physics.ground_compliance import CompliantGround
 from .physics.joint_freeplay import AuxJointFreeplay, MainJointFreeplay
 from .physics.strut_compliance import StrutCompliance
@@ -49,7 +49,10 @@ class Candidate:
     transform is flat.  ``quasi_static``: the quasi-static tests see the effect (the reduced
     quasi-static model carries it and it changes the recorded force), so a diagnosis refits the
     quasi-static parameters along its parameter (:mod:`lsdjax.diagnose._carry`) instead of
-    taking the baseline's, which were identified without it.
+    taking the baseline's, which were identified without it.  ``extends``: the candidate this one
+    refines (a second body mode extends the first): a diagnosis does not screen it alone, it
+    tries it only together with that candidate, when that one wins and leaves more to explain
+    (:func:`lsdjax.diagnose._run.diagnose`'s pair stage).
     """
 
     name: str
@@ -61,6 +64,7 @@ class Candidate:
     start: Mapping[str, float]
     log: tuple[str, ...] = ()
     quasi_static: bool = False
+    extends: str = ""
 
     @property
     def signature(self) -> str:
@@ -105,6 +109,8 @@ class Candidate:
             lines.append(f"    {p} in [{lo:g}, {hi:g}] {self.unit(p)}, neutral {self.neutral(p):g}")
         if self.quasi_static:
             lines.append("    quasi-static tests: carried along (a diagnosis refits their parameters along this one's)")
+        if self.extends:
+            lines.append(f"    extends {self.extends}: tried only together with it (not screened alone)")
         lines.append(f"    signature: {self.signature}")
         return "\n".join(lines)
 
@@ -140,6 +146,11 @@ def _build_catalogue() -> dict[str, Candidate]:
                   ("mass_fraction", "frequency_hz", "damping_ratio"),
                   {"mass_fraction": (0.15, 0.35), "frequency_hz": (18.0, 40.0), "damping_ratio": (0.02, 0.08)},
                   {"mass_fraction": 0.02, "frequency_hz": 30.0, "damping_ratio": 0.05}, log=("frequency_hz", "damping_ratio")),
+        Candidate("second_body_mode", "main-body flexibility: a second structural mode", SecondBodyMode, "landing",
+                  ("mass_fraction", "frequency_hz", "damping_ratio"),
+                  {"mass_fraction": (0.08, 0.15), "frequency_hz": (45.0, 75.0), "damping_ratio": (0.02, 0.05)},
+                  {"mass_fraction": 0.02, "frequency_hz": 60.0, "damping_ratio": 0.05}, log=("frequency_hz", "damping_ratio"),
+                  extends="body_flexibility"),
         Candidate("strut_compliance", "leg/strut bending compliance in series with the damper", StrutCompliance, "landing",
                   ("compliance_m_N",), {"compliance_m_N": (3.0e-7, 1.0e-6)}, {"compliance_m_N": 5.0e-9}),
         Candidate("main_joint_freeplay", "freeplay in the main strut joints", MainJointFreeplay, "landing", ("gap_m",),
@@ -157,7 +168,11 @@ def _build_catalogue() -> dict[str, Candidate]:
                   ("tilt_x_m", "tilt_y_m"), {"tilt_x_m": (-0.012, 0.012), "tilt_y_m": (-0.012, 0.012)},
                   {"tilt_x_m": 1.0e-4, "tilt_y_m": -1.0e-4}),
     ]
-    return {c.name: c for c in cands}
+    out = {c.name: c for c in cands}
+    for c in cands:
+        if c.extends and c.extends not in out:
+            raise ParameterError(f"catalogue: {c.name} extends {c.extends!r}, which the catalogue does not have")
+    return out
 
 
 CATALOGUE: dict[str, Candidate] = _build_catalogue()
@@ -216,7 +231,9 @@ def parse_effects(text: str) -> list[str]:
     if not names:
         raise ParameterError(f"--effects {text!r}: expected 'all' or catalogue names")
     for n in names:
-        get(n)
+        base = get(n).extends
+        if base and base not in names:
+            raise ParameterError(f"--effects {text!r}: {n} extends {base} and is tried only together with it; name {base} too")
     return names
 
 

@@ -167,6 +167,36 @@ def tilt_start(dataset, legs, gravity_m_s2: float, threshold_m: float = 2.0e-4):
     return {"asymmetric_landing.tilt_x_m": clip(x), "asymmetric_landing.tilt_y_m": clip(y)}
 
 
+PAIR_PARTNERS = 4  # screened candidates (best by the criterion) tried as the winner's second effect
+
+
+def pair_partners(winner: tuple, ranking, effects: Sequence[str]) -> tuple[list, list]:
+    """The second effects the pair stage tries with ``winner``: the candidates that extend it (a second
+    body mode, never screened alone), and the best :data:`PAIR_PARTNERS` other screened candidates
+    that did not fail (``ranking``: the screen's scores, baseline first)."""
+    ext = [e for e in effects if CATALOGUE[e].extends and (CATALOGUE[e].extends,) == tuple(winner)]
+    others = [s.names[0] for s in ranking[1:] if s.names != tuple(winner) and not s.failed][:PAIR_PARTNERS]
+    return ext, others
+
+
+def extension_start(name: str, records, model, test_ids, phases, notes: list) -> dict:
+    """Start values of an extension candidate (never screened) paired with the winner: for a second
+    body mode, the spectral peak of the winner's acceleration residual when it stands out above
+    the noise inside the mode's frequency range (else the catalogue's start)."""
+    cand = CATALOGUE[name]
+    if "frequency_hz" not in cand.fit:
+        return {}
+    lo_f, hi_f = cand.bounds("frequency_hz")
+    located = L.locate(_residuals(records, model, test_ids), phases)
+    acc = [c for c in located.channels if c.channel == "accel_m_s2" and c.significant and c.spectrum.significant
+           and lo_f <= c.spectrum.peak_hz <= hi_f]
+    if not acc:
+        return {}
+    f = float(acc[0].spectrum.peak_hz)
+    notes.append(f"{name} fitted from the spectral peak of the winner's acceleration residual, {f:.1f} Hz.")
+    return {f"{name}.frequency_hz": f}
+
+
 def _phases(dataset) -> dict:
     ph = {t.id: L.detect_quasi_static_phases(t.time_s, t.stroke_m) for t in dataset.quasi_static()}
     for t in dataset.drops():
@@ -235,8 +265,10 @@ def diagnose(dataset, base, effects: Sequence[str], *, progress: Optional[Callab
     if carries:
         timings["quasi-static refits"] = time.perf_counter() - t
     layout = P.Layout.of(effects, carry=carries)
-    width = 1 + max(len(CATALOGUE[e].fit) for e in effects)
-    members = [()] + [(e,) for e in effects]
+    # a candidate that extends another (a second body mode) is not screened alone: the pair stage tries it with that one
+    screened = [e for e in effects if not CATALOGUE[e].extends]
+    width = 1 + max(len(CATALOGUE[e].fit) for e in screened)
+    members = [()] + [(e,) for e in screened]
     data = P.make_data(records, params_by_leg, carries)
     test_ids = {t.condition: t.id for t in dataset.drops()}
     phases = _phases(dataset)
@@ -261,7 +293,7 @@ def diagnose(dataset, base, effects: Sequence[str], *, progress: Optional[Callab
     notes.append(f"all members start from the common discharge-coefficient scale {cd0:.4f} (a batched scan of the baseline).")
     # one-parameter candidates: the best of a few values of the parameter (batched, same compiled model)
     t_scan = time.perf_counter()
-    scanned = S.scan_starts(layout, effects, data, records, width, len(members), cd0)
+    scanned = S.scan_starts(layout, screened, data, records, width, len(members), cd0)
     timings["start scan"] = time.perf_counter() - t_scan
     for e, (x, c, c0) in scanned.items():
         starts[members.index((e,))][f"{e}.{CATALOGUE[e].fit[0]}"] = x
@@ -329,16 +361,19 @@ def diagnose(dataset, base, effects: Sequence[str], *, progress: Optional[Callab
     if winner is not None:
         best_fit = fits[members.index(winner.names)]
         red = best_fit.chi2 / n
-        if red > COMBINE_IF_REDUCED_CHI2 and len(effects) > 1:
+        ext, others = pair_partners(winner.names, ranking, effects)
+        if red > COMBINE_IF_REDUCED_CHI2 and (ext or others):
             t = time.perf_counter()
-            others = [s.names[0] for s in ranking[1:] if s.names != winner.names and not s.failed][:4]
-            pairs = [winner.names] + [winner.names + (o,) for o in others]
+            pairs = [winner.names] + [winner.names + (o,) for o in ext + others]
             w2 = 1 + max(sum(len(CATALOGUE[c].fit) for c in m) for m in pairs)
             ws = layout.starts_of(best_fit.theta, winner.names)
             ck_pairs, state_pairs = its("pairs")
-            # each pair starts from the winner's fit and the second effect's own screening fit
+            # each pair starts from the winner's fit and the second effect's own screening fit; an
+            # extension (never screened) from its catalogue start, or its mode's spectral start
             own = {o: layout.starts_of(fits[members.index((o,))].theta, (o,), cd_scale=False) for o in others}
-            pair_starts = [ws] + [{**ws, **own[o]} for o in others]
+            own.update({e: extension_start(e, records, models[members.index(winner.names)], test_ids, phases, notes)
+                        for e in ext})
+            pair_starts = [ws] + [{**ws, **own[o]} for o in ext + others]
             pfits = run("pairs", lambda: S.fit_members(layout, pairs, data, width=w2, starts=pair_starts,
                                                        max_iterations=max_iterations, tol=S.RANK_TOL,
                                                        progress=(lambda i, c: progress("pairs", i, c)) if progress else None,

@@ -1,4 +1,4 @@
-"""Main-body flexibility: one structural mode of the vehicle body (a candidate missing effect).
+"""Main-body flexibility: one or two structural modes of the vehicle body (candidate missing effects).
 
 Addition (not in the paper; the paper suspects "structural flexibility" for its remaining
 acceleration mismatch).  The upper mass ``m_u`` (a quarter of the vehicle) is split into a
@@ -16,6 +16,11 @@ Signature: drops only (the quasi-static test has no body); an oscillation at abo
 (shifted by the coupling to the struts) after touchdown, strongest in the body acceleration,
 also in the main and aux strut forces, in phase across all legs; amplitude grows with the
 impact velocity.
+
+A second mode (:class:`SecondBodyMode`) is another modal mass on its own spring-damper, in
+parallel with the first (the modal representation of a body with two modes below the
+recordings' band): the catalogue's ``second_body_mode``, which a diagnosis tries only together
+with ``body_flexibility`` (its ``extends``).
 """
 
 from __future__ import annotations
@@ -27,7 +32,26 @@ import jax.numpy as jnp
 from ._effect import Effect, parameter
 
 
-class BodyMode(Effect):
+class _Mode(Effect):
+    """The dynamics shared by the body's modes (fields and class variables in the final classes)."""
+
+    def initial_state(self, params, ctx):
+        return jnp.stack([ctx["body_y_m"], ctx["body_v_m_s"]])
+
+    def _spring(self, ctx, state):
+        w = 2.0 * jnp.pi * self.frequency_hz
+        return w * w * (state[0] - ctx["body_y_m"]) + 2.0 * self.damping_ratio * w * (state[1] - ctx["body_v_m_s"])
+
+    def modify(self, ctx, state, params):
+        return {"upper_mass_kg": -self.mass_fraction * params.vehicle.upper_mass_kg}
+
+    def __call__(self, ctx, state, params):
+        a = self._spring(ctx, state)  # modal spring force per unit modal mass
+        force = self.mass_fraction * params.vehicle.upper_mass_kg * a
+        return {"body_force_N": force}, jnp.stack([state[1], -a - params.vehicle.gravity_m_s2])
+
+
+class BodyMode(_Mode):
     """One body mode: modal mass fraction ``phi``, frequency ``f`` (Hz), damping ratio ``zeta``."""
 
     mass_fraction: jnp.ndarray = parameter(0.0)
@@ -47,17 +71,29 @@ class BodyMode(Effect):
     signature: ClassVar[str] = ("drops only; a post-touchdown oscillation near the mode frequency, led by the body "
                                 "acceleration and seen in the strut forces of all legs in phase")
 
-    def initial_state(self, params, ctx):
-        return jnp.stack([ctx["body_y_m"], ctx["body_v_m_s"]])
 
-    def _spring(self, ctx, state):
-        w = 2.0 * jnp.pi * self.frequency_hz
-        return w * w * (state[0] - ctx["body_y_m"]) + 2.0 * self.damping_ratio * w * (state[1] - ctx["body_v_m_s"])
+class SecondBodyMode(_Mode):
+    """A second body mode, above the first: the same dynamics (a modal mass ``phi_2 m_u`` on its own
+    spring-damper, in parallel with the first mode's), its own states.  Addition.
 
-    def modify(self, ctx, state, params):
-        return {"upper_mass_kg": -self.mass_fraction * params.vehicle.upper_mass_kg}
+    With both modes the rigid part keeps ``(1 - phi_1 - phi_2) m_u`` (each mode's ``upper_mass_kg``
+    port is additive), so mass and momentum stay the rigid model's, and ``phi_2 = 0`` is the
+    one-mode model exactly.  Its frequency range starts at 40 Hz, above the first mode's
+    concealment range (18-40 Hz), so the two do not trade places."""
 
-    def __call__(self, ctx, state, params):
-        a = self._spring(ctx, state)  # modal spring force per unit modal mass
-        force = self.mass_fraction * params.vehicle.upper_mass_kg * a
-        return {"body_force_N": force}, jnp.stack([state[1], -a - params.vehicle.gravity_m_s2])
+    mass_fraction: jnp.ndarray = parameter(0.0)
+    frequency_hz: jnp.ndarray = parameter(60.0)
+    damping_ratio: jnp.ndarray = parameter(0.05)
+
+    name: ClassVar[str] = "second_body_mode"
+    equations: ClassVar[str] = "addition"
+    ports: ClassVar[tuple[str, ...]] = ("upper_mass_kg", "body_force_N")
+    state_names: ClassVar[tuple[str, ...]] = ("modal_position_m", "modal_velocity_m_s")
+    state_scales: ClassVar[tuple[float, ...]] = (1.0, 1.0)
+    parameters: ClassVar[dict] = {
+        "mass_fraction": (0.0, 0.3, 0.0, "-"),
+        "frequency_hz": (40.0, 200.0, 60.0, "Hz"),
+        "damping_ratio": (0.005, 0.5, 0.05, "-"),
+    }
+    signature: ClassVar[str] = ("with a first body mode: a second post-touchdown oscillation above the first's "
+                                "frequency, led by the body acceleration, in phase across the legs")
