@@ -68,6 +68,10 @@ def main(argv=None) -> int:
                             "heldout": {k: v for k, v in (rank[1] if len(rank) > 1 else {}).items() if k.startswith("heldout")}})
             results_path.write_text(json.dumps(results, indent=1))
             print(f"{truth} seed {seed}: found {results[-1]['finding']} ({wall:.0f} s; signal chi-square {signal:.1f})", flush=True)
+    print("\n| concealed | seed | found | best single candidate, delta BIC | signal | recovered (truth) | wall s |")
+    print("|---|---|---|---|---|---|---|")
+    for r in results:
+        print(run_row(out, r))
     cols = ["none"] + effects + sorted({r["finding"] for r in results if "+" in r["finding"]})
     rows = [t for t in dict.fromkeys(r["truth"] for r in results)]
     print("\n| concealed \\ found | " + " | ".join(cols) + " |")
@@ -76,6 +80,25 @@ def main(argv=None) -> int:
         rs = [r for r in results if r["truth"] == t]
         print(f"| {t} | " + " | ".join(str(sum(r["finding"] == c for r in rs)) for c in cols) + " |")
     return 0
+
+
+def run_row(out: Path, r: dict) -> str:
+    """One run as a markdown row: the finding, the best single candidate's criterion, the concealed
+    signal, and each concealed parameter the finding fitted as value ± standard error (truth), read
+    from the run's ``diagnosis.toml``."""
+    path = out / f"{r['truth']}-{r['seed']}" / "diagnosis" / "diagnosis.toml"
+    model = tomllib.loads(path.read_text()).get("model", {}) if path.exists() else {}
+    vals, se = model.get("parameters", {}), model.get("std_error", {})
+    rec = []
+    for name, params in (r.get("concealed") or {}).items():
+        for p, truth in params.items():
+            key = f"{name}.{p}"
+            if key in vals:
+                rec.append(f"{key} {vals[key]:.5g} ± {se.get(key, float('nan')):.2g} ({truth:.5g})")
+    best = f"{r['best_label']} {r['best_delta_bic']:.0f}" if r.get("best_label") else "-"
+    signal = f"{r['signal_chi2']:.3g}" if r.get("concealed") else "-"
+    return (f"| {r['truth']} | {r['seed']} | {r['finding']} | {best} | {signal} | {'; '.join(rec) or '-'} | "
+            f"{r['wall_s']:.0f} |")
 
 
 if __name__ == "__main__":

@@ -15,6 +15,12 @@ from . import _locate as L
 CH_LABEL = {"stroke_m": "stroke", "main_force_N": "main force", "aux_force_N": "aux force", "accel_m_s2": "acceleration"}
 
 
+def _extensions(effects) -> str:
+    """``" (X only with Y, ...)"`` for the tested candidates that extend another (never screened alone)."""
+    ext = [f"{e} only with {CATALOGUE[e].extends}" for e in effects if CATALOGUE[e].extends]
+    return f" ({', '.join(ext)})" if ext else ""
+
+
 def _finite(x, default="inf"):
     return float(x) if np.isfinite(x) else default
 
@@ -178,7 +184,7 @@ def write_outputs(out: Path, diag, *, dataset, data_dir, effects, pset) -> list[
     _atomic_write(out / "diagnosis.toml", tomli_w.dumps(doc))
     n = diag.n_residuals
     lines = [f"# Diagnosis of {data_dir}", "",
-             f"lsdjax.diagnose {__version__}; {len(effects)} candidate effects tested; {n} residual samples "
+             f"lsdjax.diagnose {__version__}; {len(effects)} candidate effects tested{_extensions(effects)}; {n} residual samples "
              f"(3-DOF model of every leg and drop against stroke, main force, aux force and body acceleration, "
              "each normalised by its noise rms estimated from the recording).", ""]
     if getattr(dataset, "synthetic", False):

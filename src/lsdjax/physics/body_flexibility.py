@@ -33,7 +33,12 @@ from ._effect import Effect, parameter
 
 
 class _Mode(Effect):
-    """The dynamics shared by the body's modes (fields and class variables in the final classes)."""
+    """The dynamics shared by the body's modes (fields, name, ranges and signature in the final classes)."""
+
+    equations: ClassVar[str] = "addition"
+    ports: ClassVar[tuple[str, ...]] = ("upper_mass_kg", "body_force_N")
+    state_names: ClassVar[tuple[str, ...]] = ("modal_position_m", "modal_velocity_m_s")
+    state_scales: ClassVar[tuple[float, ...]] = (1.0, 1.0)
 
     def initial_state(self, params, ctx):
         return jnp.stack([ctx["body_y_m"], ctx["body_v_m_s"]])
@@ -59,10 +64,6 @@ class BodyMode(_Mode):
     damping_ratio: jnp.ndarray = parameter(0.05)
 
     name: ClassVar[str] = "body_mode"
-    equations: ClassVar[str] = "addition"
-    ports: ClassVar[tuple[str, ...]] = ("upper_mass_kg", "body_force_N")
-    state_names: ClassVar[tuple[str, ...]] = ("modal_position_m", "modal_velocity_m_s")
-    state_scales: ClassVar[tuple[float, ...]] = (1.0, 1.0)
     parameters: ClassVar[dict] = {
         "mass_fraction": (0.0, 0.5, 0.0, "-"),
         "frequency_hz": (5.0, 150.0, 30.0, "Hz"),
@@ -78,7 +79,7 @@ class SecondBodyMode(_Mode):
 
     With both modes the rigid part keeps ``(1 - phi_1 - phi_2) m_u`` (each mode's ``upper_mass_kg``
     port is additive), so mass and momentum stay the rigid model's, and ``phi_2 = 0`` is the
-    one-mode model exactly.  Its frequency range starts at 40 Hz, above the first mode's
+    one-mode model's physics exactly (its two states change only the solver's step sequence).  Its frequency range starts at 40 Hz, above the first mode's
     concealment range (18-40 Hz), so the two do not trade places."""
 
     mass_fraction: jnp.ndarray = parameter(0.0)
@@ -86,10 +87,6 @@ class SecondBodyMode(_Mode):
     damping_ratio: jnp.ndarray = parameter(0.05)
 
     name: ClassVar[str] = "second_body_mode"
-    equations: ClassVar[str] = "addition"
-    ports: ClassVar[tuple[str, ...]] = ("upper_mass_kg", "body_force_N")
-    state_names: ClassVar[tuple[str, ...]] = ("modal_position_m", "modal_velocity_m_s")
-    state_scales: ClassVar[tuple[float, ...]] = (1.0, 1.0)
     parameters: ClassVar[dict] = {
         "mass_fraction": (0.0, 0.3, 0.0, "-"),
         "frequency_hz": (40.0, 200.0, 60.0, "Hz"),
