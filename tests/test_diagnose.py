@@ -142,3 +142,21 @@ def test_list_prints_the_catalogue(capsys):
 def test_bad_input_is_named(argv, needle, capsys, tmp_path):
     assert main(argv + ["--out", str(tmp_path)]) == 2
     assert needle in capsys.readouterr().err
+
+
+def test_a_pairs_criterion_is_stated_against_the_papers_model_and_its_first_effect():
+    """A pair's score holds its criterion against its first effect alone (the pair stage's reference);
+    the report states it against the paper's model too (measured wrong before: a two-mode campaign's
+    report gave the pair's -48,677 against the first mode as "against the paper's model")."""
+    from types import SimpleNamespace
+
+    from lsdjax.diagnose._report import criterion_line
+
+    n = 65026
+    base = SimpleNamespace(chi2=4.015 * n, k=0)
+    single = SimpleNamespace(label="body_flexibility", chi2=1.74 * n, k=3, delta_bic=0.0)
+    pair = SimpleNamespace(label="body_flexibility+second_body_mode", chi2=0.995 * n, k=6, delta_bic=-48677.0)
+    total = (0.995 - 4.015) * n + 6 * np.log(n)
+    line = criterion_line(base, pair, [single, pair], n)
+    assert f"delta BIC {total:.0f} against the paper's model, -48677 against body_flexibility alone" in line
+    assert "alone" not in criterion_line(base, single, [], n)

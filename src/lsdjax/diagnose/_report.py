@@ -21,6 +21,17 @@ def _extensions(effects) -> str:
     return f" ({', '.join(ext)})" if ext else ""
 
 
+def criterion_line(baseline, w, combination, n: int) -> str:
+    """The report's criterion sentence for the finding ``w`` (a score): against the paper's model, and
+    for a pair also against its first effect alone (the pair stage's reference, whose delta BIC
+    the pair's score holds)."""
+    total = w.chi2 - baseline.chi2 + (w.k - baseline.k) * math.log(n)
+    head = f"* criterion: delta BIC {total:.0f} against the paper's model"
+    if combination and any(w is s for s in combination):
+        head += f", {w.delta_bic:.0f} against {combination[0].label} alone"
+    return head + f" (chi2/N {baseline.chi2 / n:.3f} -> {w.chi2 / n:.3f});"
+
+
 def _finite(x, default="inf"):
     return float(x) if np.isfinite(x) else default
 
@@ -198,12 +209,17 @@ def write_outputs(out: Path, diag, *, dataset, data_dir, effects, pset) -> list[
         w = next((s for s in pool if s.label == diag.finding), None)
         lines += [f"**{diag.finding}**" + (f" ({CATALOGUE[diag.finding].title})" if diag.finding in CATALOGUE else ""), ""]
         if w is not None:
-            lines.append(f"* criterion: delta BIC {w.delta_bic:.0f} against the paper's model (chi2/N {diag.ranking[0].chi2 / n:.3f} -> "
-                         f"{w.chi2 / n:.3f});")
-            for key, g in w.heldout_gain.items():
-                per_ch = diag.heldout_by_channel.get(key, {}).get(w.label, {})
+            lines.append(criterion_line(diag.ranking[0], w, diag.combination, n))
+            single = diag.combination[0] if diag.combination and any(w is s for s in diag.combination) else None
+            if single is not None:  # a pair: its first effect's held-out test (pairs are ranked by the criterion alone)
+                w1 = next((s for s in diag.ranking if s.label == single.label), single)
+                lines.append(f"* held-out (not run for pairs): {single.label} alone, below;")
+            else:
+                w1 = w
+            for key, g in w1.heldout_gain.items():
+                per_ch = diag.heldout_by_channel.get(key, {}).get(w1.label, {})
                 detail = (" (" + ", ".join(f"{CH_LABEL[ch]} {100 * x:.0f} %" for ch, x in per_ch.items()) + ")") if per_ch else ""
-                lines.append(f"* held-out: fitted on {key.split('->')[0]}, it predicts {key.split('->')[1]} with "
+                lines.append(f"* held-out: fitted on {key.split('->')[0]}, {w1.label} predicts {key.split('->')[1]} with "
                              f"{100 * g:.1f} % less chi-square than the paper's model{detail};")
             per = ", ".join(f"{CH_LABEL[ch]} {100 * (1 - w.chi2_channels[ch] / max(diag.ranking[0].chi2_channels[ch], 1e-300)):.0f} %"
                             for ch in w.chi2_channels)
