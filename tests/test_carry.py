@@ -68,6 +68,7 @@ def test_the_interpolated_path_agrees_with_a_direct_refit(setup):
         # relative to the refit at neutral (the carry's own reference): the paper's sets are not this campaign's optimum
         shift_direct = direct[-1][d][0][Q] / direct[0][d][0][Q]
         shift_carry = at[d][Q] / carry.sets_at(0.0, sets)[d][Q]
+        assert carry.neutral[d][Q] == pytest.approx(direct[0][d][0][Q], rel=1e-9)  # the reference the shifts start from
         assert abs(shift_carry / shift_direct - 1.0) < 2e-3, (d, shift_carry, shift_direct)
     # what matters is the quasi-static fit: the interpolated sets fit the tests as well as the direct refit
     model = DamperModel(effects=DamperModel().effects + (wall.make({"wall_compliance_per_Pa": v}),))
@@ -102,3 +103,24 @@ def test_members_that_do_not_free_it_keep_their_sets(setup, paper_set):
     b2 = np.asarray(f(theta, legs, {carry.candidate: other.arrays()}))
     assert f._cache_size() == 1
     assert np.allclose(np.log(b2 / [sets[d][Q] for d in LEGS]), 2.0 * np.log(b1 / [sets[d][Q] for d in LEGS]), rtol=1e-12)
+
+
+def test_given_sets_that_miss_the_quasi_static_tests_are_detected():
+    """--baseline sets whose quasi-static chi2/N is far above the campaign's own refit at neutral make
+    the carry (relative to them) unreliable: detected (the diagnosis then takes the refit's
+    quasi-static parameters); sets at the noise floor pass."""
+    from types import SimpleNamespace
+
+    from lsdjax.diagnose._run import given_sets_miss
+
+    rng = np.random.default_rng(0)
+    t = np.linspace(0.0, 1.0, 4000)
+    signal = 1e3 * np.sin(2 * np.pi * t)
+    measured = signal + rng.normal(0.0, 5.0, t.size)
+    carry = SimpleNamespace(candidate="wall_compliance", qs_chi2_knots=(float(t.size),), n_qs=t.size)  # chi2/N 1.0
+    fits = [SimpleNamespace(measured=measured, model=signal)]
+    off = [SimpleNamespace(measured=measured, model=1.02 * signal)]  # 2 % softer: chi2/N ~ 9
+    assert given_sets_miss(fits, [carry]) is None
+    c, given, own = given_sets_miss(off, [carry])
+    assert c is carry and own == 1.0 and 7.0 < given < 11.0
+    assert given_sets_miss(off, []) is None

@@ -27,8 +27,9 @@ from .._errors import LsdjaxError
 
 # bumped whenever a stage's checkpointed result changes form, so --resume refuses (with a clear
 # error) checkpoints an older lsdjax wrote instead of failing on them; 2: held-out per-channel
-# chi-squares; 3: the polishing fit; 4: the quasi-static tests carried along (a residual more per member)
-CHECKPOINT_LAYOUT = 4
+# chi-squares; 3: the polishing fit; 4: the quasi-static tests carried along (a residual more per member);
+# 5: the carry keeps its refit at neutral
+CHECKPOINT_LAYOUT = 5
 
 
 class Progress:

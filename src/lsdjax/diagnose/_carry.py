@@ -107,7 +107,9 @@ class Carry:
     of the shift of each leg's parameter in :func:`to_natural`'s coordinate (0 at the first
     knot; 0 for a leg without a quasi-static test), in ``t = (x - knots[0]) / (knots[-1] -
     knots[0])`` (:func:`hermite`); ``qs_chi2``: the same for the quasi-static tests' total chi-square
-    (``(4, knots - 1)``); ``qs_chi2_knots``: its values at the knots; ``n_qs``: their samples.
+    (``(4, knots - 1)``); ``qs_chi2_knots``: its values at the knots; ``n_qs``: their samples;
+    ``neutral``: damper -> its quasi-static parameters refitted at the first knot (the paper's
+    model on this campaign's quasi-static tests), the reference the shifts are relative to.
     The compiled fits see :attr:`spec` (in the layout) and :meth:`arrays` (in the data); :func:`delta_u`
     and :func:`qs_residual` evaluate either.
     """
@@ -121,6 +123,7 @@ class Carry:
     qs_chi2: tuple
     qs_chi2_knots: tuple
     n_qs: int
+    neutral: dict = dataclasses.field(default_factory=dict)
 
     @property
     def spec(self) -> CarrySpec:
@@ -227,7 +230,8 @@ def profile(dataset, legs, base, sets: dict, name: str, *, n_knots: int = CARRY_
     # 210 units (0.005 per sample) below both knots it joined (measured): a gain no wall gives
     c_chi = PchipInterpolator(t, chi2).c
     return Carry(name, p, tuple(float(x) for x in knots), tuple(legs), names, _tuples(c), _tuples(c_chi),
-                 tuple(float(x) for x in chi2), int(sum(len(tests[d].force_N) for d in tests)))
+                 tuple(float(x) for x in chi2), int(sum(len(tests[d].force_N) for d in tests)),
+                 {d: dict(steps[0][d][0]) for d in legs if d in steps[0]})
 
 
 def exact_sets(carry: Carry, dataset, base, sets: dict, value: float) -> tuple[dict, float]:
