@@ -117,8 +117,9 @@ def test_a_second_body_mode_adds_its_own_oscillation(mean_params):
     rigid model's (the two modal masses come out of the rigid part, so the free-fall phase is unchanged)."""
     one = {"body_flexibility": {"mass_fraction": 0.3, "frequency_hz": 30.0, "damping_ratio": 0.05}}
     two = {**one, "second_body_mode": {"mass_fraction": 0.12, "frequency_hz": 62.0, "damping_ratio": 0.03}}
-    a = simulate_drops(build_variant(one), {1: mean_params}, 0.10, TS)[1]
-    b = simulate_drops(build_variant(two), {1: mean_params}, 0.10, TS)[1]
+    legs = {1: mean_params, 3: mean_params}  # the legs of the other tests: the one-mode program is theirs
+    a = simulate_drops(build_variant(one), legs, 0.10, TS)[1]
+    b = simulate_drops(build_variant(two), legs, 0.10, TS)[1]
     d = b["accel_m_s2"] - a["accel_m_s2"]
     spec = np.abs(np.fft.rfft(d * np.hanning(len(d))))
     f = np.fft.rfftfreq(len(d), TS[1] - TS[0])
