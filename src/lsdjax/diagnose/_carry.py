@@ -71,8 +71,8 @@ def hermite(knots, coef, value, xp=jnp):
 
 
 def delta_u(arrays: CarryArrays, value, xp=jnp):
-    """(On a :class:`CarryArrays`, traced, or a :class:`Carry` with ``xp=numpy``.)  The shift ``(legs, names)`` of each leg's quasi-static parameters (in :func:`to_natural`'s
-    coordinate) at ``value``.
+    """The shift ``(legs, names)`` of each leg's quasi-static parameters (in :func:`to_natural`'s
+    coordinate) at ``value``; on a :class:`CarryArrays` (traced) or a :class:`Carry` (``xp=numpy``).
 
     Values beyond the knots are clipped to them: the parameter's other side of neutral shifts
     nothing, and the catalogue's bound is the last knot or near it."""
@@ -80,10 +80,11 @@ def delta_u(arrays: CarryArrays, value, xp=jnp):
 
 
 def qs_residual(arrays: CarryArrays, value, xp=jnp):
-    """(On a :class:`CarryArrays`, traced, or a :class:`Carry` with ``xp=numpy``.)  One residual whose square is the quasi-static tests' chi-square at ``value`` above its lowest
+    """One residual whose square is the quasi-static tests' chi-square at ``value`` above its lowest
     along the path, plus 1 (which keeps the square root smooth at that lowest point, where the
     interpolant's slope is 0): appended to every member's residuals, so the fits and the
-    criterion count the quasi-static tests."""
+    criterion count the quasi-static tests.  On a :class:`CarryArrays` (traced) or a :class:`Carry`
+    (``xp=numpy``)."""
     q = hermite(arrays.knots, arrays.qs_chi2, value, xp) - arrays.qs_min
     return xp.sqrt(xp.maximum(q, 0.0) + 1.0)
 

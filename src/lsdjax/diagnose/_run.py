@@ -121,14 +121,15 @@ def quasi_static_check(dataset, legs, base, sets, improved_sets, layout, fit, ca
         total = sum(float(np.sum(((mod - meas) / max(L.noise_rms(meas), 1e-12)) ** 2)) for _, meas, mod in curves.values())
         return total / sum(len(c[1]) for c in curves.values())
 
+    n_samples = int(sum(len(t.force_N) for t in dataset.quasi_static() if t.damper in tested))
     before = chi2(DamperModel(), sets)
     if carried_chi2 and list(carried_chi2) == damper_side:
-        after = carried_chi2[damper_side[0]] / sum(len(t.force_N) for t in dataset.quasi_static() if t.damper in tested)
+        after = carried_chi2[damper_side[0]] / n_samples
     else:
         after = chi2(DamperModel(effects=DamperModel().effects + mods), improved_sets)
     return {"effects": damper_side, "carried": [c.candidate for c in layout.carry if c.candidate in fit.names],
             "chi2_per_sample_before": before, "chi2_per_sample_after": after,
-            "n_samples": int(sum(len(t.force_N) for t in dataset.quasi_static() if t.damper in tested))}
+            "n_samples": n_samples}
 
 
 def tilt_start(dataset, legs, gravity_m_s2: float, threshold_m: float = 2.0e-4):
