@@ -26,7 +26,7 @@ layout = P.Layout.of([name]); width = 1 + len(CATALOGUE[name].fit)
 data = P.make_data(records, pbl)
 trials = [(v, c) for c in cds for v in vals]
 rows = [((name,), layout.member((name,), width, {"cd_scale": c, f"{name}.{param}": v})[4]) for v, c in trials]
-models, ok = S.evaluate(layout, rows, data, width, len(rows))
+models, ok = S.evaluate(layout, rows, data, width)
 for (v, c), m, o in zip(trials, models, ok):
     ch = S.chi2_of(m, records)
     print(f"{param}={v:.4g} cd={c:.4f} ok={o} chi2/N={sum(ch.values())/records.n_residuals:.3f} " + " ".join(f"{k}={x/records.n_residuals:.2f}" for k, x in ch.items()))

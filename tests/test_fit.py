@@ -163,3 +163,34 @@ def test_lm_resumes_between_iterations_to_the_same_bits():
     resumed = levenberg_marquardt(residual, u0, a, max_iterations=8, state=saved[-1])
     assert np.array_equal(resumed.u, full.u) and np.array_equal(resumed.history, full.history, equal_nan=True)
     assert list(resumed.failed) == list(full.failed) == [False, False, True]
+
+
+def test_lm_in_chunks_steps_only_the_unfinished_members_to_the_same_bits(monkeypatch):
+    """Stepping the members two at a time in two threads, and only those not yet done, ends where one
+    call over the whole batch ends (the members are independent problems), with fewer members
+    stepped as they finish; a failed member is never stepped."""
+    import jax.numpy as jnp
+
+    from lsdjax.fit import _optimize as O
+
+    def residual(u, a):  # Rosenbrock as residuals; a member with a = nan fails
+        return jnp.stack([10.0 * (u[1] - u[0] ** 2), a * (1.0 - u[0])])
+
+    u0 = np.array([[-1.2, 1.0], [0.5, 0.5], [0.0, 0.0], [0.9, 0.8], [1.0, 1.0]])
+    a = jnp.asarray([1.0, 1.0, np.nan, 1.0, 1.0])
+    whole = O.levenberg_marquardt(residual, u0, a, max_iterations=30, chunk=None)
+    stepped = []
+    real = O.map_chunks
+
+    def spy(fn, arrays, active, width, pool=None, shared=()):
+        stepped.append(list(active))
+        return real(fn, arrays, active, width, pool, shared)
+
+    monkeypatch.setattr(O, "map_chunks", spy)
+    chunked = O.levenberg_marquardt(residual, u0, a, max_iterations=30, chunk=2, workers=2)
+    assert np.array_equal(chunked.u, whole.u) and np.array_equal(chunked.cost, whole.cost, equal_nan=True)
+    assert np.array_equal(chunked.history, whole.history, equal_nan=True) and chunked.iterations == whole.iterations
+    assert list(chunked.converged) == list(whole.converged) and list(chunked.failed) == [False, False, True, False, False]
+    steps = stepped[1:]  # the first call is the starting cost of every member
+    assert stepped[0] == [0, 1, 2, 3, 4] and all(2 not in s for s in steps)
+    assert all(set(b) <= set(a_) for a_, b in zip(steps, steps[1:])) and len(steps[-1]) < len(steps[0])

@@ -318,7 +318,7 @@ def diagnose(dataset, base, effects: Sequence[str], *, progress: Optional[Callab
     t = time.perf_counter()
     starts = [None] * len(members)
     u_start = S.members_arrays(layout, members, width)[1]
-    start_model, _ = S.evaluate(layout, list(zip(members, u_start)), data, width, len(members))  # the fits' batch: compiled once
+    start_model, _ = S.evaluate(layout, list(zip(members, u_start)), data, width)  # the fits' compiled model
     qs_res = qs_given if qs_given is not None else _qs_residuals(dataset, legs, base, sets)
     located0 = L.locate(_residuals(records, start_model[0], test_ids) + qs_res, phases)
     # the common Cd scale first (one batched evaluation, same compiled function): every member starts
@@ -326,7 +326,7 @@ def diagnose(dataset, base, effects: Sequence[str], *, progress: Optional[Callab
     grid = np.linspace(0.97, 1.06, len(members))
     lo, hi = P.CD_SCALE_BOUNDS
     grid_rows = [((), np.concatenate([[P.to_unconstrained(g, lo, hi, True)], np.zeros(width - 1)])) for g in grid]
-    chi = S.chi2_total(*S.evaluate(layout, grid_rows, data, width, len(members)), records)
+    chi = S.chi2_total(*S.evaluate(layout, grid_rows, data, width), records)
     i = int(np.clip(np.argmin(chi), 1, len(grid) - 2))
     a, b_, c_ = np.polyfit(grid[i - 1:i + 2], chi[i - 1:i + 2], 2)
     cd0 = float(np.clip(-b_ / (2 * a) if a > 0 else grid[i], grid[0], grid[-1]))
@@ -334,7 +334,7 @@ def diagnose(dataset, base, effects: Sequence[str], *, progress: Optional[Callab
     notes.append(f"all members start from the common discharge-coefficient scale {cd0:.4f} (a batched scan of the baseline).")
     # one-parameter candidates: the best of a few values of the parameter (batched, same compiled model)
     t_scan = time.perf_counter()
-    scanned = S.scan_starts(layout, screened, data, records, width, len(members), cd0)
+    scanned = S.scan_starts(layout, screened, data, records, width, cd0)
     timings["start scan"] = time.perf_counter() - t_scan
     for e, (x, c, c0) in scanned.items():
         starts[members.index((e,))][f"{e}.{CATALOGUE[e].fit[0]}"] = x
@@ -396,7 +396,6 @@ def diagnose(dataset, base, effects: Sequence[str], *, progress: Optional[Callab
 
     # ------------------------------------------------ one effect not enough? try pairs with the winner
     combination = None
-    batch = len(members)  # the batch the winner's compiled channel function was built for
     best_fit = fits[0]
     after_model = None
     if winner is not None:
@@ -430,7 +429,7 @@ def diagnose(dataset, base, effects: Sequence[str], *, progress: Optional[Callab
                              f"lowers the criterion by a further {-second.delta_bic:.0f}.")
                 winner = second
                 best_fit = pfits[pairs.index(second.names)]
-                width, batch = w2, len(pairs)  # the winner's compiled program: its width and batch
+                width = w2  # the winner's compiled program: its width
                 after_model = pair_models[pairs.index(second.names)]
     finding = winner.label if winner is not None else "none"
 
@@ -457,11 +456,11 @@ def diagnose(dataset, base, effects: Sequence[str], *, progress: Optional[Callab
                 notes.append(f"polished with each damper's discharge coefficient free relative to damper {legs[0]}'s: "
                              f"chi2/N {best_fit.chi2 / n:.4f} -> {pol.chi2 / n:.4f}; the values, errors and damper sets below are the "
                              "polished fit's.")
-                layout, width, batch, best_fit = lay_w, w_w, 1, pol
+                layout, width, best_fit = lay_w, w_w, pol
                 after_model = S.channels(layout, [pol], data, width)[0][0]
             else:
                 notes.append("the polishing fit (each damper's Cd free) did not lower the chi-square; the screening fit stands.")
-        se_idx, s2 = S.standard_errors(layout, best_fit, data, records, width, n_batch=batch)
+        se_idx, s2 = S.standard_errors(layout, best_fit, data, records, width)
         names = (["cd_scale"] + [f"{c}.{p}" for c, p in layout.entries]
                  + [f"cd_factor_damper_{d}" for d in legs[1:1 + layout.leg_cd]])
         for i, e in se_idx.items():

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+from concurrent.futures import ThreadPoolExecutor
 from typing import Callable, Optional, Sequence
 
 import jax
@@ -25,7 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..catalogue import CATALOGUE
-from ..fit._optimize import levenberg_marquardt
+from ..fit._optimize import CHUNK, WORKERS, levenberg_marquardt, map_chunks
 from . import _problem as P
 
 BIC_THRESHOLD = 50.0  # chi-square units; calibrated on null campaigns (benchmarks/RESULTS.md)
@@ -86,10 +87,12 @@ RANK_TOL = 5.0e-5
 
 
 def fit_members(layout: P.Layout, members: Sequence[tuple], data: P.Data, *, width: int, starts=None, max_iterations: int = 12,
-                progress: Optional[Callable] = None, checkpoint=None, resume=None, tol: float = FIT_TOL) -> list[MemberFit]:
-    """Fit every member (a tuple of candidate names; () is the baseline) at once; ``tol``: the relative
-    stopping tolerance on an accepted step's gain (:data:`FIT_TOL`, or :data:`RANK_TOL` where a fit only
-    ranks; the linear model's promise is always held to :data:`FIT_TOL`)."""
+                progress: Optional[Callable] = None, checkpoint=None, resume=None, tol: float = FIT_TOL,
+                chunk: Optional[int] = CHUNK, workers: int = WORKERS) -> list[MemberFit]:
+    """Fit every member (a tuple of candidate names; () is the baseline) together, ``chunk`` members per
+    compiled call and ``workers`` calls at once (:data:`CHUNK`, :data:`WORKERS`; ``chunk=None``: all in
+    one call); ``tol``: the relative stopping tolerance on an accepted step's gain (:data:`FIT_TOL`, or
+    :data:`RANK_TOL` where a fit only ranks; the linear model's promise is always held to :data:`FIT_TOL`)."""
     member, u0, k = members_arrays(layout, members, width, starts)
     b = len(members)
     args = (member, _batch(data, b), jnp.asarray(u0))
@@ -100,8 +103,7 @@ def fit_members(layout: P.Layout, members: Sequence[tuple], data: P.Data, *, wid
     # a member whose steps keep failing (damping above 1e3: steps of ~1e-3 of Gauss-Newton's) is done
     res = levenberg_marquardt(_residual_fn(layout), u0, args, max_iterations=max_iterations, ftol=tol, trials=(1.0, 10.0),
                               max_step=1.5, lam_max=1e3, ptol=FIT_TOL,
-                              progress=progress,
-                              checkpoint=checkpoint, state=resume)
+                              progress=progress, checkpoint=checkpoint, state=resume, chunk=chunk, workers=workers)
     theta = np.asarray(jax.vmap(lambda u, m: P.full_theta(layout, u, m))(jnp.asarray(res.u), member))
     prior = PRIOR_WEIGHT**2 * np.sum((res.u - u0) ** 2, axis=1)
     out = []
@@ -112,32 +114,32 @@ def fit_members(layout: P.Layout, members: Sequence[tuple], data: P.Data, *, wid
     return out
 
 
-def evaluate(layout: P.Layout, rows: Sequence[tuple], data: P.Data, width: int, batch: int):
-    """Model channels of parameter vectors, ``batch`` at a time (the last call padded).
+def evaluate(layout: P.Layout, rows: Sequence[tuple], data: P.Data, width: int):
+    """Model channels of parameter vectors, :data:`CHUNK` per call, :data:`WORKERS` calls at once.
 
     ``rows``: ``(names, u)`` pairs - a member (tuple of candidate names) and its unconstrained
-    vector.  Every call goes through the one compiled batched channel function, so a batch
-    equal to the fits' compiles nothing new.  Returns ``(models, ok)``: a dict of numpy
-    ``(conditions, legs, n)`` arrays per row, and whether its integration succeeded.
+    vector.  Every call goes through the layout's one compiled batched channel function, whatever
+    the number of rows.  Returns ``(models, ok)``: a dict of numpy ``(conditions, legs, n)``
+    arrays per row, and whether its integration succeeded.
     """
     import diffrax
 
-    models, ok = [], []
-    for k in range(0, len(rows), batch):
-        chunk = list(rows[k:k + batch])
-        pad = chunk + [chunk[-1]] * (batch - len(chunk))
-        member, _, _ = members_arrays(layout, [names for names, _ in pad], width)
-        out, result = _channels_fn(layout)(jnp.asarray(np.stack([u for _, u in pad])), member, data)
-        good = np.asarray(result == diffrax.RESULTS.successful).reshape(batch, -1).all(axis=1)
-        for i in range(len(chunk)):
-            models.append({key: np.asarray(v[i]) for key, v in out.items()})
-            ok.append(bool(good[i]))
-    return models, ok
+    if not rows:
+        return [], []
+    member, _, _ = members_arrays(layout, [names for names, _ in rows], width)
+    u = np.stack([np.asarray(u, dtype=np.float64) for _, u in rows])
+    arrays = (u, jax.tree_util.tree_map(np.asarray, member))
+    with ThreadPoolExecutor(max_workers=WORKERS) as pool:
+        out, result = map_chunks(_channels_fn(layout), arrays, np.arange(len(rows)), CHUNK, pool,
+                                 shared=(data,))
+    good = np.asarray(result == diffrax.RESULTS.successful).reshape(len(rows), -1).all(axis=1)
+    models = [{key: v[i] for key, v in out.items()} for i in range(len(rows))]
+    return models, [bool(g) for g in good]
 
 
 def channels(layout: P.Layout, fits: Sequence[MemberFit], data: P.Data, width: int):
     """Model channels of each fit on ``data``, all in one call: see :func:`evaluate`."""
-    return evaluate(layout, [(f.names, f.u) for f in fits], data, width, len(fits))
+    return evaluate(layout, [(f.names, f.u) for f in fits], data, width)
 
 
 def chi2_total(models: Sequence[dict], ok: Sequence[bool], records: P.DropRecords) -> np.ndarray:
@@ -145,14 +147,14 @@ def chi2_total(models: Sequence[dict], ok: Sequence[bool], records: P.DropRecord
     return np.asarray([sum(chi2_of(m, records).values()) if o else np.inf for m, o in zip(models, ok)])
 
 
-def _start_chi2(layout: P.Layout, trials: Sequence[tuple], data: P.Data, records: P.DropRecords, width: int, batch: int,
+def _start_chi2(layout: P.Layout, trials: Sequence[tuple], data: P.Data, records: P.DropRecords, width: int,
                 cd_scale: float) -> list:
-    """Chi-square of one-parameter members ``(name, value)`` at their starts, ``batch`` per call."""
+    """Chi-square of one-parameter members ``(name, value)`` at their starts."""
     rows = [((e,), layout.member((e,), width, {"cd_scale": cd_scale, f"{e}.{CATALOGUE[e].fit[0]}": x})[4]) for e, x in trials]
-    return list(chi2_total(*evaluate(layout, rows, data, width, batch), records))
+    return list(chi2_total(*evaluate(layout, rows, data, width), records))
 
 
-def scan_starts(layout: P.Layout, effects: Sequence[str], data: P.Data, records: P.DropRecords, width: int, batch: int,
+def scan_starts(layout: P.Layout, effects: Sequence[str], data: P.Data, records: P.DropRecords, width: int,
                 cd_scale: float, points: int = 5, levels: int = 4, per_side: int = 2) -> dict:
     """Starts of the one-parameter candidates from a batched, refined scan of each one's parameter.
 
@@ -162,12 +164,12 @@ def scan_starts(layout: P.Layout, effects: Sequence[str], data: P.Data, records:
     minima 0.01-0.05 mm apart on its walls (spike timing against the sample grid), where
     Levenberg-Marquardt stops (measured: it stopped at 1.51 mm, chi2/N 25, against 1.8 at the
     truth).  :func:`refine_scan` does the search; every candidate's points of one level are
-    evaluated together, ``batch`` members per call of the same compiled model as the fits.
+    evaluated together, through the same compiled model as the fits' (:func:`evaluate`).
     Returns ``{name: (value, chi2 at value, chi2 at the start)}`` for each candidate whose
     best value beats its start.
     """
     ranges = {e: CATALOGUE[e].scan_range(CATALOGUE[e].fit[0]) for e in effects if len(CATALOGUE[e].fit) == 1}
-    return refine_scan(ranges, lambda trials: _start_chi2(layout, trials, data, records, width, batch, cd_scale),
+    return refine_scan(ranges, lambda trials: _start_chi2(layout, trials, data, records, width, cd_scale),
                        points=points, levels=levels, per_side=per_side)
 
 
@@ -235,7 +237,7 @@ def rrms_table(model: dict, records: P.DropRecords) -> dict:
     return table
 
 
-def standard_errors(layout: P.Layout, fit: MemberFit, data: P.Data, records: P.DropRecords, width: int, n_batch: int):
+def standard_errors(layout: P.Layout, fit: MemberFit, data: P.Data, records: P.DropRecords, width: int):
     """Gauss-Newton standard errors of a member's physical parameters, the Jacobian by central differences
     (through the already-compiled batched channel function), scaled by the reduced chi-square."""
     member, _, k = members_arrays(layout, [fit.names], width)
@@ -247,7 +249,7 @@ def standard_errors(layout: P.Layout, fit: MemberFit, data: P.Data, records: P.D
             u = fit.u.copy()
             u[j] += s * h
             us.append(u)
-    models, _ = evaluate(layout, [(fit.names, u) for u in us], data, width, n_batch)
+    models, _ = evaluate(layout, [(fit.names, u) for u in us], data, width)
     rows = [_residual_np(m, records) for m in models]
     r0 = rows[0]
     jac = np.stack([(rows[1 + 2 * j] - rows[2 + 2 * j]) / (2 * h) for j in range(kk)], axis=1)

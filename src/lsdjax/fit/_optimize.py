@@ -14,6 +14,8 @@ starts - and stop each member on its own criterion.
 from __future__ import annotations
 
 import functools
+import os
+from concurrent.futures import ThreadPoolExecutor
 from typing import Callable, NamedTuple, Optional
 
 import equinox as eqx
@@ -21,6 +23,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
+
+
+# Batched fits run CHUNK members per compiled call and WORKERS calls at once (threads): one compiled
+# program per problem whatever the number of members, a finished member costs nothing, and two
+# overlapping calls on two cores do about twice the work of one (benchmarks/RESULTS.md).  At a width
+# of one XLA compiles the batch axis away and the results differ in the last digits, which an adaptive
+# solver can amplify; from two on they are those of the whole batch in one call (measured).
+CHUNK = 2
+WORKERS = max(1, min(4, os.cpu_count() or 1))
 
 
 class LMState(NamedTuple):
@@ -80,10 +91,33 @@ def _make_step(residual: Callable, ftol: float, trials: tuple = (1.0,), max_step
     return jax.jit(jax.vmap(step)), jax.jit(jax.vmap(cost_of))
 
 
+def map_chunks(fn, arrays, active, width: int, pool=None, shared=()):
+    """``fn(*arrays, *shared)`` (jitted; ``arrays`` batched on their leading axis, ``shared`` not) for
+    the members ``active`` only, ``width`` at a time: the last call is padded by repeating its last
+    member, so every call has one shape and one compiled program serves any number of members.
+    The calls run on ``pool`` (a ``concurrent.futures`` executor) when given: XLA's CPU executions
+    overlap, and two at once on two cores do 2.3x the work of one (benchmarks/RESULTS.md).
+    Returns the outputs of the ``active`` members, in their order, as numpy arrays."""
+    active = np.asarray(active)
+    groups = [active[k:k + width] for k in range(0, len(active), width)]
+    n_batch = len(jax.tree_util.tree_leaves(arrays)[0])
+
+    def call(g):
+        whole = len(g) == width == n_batch and np.array_equal(g, np.arange(n_batch))  # nothing to gather
+        idx = np.concatenate([g, np.full(width - len(g), g[-1], dtype=g.dtype)])
+        sub = arrays if whole else jax.tree_util.tree_map(lambda x: x[idx], arrays)
+        out = jax.block_until_ready(fn(*sub, *shared))
+        return jax.tree_util.tree_map(lambda x: np.asarray(x)[:len(g)], out)
+
+    outs = list(pool.map(call, groups)) if pool is not None and len(groups) > 1 else [call(g) for g in groups]
+    return jax.tree_util.tree_map(lambda *xs: np.concatenate(xs), *outs)
+
+
 def levenberg_marquardt(residual: Callable, u0, args, *, max_iterations: int = 40, ftol: float = 1e-7, trials: tuple = (1.0,),
                         max_step: float = float("inf"), lam_max: float = 1e12, ptol: Optional[float] = None,
                         progress: Optional[Callable[[int, np.ndarray], None]] = None, state: Optional[dict] = None,
-                        checkpoint: Optional[Callable[[dict], None]] = None) -> FitResult:
+                        checkpoint: Optional[Callable[[dict], None]] = None, chunk: Optional[int] = CHUNK,
+                        workers: int = WORKERS) -> FitResult:
     """Minimise ``sum residual(u, args)**2`` for each batch member.
 
     ``residual(u, args) -> (n,)`` for one member; ``u0`` is ``(batch, p)`` and ``args`` a
@@ -93,32 +127,51 @@ def levenberg_marquardt(residual: Callable, u0, args, *, max_iterations: int = 4
     ``max_step`` caps every step's largest component (a trust region); a member whose damping
     exceeds ``lam_max`` (every step rejected) is done; ``ptol`` (default ``100 ftol``): done when
     the linear model promises less than ``ptol`` of the cost.
+
+    ``chunk`` (:data:`CHUNK`; ``None``: the whole batch in one call): members per compiled call.
+    Each iteration steps only the members not yet done, ``chunk`` at a time (the last call
+    padded), so a finished member costs nothing and every batch size shares one compiled
+    program; ``workers`` (:data:`WORKERS`) such calls run at once, in threads.  A member's result
+    does not depend on either: the members are independent problems.
     """
     step, cost_fn = _make_step(residual, ftol, tuple(float(t) for t in trials), float(max_step), float(lam_max),
                                None if ptol is None else float(ptol))
-    if state is not None:
-        u, cost, lam, done = (jnp.asarray(state[k]) for k in ("u", "cost", "lam", "done"))
-        it, history = int(state["iteration"]), list(np.asarray(state["history"]))
-        failed = jnp.asarray(state["failed"]) if "failed" in state else ~jnp.isfinite(cost)
-    else:
-        u = jnp.asarray(u0)
-        cost = cost_fn(u, args)
-        lam = jnp.full(u.shape[0], 1e-3, dtype=u.dtype)  # strongly typed, as the step returns it: no second compile
-        failed = ~jnp.isfinite(cost)
-        done = failed
-        it, history = 0, [np.asarray(cost)]
-        if progress:
-            progress(0, np.asarray(cost))
-    while it < max_iterations and not bool(jnp.all(done)):
-        u, cost, lam, done, failed = step(u, cost, lam, done, failed, args)
-        it += 1
-        history.append(np.asarray(cost))
-        if progress:
-            progress(it, np.asarray(cost))
-        if checkpoint:
-            checkpoint({"u": np.asarray(u), "cost": np.asarray(cost), "lam": np.asarray(lam), "done": np.asarray(done),
-                        "failed": np.asarray(failed), "iteration": it, "history": np.asarray(history)})
-    return FitResult(np.asarray(u), np.asarray(cost), it, np.asarray(done), np.asarray(failed), np.asarray(history))
+    args = jax.tree_util.tree_map(np.asarray, args)
+    b = int(np.shape(u0)[0])
+    width = b if chunk is None else max(1, min(int(chunk), b))
+    pool = ThreadPoolExecutor(max_workers=int(workers)) if workers > 1 and width < b else None
+    everyone = np.arange(b)
+    try:
+        if state is not None:
+            u, cost, lam, done = (np.array(state[k]) for k in ("u", "cost", "lam", "done"))
+            it, history = int(state["iteration"]), list(np.asarray(state["history"]))
+            failed = np.array(state["failed"]) if "failed" in state else ~np.isfinite(cost)
+        else:
+            u = np.array(u0, dtype=np.float64)
+            cost = map_chunks(cost_fn, (u, args), everyone, width, pool)
+            lam = np.full(b, 1e-3, dtype=u.dtype)  # strongly typed, as the step returns it: no second compile
+            failed = ~np.isfinite(cost)
+            done = failed.copy()
+            it, history = 0, [cost.copy()]
+            if progress:
+                progress(0, cost.copy())
+        while it < max_iterations and not bool(np.all(done)):
+            # without ``chunk`` every member is stepped (a done one is left as it is by the step itself)
+            active = everyone if chunk is None else np.flatnonzero(~done)
+            out = map_chunks(step, (u, cost, lam, done, failed, args), active, width, pool)
+            for arr, new in zip((u, cost, lam, done, failed), out):
+                arr[active] = new
+            it += 1
+            history.append(cost.copy())
+            if progress:
+                progress(it, cost.copy())
+            if checkpoint:
+                checkpoint({"u": u.copy(), "cost": cost.copy(), "lam": lam.copy(), "done": done.copy(),
+                            "failed": failed.copy(), "iteration": it, "history": np.asarray(history)})
+    finally:
+        if pool is not None:
+            pool.shutdown()
+    return FitResult(u.copy(), cost.copy(), it, done.copy(), failed.copy(), np.asarray(history))
 
 
 @functools.lru_cache(maxsize=32)
