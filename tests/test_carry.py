@@ -105,22 +105,24 @@ def test_members_that_do_not_free_it_keep_their_sets(setup, paper_set):
     assert np.allclose(np.log(b2 / [sets[d][Q] for d in LEGS]), 2.0 * np.log(b1 / [sets[d][Q] for d in LEGS]), rtol=1e-12)
 
 
-def test_given_sets_that_miss_the_quasi_static_tests_are_detected():
-    """--baseline sets whose quasi-static chi2/N is far above the campaign's own refit at neutral make
-    the carry (relative to them) unreliable: detected (the diagnosis then takes the refit's
-    quasi-static parameters); sets at the noise floor pass."""
+def test_every_member_starts_from_the_carry_reference_whatever_the_given_sets():
+    """With the quasi-static tests carried, each damper's quasi-static parameters are the campaign's own
+    refit at neutral (the carry's shifts are relative to it), the discharge coefficient kept; the
+    quasi-static chi2/N the diagnosis reports (and warns on) for given sets measures how far off they were."""
     from types import SimpleNamespace
 
-    from lsdjax.diagnose._run import given_sets_miss
+    from lsdjax.diagnose._run import quasi_static_chi2, quasi_static_reference
 
     rng = np.random.default_rng(0)
     t = np.linspace(0.0, 1.0, 4000)
     signal = 1e3 * np.sin(2 * np.pi * t)
     measured = signal + rng.normal(0.0, 5.0, t.size)
-    carry = SimpleNamespace(candidate="wall_compliance", qs_chi2_knots=(float(t.size),), n_qs=t.size)  # chi2/N 1.0
-    fits = [SimpleNamespace(measured=measured, model=signal)]
-    off = [SimpleNamespace(measured=measured, model=1.02 * signal)]  # 2 % softer: chi2/N ~ 9
-    assert given_sets_miss(fits, [carry]) is None
-    c, given, own = given_sets_miss(off, [carry])
-    assert c is carry and own == 1.0 and 7.0 < given < 11.0
-    assert given_sets_miss(off, []) is None
+    assert 0.9 < quasi_static_chi2([SimpleNamespace(measured=measured, model=signal)]) < 1.1
+    assert 7.0 < quasi_static_chi2([SimpleNamespace(measured=measured, model=1.02 * signal)]) < 11.0  # 2 % softer
+    given = {1: {"liquid_bulk_modulus_Pa": 8.5e9, "bulk_modulus_slope": 3.0, "discharge_coefficient": 0.65},
+             2: {"liquid_bulk_modulus_Pa": 9.0e9, "bulk_modulus_slope": 4.0, "discharge_coefficient": 0.66}}
+    carry = SimpleNamespace(neutral={1: {"liquid_bulk_modulus_Pa": 9.7e8, "bulk_modulus_slope": 12.0}})  # damper 2: no test
+    ref = quasi_static_reference(given, [carry])
+    assert ref[1] == {"liquid_bulk_modulus_Pa": 9.7e8, "bulk_modulus_slope": 12.0, "discharge_coefficient": 0.65}
+    assert ref[2] == given[2] and given[1]["liquid_bulk_modulus_Pa"] == 8.5e9  # the given sets are not modified
+    assert quasi_static_reference(given, []) == given

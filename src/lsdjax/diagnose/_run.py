@@ -168,28 +168,32 @@ def tilt_start(dataset, legs, gravity_m_s2: float, threshold_m: float = 2.0e-4):
     return {"asymmetric_landing.tilt_x_m": clip(x), "asymmetric_landing.tilt_y_m": clip(y)}
 
 
-GIVEN_QS_TOLERANCE = 0.1  # chi2 per quasi-static sample: given sets this far above the campaign's own refit do not describe it
+GIVEN_QS_TOLERANCE = 0.1  # chi2 per quasi-static sample: --baseline sets this far above the campaign's own refit get a warning
 
 
-def given_sets_miss(qs_res, carries):
-    """``(carry, given chi2/N, own chi2/N)`` when ``--baseline``'s damper sets do not describe this
-    campaign's quasi-static tests, else ``None``.
-
-    A carry's quasi-static parameters move *relative* to the baseline's sets (by how far the
-    campaign's own refit moves from the candidate's neutral value), which is right when those
-    sets fit the campaign's quasi-static tests, as its own identification does.  Sets given
-    from elsewhere may not.  Measured: a wall-compliance campaign (7.74e-10 1/Pa, seed 13)
-    diagnosed with the rigid-walled bundled campaign's sets, whose quasi-static chi2/N there
-    is 188,110 against the campaign's own refit's 0.997: the carry stiffened the already stiff
-    liquid to 8.5 GPa, and the answer was wall_compliance+reynolds_discharge at 1.44e-9 1/Pa with
-    chi2/N 266.  ``qs_res``: the quasi-static tests against the given sets (paper's model); the
-    reference is the first carry's refit at neutral."""
-    if not qs_res or not carries:
-        return None
+def quasi_static_chi2(qs_res) -> float:
+    """Chi-square per sample of the quasi-static tests (:func:`_qs_residuals`) under each record's noise."""
     chi2 = sum(float(np.sum(((r.model - r.measured) / max(L.noise_rms(r.measured), 1e-12)) ** 2)) for r in qs_res)
-    c = carries[0]
-    given, own = chi2 / sum(len(r.measured) for r in qs_res), c.qs_chi2_knots[0] / c.n_qs
-    return (c, given, own) if given - own > GIVEN_QS_TOLERANCE else None
+    return chi2 / max(sum(len(r.measured) for r in qs_res), 1)
+
+
+def quasi_static_reference(sets: dict, carries) -> dict:
+    """``sets`` with each damper's quasi-static parameters replaced by the carries' reference: this
+    campaign's own refit of the paper's model at the candidates' neutral values (:attr:`._carry.Carry.neutral`;
+    the discharge coefficients kept).  The carry moves the quasi-static parameters *relative* to that
+    refit, so every member - the baseline too - starts from it, whatever the sets were: identified
+    from the campaign (where the refit is where the quasi-static stage already stood) or given
+    (``--baseline``).  Measured on given sets from another campaign, whose quasi-static chi2/N there
+    was 188,110 against the campaign's own refit's 0.997 (wall compliance 7.74e-10 1/Pa, seed 13):
+    shifted relative to *them*, the carry stiffened the liquid to 8.5 GPa, and the answer was
+    wall_compliance+reynolds_discharge at 1.44e-9 1/Pa; from the refit, wall_compliance at
+    7.70e-10 (benchmarks/RESULTS.md)."""
+    out = {d: dict(v) for d, v in sets.items()}
+    for c in carries:
+        for d, vals in c.neutral.items():
+            if d in out:
+                out[d].update(vals)
+    return out
 
 
 PAIR_PARTNERS = 4  # screened candidates (best by the criterion) tried as the winner's second effect
@@ -286,25 +290,19 @@ def diagnose(dataset, base, effects: Sequence[str], *, progress: Optional[Callab
             carry = run(f"carry.{e}", lambda e=e, cb=cb: C.profile(dataset, legs, base, sets, e, progress=cb))
             if carry is not None:
                 carries.append(carry)
-                notes.append(C.describe(carry, sets))
     if carries:
         timings["quasi-static refits"] = time.perf_counter() - t
-    qs_given = None
-    if given_sets is not None and carries:
-        # given sets that miss this campaign's quasi-static tests: the carry (relative to them) would be wrong
-        qs_given = _qs_residuals(dataset, legs, base, sets)
-        missed = given_sets_miss(qs_given, carries)
-        if missed:
-            c, given, own = missed
-            for d, vals in c.neutral.items():
-                sets[d].update(vals)
-            params_by_leg = {d: base.replace(damper=DamperParams(**sets[d])) for d in legs}
-            qs_given = None
-            text = (f"the --baseline damper sets fit this campaign's quasi-static tests at chi2/N {given:.4g}, its own refit "
-                    f"(paper's model) at {own:.4g}: they do not describe these dampers' quasi-static tests, so their "
-                    f"quasi-static parameters were replaced by that refit (the drop stage's discharge coefficients kept)")
-            notes.append(text + ".")
-            message(f"warning: {text}")
+        if given_sets is not None:
+            given, own = quasi_static_chi2(_qs_residuals(dataset, legs, base, sets)), carries[0].qs_chi2_knots[0] / carries[0].n_qs
+            notes.append(f"the --baseline sets' quasi-static parameters were replaced by this campaign's own refit of the "
+                         f"paper's model, the carried quasi-static tests' reference (their chi2/N there {given:.4g} -> "
+                         f"{own:.4g}; the discharge coefficients kept).")
+            if given - own > GIVEN_QS_TOLERANCE:
+                message(f"warning: the --baseline damper sets fit this campaign's quasi-static tests at chi2/N {given:.4g}, "
+                        f"its own refit at {own:.4g}: they do not describe these dampers' quasi-static tests")
+        sets = quasi_static_reference(sets, carries)
+        params_by_leg = {d: base.replace(damper=DamperParams(**sets[d])) for d in legs}
+        notes.extend(C.describe(c, sets) for c in carries)
     layout = P.Layout.of(effects, carry=carries)
     # a candidate that extends another (a second body mode) is not screened alone: the pair stage tries it with that one
     screened = [e for e in effects if not CATALOGUE[e].extends]
@@ -319,7 +317,7 @@ def diagnose(dataset, base, effects: Sequence[str], *, progress: Optional[Callab
     starts = [None] * len(members)
     u_start = S.members_arrays(layout, members, width)[1]
     start_model, _ = S.evaluate(layout, list(zip(members, u_start)), data, width)  # the fits' compiled model
-    qs_res = qs_given if qs_given is not None else _qs_residuals(dataset, legs, base, sets)
+    qs_res = _qs_residuals(dataset, legs, base, sets)
     located0 = L.locate(_residuals(records, start_model[0], test_ids) + qs_res, phases)
     # the common Cd scale first (one batched evaluation, same compiled function): every member starts
     # from it, so no candidate's fit begins by compensating a Cd offset the baseline itself removes

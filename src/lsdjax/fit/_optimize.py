@@ -27,9 +27,10 @@ import optax
 
 # Batched fits run CHUNK members per compiled call and WORKERS calls at once (threads): one compiled
 # program per problem whatever the number of members, a finished member costs nothing, and two
-# overlapping calls on two cores do about twice the work of one (benchmarks/RESULTS.md).  At a width
-# of one XLA compiles the batch axis away and the results differ in the last digits, which an adaptive
-# solver can amplify; from two on they are those of the whole batch in one call (measured).
+# overlapping calls on two cores do about twice the work of one (benchmarks/RESULTS.md).  A width of
+# two, not one: at one XLA compiles the batch axis away, and on the diagnosis's screen (catalogue
+# starts) the chi-squares moved by 1e-6 relative and one ill-started member stopped in another local
+# minimum; at two the screen's chi-squares are the whole batch's to 1e-15 (measured).
 CHUNK = 2
 WORKERS = max(1, min(4, os.cpu_count() or 1))
 
@@ -96,7 +97,7 @@ def map_chunks(fn, arrays, active, width: int, pool=None, shared=()):
     the members ``active`` only, ``width`` at a time: the last call is padded by repeating its last
     member, so every call has one shape and one compiled program serves any number of members.
     The calls run on ``pool`` (a ``concurrent.futures`` executor) when given: XLA's CPU executions
-    overlap, and two at once on two cores do 2.3x the work of one (benchmarks/RESULTS.md).
+    overlap, and two at once on two cores did 2.5x the work of one (benchmarks/RESULTS.md).
     Returns the outputs of the ``active`` members, in their order, as numpy arrays."""
     active = np.asarray(active)
     groups = [active[k:k + width] for k in range(0, len(active), width)]
@@ -131,8 +132,11 @@ def levenberg_marquardt(residual: Callable, u0, args, *, max_iterations: int = 4
     ``chunk`` (:data:`CHUNK`; ``None``: the whole batch in one call): members per compiled call.
     Each iteration steps only the members not yet done, ``chunk`` at a time (the last call
     padded), so a finished member costs nothing and every batch size shares one compiled
-    program; ``workers`` (:data:`WORKERS`) such calls run at once, in threads.  A member's result
-    does not depend on either: the members are independent problems.
+    program; ``workers`` (:data:`WORKERS`) such calls run at once, in threads.  The members are
+    independent problems, so neither changes a result beyond the last digits, where a call of two
+    is vectorised differently from one of the whole batch, and what a stopping rule makes of them
+    (measured on the bundled diagnosis: the screen's chi-squares equal to 1e-15 relative, the
+    held-out gains to 1e-5, the fit stages' damper sets to 1e-7).
     """
     step, cost_fn = _make_step(residual, ftol, tuple(float(t) for t in trials), float(max_step), float(lam_max),
                                None if ptol is None else float(ptol))
