@@ -27,7 +27,7 @@ import optax
 
 # Batched fits run CHUNK members per compiled call and WORKERS calls at once (threads): one compiled
 # program per problem whatever the number of members, a finished member costs nothing, and two
-# overlapping calls on two cores do about twice the work of one (benchmarks/RESULTS.md).  A width of
+# overlapping calls on two cores did 2.5x the work per second of one (benchmarks/RESULTS.md).  A width of
 # two, not one: at one XLA compiles the batch axis away, and on the diagnosis's screen (catalogue
 # starts) the chi-squares moved by 1e-6 relative and one ill-started member stopped in another local
 # minimum; at two the screen's chi-squares are the whole batch's to 1e-15 (measured).
