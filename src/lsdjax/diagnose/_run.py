@@ -117,9 +117,7 @@ def quasi_static_check(dataset, legs, base, sets, improved_sets, layout, fit, ca
     mods = tuple(CATALOGUE[c].make({p: float(v) for p, v in values[c].items()}) for c in damper_side)
 
     def chi2(model, s):
-        curves = qs_curves(dataset, tested, base, s, model=model)
-        total = sum(float(np.sum(((mod - meas) / max(L.noise_rms(meas), 1e-12)) ** 2)) for _, meas, mod in curves.values())
-        return total / sum(len(c[1]) for c in curves.values())
+        return chi2_per_sample([(meas, mod) for _, meas, mod in qs_curves(dataset, tested, base, s, model=model).values()])
 
     n_samples = int(sum(len(t.force_N) for t in dataset.quasi_static() if t.damper in tested))
     before = chi2(DamperModel(), sets)
@@ -171,10 +169,17 @@ def tilt_start(dataset, legs, gravity_m_s2: float, threshold_m: float = 2.0e-4):
 GIVEN_QS_TOLERANCE = 0.1  # chi2 per quasi-static sample: --baseline sets this far above the campaign's own refit get a warning
 
 
+def chi2_per_sample(pairs) -> float:
+    """Chi-square per sample of ``(measured, model)`` records, each under its own noise estimate
+    (:func:`._locate.noise_rms`)."""
+    pairs = list(pairs)
+    chi2 = sum(float(np.sum(((mod - meas) / max(L.noise_rms(meas), 1e-12)) ** 2)) for meas, mod in pairs)
+    return chi2 / max(sum(len(meas) for meas, _ in pairs), 1)
+
+
 def quasi_static_chi2(qs_res) -> float:
     """Chi-square per sample of the quasi-static tests (:func:`_qs_residuals`) under each record's noise."""
-    chi2 = sum(float(np.sum(((r.model - r.measured) / max(L.noise_rms(r.measured), 1e-12)) ** 2)) for r in qs_res)
-    return chi2 / max(sum(len(r.measured) for r in qs_res), 1)
+    return chi2_per_sample((r.measured, r.model) for r in qs_res)
 
 
 def quasi_static_reference(sets: dict, carries) -> dict:
