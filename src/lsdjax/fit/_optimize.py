@@ -35,14 +35,6 @@ CHUNK = 2
 WORKERS = max(1, min(4, os.cpu_count() or 1))
 
 
-class LMState(NamedTuple):
-    u: jnp.ndarray  # (batch, p)
-    cost: jnp.ndarray  # (batch,) sum of squared residuals
-    lam: jnp.ndarray  # (batch,) damping
-    done: jnp.ndarray  # (batch,) bool
-    failed: jnp.ndarray  # (batch,) bool: non-finite model output
-
-
 class FitResult(NamedTuple):
     u: np.ndarray
     cost: np.ndarray
