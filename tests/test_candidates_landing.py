@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from lsdjax.catalogue import CATALOGUE, build_variant, simulate_drops
+from lsdjax.solver import SolverConfig
 from lsdjax.physics import smooth
 from lsdjax.physics.transducer import TransducerDynamics
 from lsdjax.synth import parse_conceal
@@ -14,14 +15,18 @@ LANDING_SIDE = ("body_flexibility", "second_body_mode", "strut_compliance", "mai
                 "transducer_dynamics", "asymmetric_landing")
 
 
+# the neutrality test compares models, not solvers: the explicit reference at rtol 1e-6
+EXPLICIT = SolverConfig()
+
+
 @pytest.fixture(scope="module")
 def base(mean_params):
-    return simulate_drops(build_variant({}), {1: mean_params, 3: mean_params}, 0.10, TS)
+    return simulate_drops(build_variant({}), {1: mean_params, 3: mean_params}, 0.10, TS, EXPLICIT)
 
 
 def test_all_landing_side_candidates_at_neutral_are_the_paper_model(mean_params, base):
     neutral = {n: {p: CATALOGUE[n].neutral(p) for p in CATALOGUE[n].fit} for n in LANDING_SIDE}
-    out = simulate_drops(build_variant(neutral), {1: mean_params, 3: mean_params}, 0.10, TS)
+    out = simulate_drops(build_variant(neutral), {1: mean_params, 3: mean_params}, 0.10, TS, EXPLICIT)
     for leg in (1, 3):
         for ch, ref in base[leg].items():
             scale = np.max(np.abs(ref))

@@ -21,7 +21,8 @@ _LAZY = {
     "IDENTIFIED": "params", "DamperConstants": "params", "DamperParams": "params", "ParameterSet": "params",
     "Parameters": "params", "Smoothing": "params", "VehicleParams": "params", "load_parameter_set": "params",
     "save_parameter_set": "params", "validate": "params",
-    "Solution": "solver", "SolverConfig": "solver", "check": "solver", "solve": "solver",
+    "LANDING_SOLVER": "solver", "ROS34PW2": "solver", "Solution": "solver", "SolverConfig": "solver", "check": "solver",
+    "solve": "solver",
     "DamperModel": "systems", "Landing": "systems", "LocalDamper": "systems", "QuasiStatic": "systems",
     "Simulation": "simulation", "headline_numbers": "simulation",
 }

@@ -31,7 +31,7 @@ from .physics.ground_compliance import CompliantGround
 from .physics.joint_freeplay import AuxJointFreeplay, MainJointFreeplay
 from .physics.strut_compliance import StrutCompliance
 from .physics.transducer import TransducerDynamics
-from .solver import SolverConfig, solve
+from .solver import LANDING_SOLVER, solve
 from .systems import DamperModel, Landing
 
 
@@ -268,7 +268,7 @@ def build_variant(values: Mapping[str, Mapping[str, Any]], base_damper: DamperMo
     return ModelVariant(Landing(damper=damper, effects=tuple(base_l) + tuple(l_eff)), sensors, asym)
 
 
-DROP_CONFIG = SolverConfig(max_steps=6_000)  # a landing from the free-fall start takes ~3.3k steps
+DROP_CONFIG = LANDING_SOLVER
 CHANNELS = ("stroke_m", "main_force_N", "aux_force_N", "accel_m_s2")
 LEAD_S = 5.0e-3  # the landing is integrated from this long before the free-fall touchdown
 
@@ -281,14 +281,15 @@ def free_fall_start(drop_height_m, gravity_m_s2):
 
 
 def drop_channels(variant: ModelVariant, params, drop_height_m, leg, ts, adjoint=None, keys: Sequence[str] = CHANNELS,
-                  from_release: bool = False):
+                  from_release: bool = False, config=DROP_CONFIG):
     """One leg's recorded channels (after the sensor model) for a drop from rest at ``drop_height_m``.
 
     The released vehicle is in free fall with no strut load until its footpad touches the ground,
     so the integration starts ``LEAD_S`` before the free-fall touchdown from the exact free-fall
     state (samples before that take the start's values: zero stroke and load, ``-g``).  Returns
     ``(channels dict, solver result)``; ``keys`` are the system outputs returned (the sensor
-    model acts on the recorded channels among them).
+    model acts on the recorded channels among them); ``config`` the solver configuration
+    (default: the landing solver, :data:`lsdjax.solver.LANDING_SOLVER`).
     """
     h = drop_height_m
     if variant.asymmetry is not None:
@@ -298,7 +299,7 @@ def drop_channels(variant: ModelVariant, params, drop_height_m, leg, ts, adjoint
     else:
         t0, h0, v0 = free_fall_start(h, params.vehicle.gravity_m_s2)
     ts_eff = jnp.maximum(ts, t0)
-    sol = solve(variant.landing, params, variant.landing.initial_state(params, h0, v0), t0, ts_eff[-1], ts_eff, DROP_CONFIG,
+    sol = solve(variant.landing, params, variant.landing.initial_state(params, h0, v0), t0, ts_eff[-1], ts_eff, config,
                 adjoint=adjoint)
     out = {k: sol.outputs[k] for k in keys}
     if variant.sensors is not None:
@@ -307,14 +308,14 @@ def drop_channels(variant: ModelVariant, params, drop_height_m, leg, ts, adjoint
 
 
 @eqx.filter_jit
-def _campaign_drops(variant, params_legs, legs, heights, ts):
+def _campaign_drops(variant, params_legs, legs, heights, ts, config):
     def one(p, leg, h):
-        return drop_channels(variant, p, h, leg, ts)
+        return drop_channels(variant, p, h, leg, ts, config=config)
 
     return jax.vmap(one)(params_legs, legs, heights)
 
 
-def simulate_drops(variant: ModelVariant, params_by_leg: Mapping[int, Any], drop_height_m: float, ts) -> dict[int, dict]:
+def simulate_drops(variant: ModelVariant, params_by_leg: Mapping[int, Any], drop_height_m: float, ts, config=DROP_CONFIG) -> dict[int, dict]:
     """Every leg's channels (numpy) for one drop condition; raises on solver failure."""
     import diffrax
 
@@ -323,7 +324,7 @@ def simulate_drops(variant: ModelVariant, params_by_leg: Mapping[int, Any], drop
     legs = sorted(params_by_leg)
     stacked = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *[params_by_leg[k] for k in legs])
     out, result = _campaign_drops(variant, stacked, jnp.asarray(legs, dtype=jnp.float64),
-                                  jnp.full(len(legs), drop_height_m, dtype=jnp.float64), jnp.asarray(ts))
+                                  jnp.full(len(legs), drop_height_m, dtype=jnp.float64), jnp.asarray(ts), config)
     ok = np.asarray(result == diffrax.RESULTS.successful)
     if not ok.all():
         raise SolverError(f"drop from {drop_height_m} m: the solver failed for leg(s) {[l for l, o in zip(legs, ok) if not o]}")

@@ -8,10 +8,20 @@ are then computed from them by the system's own ``rates``, vectorised over the
 save times with ``jax.vmap`` (measured faster than ``SaveAt(fn=...)`` inside
 the loop), so saved forces are exactly the model's.
 
-Step-size control: a PID controller with ``pcoeff = icoeff = 0.3``. The drop is
-limited by the explicit stability bound of the ~6 kHz fluid mode of the 1.8 cm^3
-rod-side chamber (about 3.9k Tsit5 steps whatever the tolerance); the PI terms
-cut the rejected steps from 1141 to about 400 (see benchmarks/RESULTS.md).
+Two configurations:
+
+* :class:`SolverConfig` ``()`` (Tsit5, rtol 1e-6, PI control ``pcoeff = icoeff = 0.3``): the
+  explicit reference.  A landing takes about 3.9k steps whatever the tolerance: the footpad's
+  mode between the stiff aux strut, the damper's liquid and the ground (2-4 kHz, lightly
+  damped) bounds the explicit step (``benchmarks/step_profile.py``).  Used for synthetic
+  campaigns, the quasi-static test, the local damper model and the vmapped sweeps (in large
+  CPU batches its cheap steps win).
+* :data:`LANDING_SOLVER` (ROS34PW2, a Rosenbrock-W method, rtol 1e-4, I control): the 3-DOF
+  landing in the fits, the diagnosis and :class:`lsdjax.Simulation`.  Linearly implicit, so
+  the footpad mode no longer bounds the step: about 1k steps a landing, main force and stroke
+  within 6e-4 RRMS of a tight solution over the Table 4 dampers and 0.02-0.13 m drops.  The
+  integral-only controller matters: with the PI gains above, 13 of 100 such landings were
+  accepted with a wrong solution (see benchmarks/RESULTS.md).
 
 Reverse-mode gradients use ``RecursiveCheckpointAdjoint`` with one checkpoint per
 step (``checkpoints = max_steps``): the states are small, and storing every step
@@ -33,8 +43,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._errors import SolverError
+from ._rosenbrock import ROS34PW2
 
-_SOLVERS = {"tsit5": diffrax.Tsit5, "dopri5": diffrax.Dopri5, "dopri8": diffrax.Dopri8, "kvaerno5": diffrax.Kvaerno5, "kvaerno3": diffrax.Kvaerno3}
+_SOLVERS = {"tsit5": diffrax.Tsit5, "dopri5": diffrax.Dopri5, "dopri8": diffrax.Dopri8, "kvaerno5": diffrax.Kvaerno5, "kvaerno3": diffrax.Kvaerno3,
+            "ros34pw2": ROS34PW2}
 
 
 class SolverConfig(eqx.Module):
@@ -49,6 +61,9 @@ class SolverConfig(eqx.Module):
     pcoeff: float = eqx.field(static=True, default=0.3)
     icoeff: float = eqx.field(static=True, default=0.3)
     dtmax: Optional[float] = eqx.field(static=True, default=None)
+
+
+LANDING_SOLVER = SolverConfig(solver="ros34pw2", rtol=1e-4, atol=1e-6, pcoeff=0.0, icoeff=1.0, max_steps=6_000)
 
 
 class Solution(eqx.Module):
