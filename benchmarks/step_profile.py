@@ -19,6 +19,7 @@ For the 3-DOF drop from rest (0-0.5 s, saved at 5 kHz) it prints, as markdown:
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import datetime
 import platform
 import shlex
@@ -95,7 +96,7 @@ def main(argv=None):
         ts, rejected = _steps(system, p, y0, solver, controller)
         ts = np.asarray(ts)
         ts = ts[np.isfinite(ts)]
-        sim = L.Simulation(p, solver=eqx.tree_at(lambda c: c.max_steps, cfg, 50_000))
+        sim = L.Simulation(p, solver=dataclasses.replace(cfg, max_steps=50_000))
         sim.drop(args.height)
         t0 = time.perf_counter()
         drop = sim.drop(args.height)

@@ -92,7 +92,9 @@ def test_series_compliance_stroke_rate_is_consistent(mean_params):
     from lsdjax.simulation import Simulation
 
     v = build_variant({"strut_compliance": {"compliance_m_N": 1e-6}})
-    out = Simulation(mean_params, landing=v.landing).drop(0.10, t_end_s=0.3, sample_rate_hz=20000.0)
+    # an algebra check, so the explicit reference solver (rtol 1e-6): the landing solver's own
+    # integration error (rtol 1e-4) would exceed the bound below
+    out = Simulation(mean_params, landing=v.landing, solver=EXPLICIT).drop(0.10, t_end_s=0.3, sample_rate_hz=20000.0)
     t, s, v = out["time_s"], out["stroke_m"], out["velocity_m_s"]
     integral = np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * np.diff(t))])
     assert np.max(np.abs(s - s[0] - integral)) < 1e-5 * np.max(s)  # measured 1.9e-7 m of 20 mm

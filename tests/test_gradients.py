@@ -54,6 +54,22 @@ def test_drop_loss_gradient(mean_params):
     assert all(float(getattr(grad, n)) != 0.0 for n in NAMES)  # every parameter matters in a drop
 
 
+def test_drop_loss_gradient_landing_solver(mean_params):
+    """The same loss through the landing solver (ROS34PW2, W held out of the gradient) at rtol 1e-8."""
+    import dataclasses
+
+    system = L.Landing()
+    ts = jnp.linspace(0.08, 0.15, 141)
+    cfg = dataclasses.replace(L.LANDING_SOLVER, rtol=1e-8, atol=1e-10, max_steps=50_000)
+
+    def loss(d):
+        p = mean_params.replace(damper=d)
+        sol = L.solve(system, p, system.initial_state(p, 0.04), 0.0, 0.15, ts, cfg)
+        return jnp.mean((sol.outputs["main_force_N"] / 1000.0) ** 2)
+
+    _compare(loss, mean_params.damper)
+
+
 def test_quasi_static_loss_gradient(mean_params):
     """Loss on the quasi-static force over the first compression and reversal (0-230 s)."""
     system = L.QuasiStatic()

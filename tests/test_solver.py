@@ -70,17 +70,22 @@ def test_ros34pw2_is_stable_on_a_very_stiff_problem():
     assert not abs(run(diffrax.Tsit5()) - np.sin(2.0)) < 1.0
 
 
-def test_ros34pw2_gradient_matches_finite_differences():
-    """Differentiating through the W-method (its W held out of the gradient) gives the solution's derivative."""
-    def end_value(k):
-        def vf(t, y, args):
-            return jnp.array([y[1], -args * y[0] - 0.1 * y[1] ** 3])
+def test_ros34pw2_gradient_converges_at_third_order():
+    """Differentiating through the W-method (its W held out of the gradient) applies the same
+    third-order method to the sensitivity equation: the gradient converges to the exact one at
+    third order (it is not the exact derivative of the discrete solution, whose W depends on k)."""
+    def vf(t, y, args):
+        return jnp.array([y[1], -args * y[0] - 0.1 * y[1] ** 3])
 
-        return diffrax.diffeqsolve(diffrax.ODETerm(vf), L.ROS34PW2(), 0.0, 2.0, 0.01, Y0, args=k, max_steps=1000).ys[-1, 0]
+    def end_value(k, solver, dt, controller=diffrax.ConstantStepSize()):
+        return diffrax.diffeqsolve(diffrax.ODETerm(vf), solver, 0.0, 2.0, dt, Y0, args=k, stepsize_controller=controller,
+                                   max_steps=100_000).ys[-1, 0]
 
-    ad = float(jax.grad(end_value)(1.3))
-    fd = float((end_value(1.3 + 1e-6) - end_value(1.3 - 1e-6)) / 2e-6)
-    assert abs(ad - fd) <= 1e-7 * abs(fd)
+    exact = float(jax.grad(end_value)(1.3, diffrax.Dopri8(), 1e-3, diffrax.PIDController(rtol=1e-12, atol=1e-12)))
+    errors = np.array([abs(float(jax.grad(end_value)(1.3, L.ROS34PW2(), dt)) - exact) for dt in (0.04, 0.02, 0.01)])
+    orders = np.log2(errors[:-1] / errors[1:])
+    assert np.all(orders > 2.7), (errors, orders)
+    assert errors[-1] < 2e-7 * abs(exact)
 
 
 @pytest.fixture(scope="module")
@@ -90,10 +95,10 @@ def paper_sets():
 
 @pytest.mark.parametrize("which,height_m", [("mean", 0.04), ("4", 0.10)])
 def test_landing_solver_matches_a_tight_solution(paper_sets, which, height_m):
-    """The default landing solver: main force and stroke within 1e-3 RRMS of a tight Dopri8 solution,
-    in about a quarter of the explicit reference's steps."""
+    """The landing solver: main force, stroke and aux force within 1e-3 RRMS of a tight Dopri8
+    solution, in under 35 % of the explicit reference's steps."""
     p = paper_sets.parameters(which)
-    fast = L.Simulation(p).drop(height_m)
+    fast = L.Simulation(p, solver=L.LANDING_SOLVER).drop(height_m)
     tight = L.Simulation(p, solver=L.SolverConfig(solver="dopri8", rtol=1e-11, atol=1e-13, max_steps=50_000)).drop(height_m)
     explicit = L.Simulation(p, solver=L.SolverConfig()).drop(height_m)
     for key in ("main_force_N", "stroke_m", "aux_force_N"):

@@ -21,7 +21,7 @@ ODEs II*, section IV.7, eq 7.25): ``(I/(h gamma) - W) u_i = f(t0 + c_i h, y0 + s
 + sum_j (C_ij / h) u_j + h g_i df/dt``.  The method is stiffly accurate (``y1`` is the last
 stage's argument plus ``u_4``); the embedded second-order solution gives the error
 estimate.  The dense output is a second-order polynomial in the stage increments (see
-:func:`_transformed`); ``f(y1)`` is the next step's first stage, carried in the solver state.
+:func:`_transformed`).
 """
 
 from __future__ import annotations
@@ -111,7 +111,7 @@ class ROS34PW2(diffrax.AbstractAdaptiveSolver):
         return 3
 
     def init(self, terms, t0, t1, y0, args):
-        return terms.vf(t0, y0, args)
+        return None
 
     def func(self, terms, t0, y0, args):
         return terms.vf(t0, y0, args)
@@ -123,6 +123,7 @@ class ROS34PW2(diffrax.AbstractAdaptiveSolver):
         return jac[:, :n], jac[:, n]
 
     def step(self, terms, t0, t1, y0, args, solver_state, made_jump):
+        del solver_state, made_jump
         a, C, m, m_emb, c, g, gamma, dense_w = _TABLEAU
         y0f, unravel = ravel_pytree(y0)
         n = y0f.shape[0]
@@ -131,34 +132,31 @@ class ROS34PW2(diffrax.AbstractAdaptiveSolver):
         def f(t, yf):
             return ravel_pytree(terms.vf(t, unravel(yf), args))[0]
 
-        f0 = jax.lax.cond(made_jump, lambda: f(t0, y0f), lambda: ravel_pytree(solver_state)[0])
-        W, dfdt = jax.lax.stop_gradient(self.jacobian(f, t0, y0f))
+        # W-method: W is computed from values held out of differentiation, so no tangent (forward
+        # mode) or cotangent (reverse mode) ever flows through the Jacobian's own computation
+        args_held = jax.lax.stop_gradient(args)
+
+        def f_held(t, yf):
+            return ravel_pytree(terms.vf(t, unravel(yf), args_held))[0]
+
+        W, dfdt = self.jacobian(f_held, jax.lax.stop_gradient(t0), jax.lax.stop_gradient(y0f))
         eye = jnp.eye(n, dtype=y0f.dtype)
         # the stages share one matrix: its inverse turns each stage's solve into a matrix-vector
         # product, written as a broadcast sum (XLA fuses it; a 13x13 dot call costs more on CPU)
         inv = jsl.lu_solve(jsl.lu_factor(eye / (h * gamma) - W), eye)
-        # stages 2-4 and f(y1) in one loop, so the vector field is traced once here (and once in
-        # the Jacobian): row 4 of the loop's tableau is the solution's weights, its time t1
-        a_loop = jnp.asarray(np.vstack([a, m[None, :]]))
-        c_loop = jnp.asarray(np.append(c, 1.0))
-        C_loop = jnp.asarray(np.vstack([C, np.zeros((1, 4))]))
-        g_loop = jnp.asarray(np.append(g, 0.0))
-        u0 = jnp.sum(inv * (f0 + (h * g[0]) * dfdt)[None, :], axis=1)
-        us = jnp.zeros((4, n), dtype=y0f.dtype).at[0].set(u0)
+        a_, C_, c_, g_ = (jnp.asarray(x) for x in (a, C, c, g))
 
-        def stage(i, carry):
-            us, _ = carry
-            yi = y0f + jnp.sum(a_loop[i][:, None] * us, axis=0)
-            fi = f(t0 + c_loop[i] * h, yi)
-            rhs = fi + jnp.sum(C_loop[i][:, None] * us, axis=0) / h + (h * g_loop[i]) * dfdt
-            ui = jnp.sum(inv * rhs[None, :], axis=1)
-            us = jnp.where(i < 4, us.at[jnp.minimum(i, 3)].set(ui), us)
-            return us, fi
+        # the four stages in one loop, so the vector field is traced once here (and once in the
+        # Jacobian); no f(y1) is carried over, so a jump in the vector field needs no special case
+        def stage(i, us):
+            yi = y0f + jnp.sum(a_[i][:, None] * us, axis=0)
+            rhs = f(t0 + c_[i] * h, yi) + jnp.sum(C_[i][:, None] * us, axis=0) / h + (h * g_[i]) * dfdt
+            return us.at[i].set(jnp.sum(inv * rhs[None, :], axis=1))
 
-        us, f1 = jax.lax.fori_loop(1, 5, stage, (us, f0))
+        us = jax.lax.fori_loop(0, 4, stage, jnp.zeros((4, n), dtype=y0f.dtype))
         y1f = y0f + jnp.sum(jnp.asarray(m)[:, None] * us, axis=0)
         err = jnp.sum(jnp.asarray(m - m_emb)[:, None] * us, axis=0)
         y1 = unravel(y1f)
         dense = dict(y0=y0, r1=unravel(jnp.sum(jnp.asarray(dense_w[0])[:, None] * us, axis=0)),
                      r2=unravel(jnp.sum(jnp.asarray(dense_w[1])[:, None] * us, axis=0)))
-        return y1, unravel(err), dense, unravel(f1), diffrax.RESULTS.successful
+        return y1, unravel(err), dense, None, diffrax.RESULTS.successful

@@ -31,7 +31,7 @@ from .physics.ground_compliance import CompliantGround
 from .physics.joint_freeplay import AuxJointFreeplay, MainJointFreeplay
 from .physics.strut_compliance import StrutCompliance
 from .physics.transducer import TransducerDynamics
-from .solver import LANDING_SOLVER, solve
+from .solver import SolverConfig, solve
 from .systems import DamperModel, Landing
 
 
@@ -268,7 +268,7 @@ def build_variant(values: Mapping[str, Mapping[str, Any]], base_damper: DamperMo
     return ModelVariant(Landing(damper=damper, effects=tuple(base_l) + tuple(l_eff)), sensors, asym)
 
 
-DROP_CONFIG = LANDING_SOLVER
+DROP_CONFIG = SolverConfig(max_steps=6_000)  # a landing from the free-fall start takes ~3.3k steps
 CHANNELS = ("stroke_m", "main_force_N", "aux_force_N", "accel_m_s2")
 LEAD_S = 5.0e-3  # the landing is integrated from this long before the free-fall touchdown
 
@@ -289,7 +289,7 @@ def drop_channels(variant: ModelVariant, params, drop_height_m, leg, ts, adjoint
     state (samples before that take the start's values: zero stroke and load, ``-g``).  Returns
     ``(channels dict, solver result)``; ``keys`` are the system outputs returned (the sensor
     model acts on the recorded channels among them); ``config`` the solver configuration
-    (default: the landing solver, :data:`lsdjax.solver.LANDING_SOLVER`).
+    (default ``DROP_CONFIG``, the explicit reference).
     """
     h = drop_height_m
     if variant.asymmetry is not None:

@@ -19,7 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .params import Parameters, validate
-from .solver import LANDING_SOLVER, SolverConfig, check, solve
+from .solver import SolverConfig, check, solve
 from .systems import DamperModel, Landing, LocalDamper, QuasiStatic
 from .systems.quasi_static import QS_AMPLITUDE_M, QS_CYCLES, QS_SAMPLE_RATE_HZ, QS_SPEED_M_S
 
@@ -51,13 +51,13 @@ def _numpy(sol) -> dict[str, np.ndarray]:
 class Simulation:
     """A model (damper options and landing effects), parameters and a solver configuration.
 
-    ``solver`` (default ``None``): the configuration of every solve; ``None`` takes
-    :data:`lsdjax.solver.LANDING_SOLVER` for drops and the explicit ``SolverConfig()`` for the
-    local damper model.
+    ``solver``: the configuration of the drops and the local damper model (default: the
+    explicit reference, Tsit5 at rtol 1e-6; :data:`lsdjax.solver.LANDING_SOLVER` is the
+    Rosenbrock-W alternative for drops, see :mod:`lsdjax.solver`).
     """
 
     def __init__(self, params: Parameters, *, damper: DamperModel = DamperModel(), landing: Optional[Landing] = None,
-                 solver: Optional[SolverConfig] = None, name: str = "simulation"):
+                 solver: SolverConfig = SolverConfig(), name: str = "simulation"):
         validate(params, where=name)
         self.params = params
         self.damper = damper
@@ -71,7 +71,7 @@ class Simulation:
             raise ValueError(f"{self.name}: drop_height_m must be positive, got {drop_height_m!r}")
         n = int(round(t_end_s * sample_rate_hz)) + 1
         ts = jnp.linspace(0.0, t_end_s, n)
-        sol = check(_drop(self.landing, self.params, jnp.asarray(drop_height_m, dtype=jnp.float64), ts, self.solver or LANDING_SOLVER),
+        sol = check(_drop(self.landing, self.params, jnp.asarray(drop_height_m, dtype=jnp.float64), ts, self.solver),
                     f"{self.name}: drop from {drop_height_m} m")
         return _numpy(sol)
 
@@ -91,8 +91,7 @@ class Simulation:
     def local_damper(self, time_s, stroke_m, velocity_m_s, *, quasi_static: bool = False) -> dict[str, np.ndarray]:
         """The damper driven by a prescribed stroke and velocity (the paper's local damper model)."""
         system = LocalDamper.from_samples(time_s, stroke_m, velocity_m_s, model=self.damper, quasi_static=quasi_static)
-        sol = check(_local(system, self.params, jnp.asarray(time_s, dtype=jnp.float64), self.solver or SolverConfig()),
-                    f"{self.name}: local damper")
+        sol = check(_local(system, self.params, jnp.asarray(time_s, dtype=jnp.float64), self.solver), f"{self.name}: local damper")
         return _numpy(sol)
 
 

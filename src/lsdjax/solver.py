@@ -8,20 +8,20 @@ are then computed from them by the system's own ``rates``, vectorised over the
 save times with ``jax.vmap`` (measured faster than ``SaveAt(fn=...)`` inside
 the loop), so saved forces are exactly the model's.
 
-Two configurations:
+Two configurations for the 3-DOF landing:
 
-* :class:`SolverConfig` ``()`` (Tsit5, rtol 1e-6, PI control ``pcoeff = icoeff = 0.3``): the
-  explicit reference.  A landing takes about 3.9k steps whatever the tolerance: the footpad's
+* :class:`SolverConfig` ``()`` (Tsit5, rtol 1e-6, PI control ``pcoeff = icoeff = 0.3``), the
+  default everywhere.  A landing takes about 3.9k steps whatever the tolerance: the footpad's
   mode between the stiff aux strut, the damper's liquid and the ground (2-4 kHz, lightly
-  damped) bounds the explicit step (``benchmarks/step_profile.py``).  Used for synthetic
-  campaigns, the quasi-static test, the local damper model and the vmapped sweeps (in large
-  CPU batches its cheap steps win).
-* :data:`LANDING_SOLVER` (ROS34PW2, a Rosenbrock-W method, rtol 1e-4, I control): the 3-DOF
-  landing in the fits, the diagnosis and :class:`lsdjax.Simulation`.  Linearly implicit, so
-  the footpad mode no longer bounds the step: about 1k steps a landing, main force and stroke
-  within 6e-4 RRMS of a tight solution over the Table 4 dampers and 0.02-0.13 m drops.  The
-  integral-only controller matters: with the PI gains above, 13 of 100 such landings were
-  accepted with a wrong solution (see benchmarks/RESULTS.md).
+  damped) bounds the explicit step (``benchmarks/step_profile.py``).
+* :data:`LANDING_SOLVER` (ROS34PW2, a Rosenbrock-W method of :mod:`lsdjax._rosenbrock`, rtol
+  1e-4, integral-only control), opt-in: about 1k steps a landing, main force and stroke within
+  6e-4 RRMS of a tight solution over the Table 4 dampers and 0.02-0.13 m drops.  On this
+  project's 2-core CPU its step costs about three of Tsit5's (a 13-column Jacobian and a
+  13x13 factorisation each step), so it wins only where tangents dominate (``jax.jacfwd``
+  through a solve); it compiles slower and loses in vmapped batches
+  (``benchmarks/bench_landing_solver.py``, benchmarks/RESULTS.md).  With the PI gains above it
+  accepted wrong solutions on 13 of 100 landings; its I control does not.
 
 Reverse-mode gradients use ``RecursiveCheckpointAdjoint`` with one checkpoint per
 step (``checkpoints = max_steps``): the states are small, and storing every step

@@ -130,8 +130,8 @@ def simulate_campaign(pset: ParameterSet, legs: Sequence, *, conditions: Sequenc
                             base_landing_effects=Landing().effects + tuple(landing_effects))
     damper, landing = variant.landing.damper, variant.landing
     numbers = list(range(1, len(legs) + 1)) if all(l == "mean" for l in legs) else [int(l) for l in legs]
-    # the campaign's truth is integrated with the explicit reference solver (rtol 1e-6), not the
-    # fits' faster landing solver, so a fit never sees its own integration error as data
+    # the campaign's truth is integrated with the explicit reference solver (rtol 1e-6), whatever
+    # solver a fit of it uses, so a fit never mistakes its own integration error for data
     sims = {n: Simulation(pset.parameters(which), damper=damper, landing=landing, solver=SolverConfig(), name=f"damper {which}")
             for n, which in zip(numbers, legs)}
     offsets = ({n: float(variant.asymmetry.height_offsets_m(n)) for n in numbers} if variant.asymmetry is not None
