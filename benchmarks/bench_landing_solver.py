@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import platform
 import shlex
 import sys
 import time
@@ -38,6 +37,7 @@ import lsdjax as L
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 import sharp_reference as S  # noqa: E402
+from _machine import describe  # noqa: E402
 
 TS = jnp.linspace(0.0, 0.5, 2501)
 NAMES = list(L.IDENTIFIED)
@@ -58,6 +58,7 @@ def _compiled(fn, *args):
     t0 = time.perf_counter()
     c = jax.jit(fn).lower(*args).compile()
     return c, time.perf_counter() - t0
+
 
 
 def main(argv=None):
@@ -96,7 +97,7 @@ def main(argv=None):
         g = np.asarray(grad(z))
         rr = {k: float(np.sqrt(np.mean((np.asarray(sol.outputs[k]) - np.asarray(tight.outputs[k])) ** 2))
                        / np.sqrt(np.mean(np.asarray(tight.outputs[k]) ** 2))) for k in ("main_force_N", "stroke_m")}
-        ok = bool(np.all(np.asarray(bres) == diffrax.RESULTS.successful)) and bool(np.all(np.isfinite(np.asarray(bf))))
+        ok = bool(np.all(np.asarray(bres == diffrax.RESULTS.successful))) and bool(np.all(np.isfinite(np.asarray(bf))))
         results[name] = dict(steps=int(sol.num_steps), rejected=int(sol.num_rejected), rr=rr, compile=(t_one, t_batch, t_jac, t_grad),
                              bsteps=np.asarray(bsteps), ok=ok, grad_finite=bool(np.all(np.isfinite(g))))
         fns[(name, "one")] = lambda one=one: one(p, 0.04)
@@ -110,7 +111,7 @@ def main(argv=None):
 
     print(f"### Landing solver side by side - {datetime.datetime.now().astimezone().strftime('%Y-%m-%d %H:%M %Z')}")
     print()
-    print(f"- machine: {platform.machine()} {platform.processor() or ''}, JAX backend {jax.default_backend()}; "
+    print(f"- machine: {describe()}, JAX backend {jax.default_backend()}; "
           f"jax {jax.__version__}, diffrax {diffrax.__version__}, numpy {np.__version__}")
     print(f"- command: `{command}`; mean damper, 0.04 m, 0-0.5 s at 5 kHz; best of {args.repeats} interleaved runs "
           f"(batch: best of 2); sharp scipy reference (RK45 + events, rtol 1e-6): {sharp * 1e3:.0f} ms")

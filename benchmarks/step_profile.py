@@ -21,7 +21,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import datetime
-import platform
 import shlex
 import sys
 import time
@@ -35,6 +34,9 @@ import numpy as np
 from jax.flatten_util import ravel_pytree
 
 import lsdjax as L
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _machine import describe  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 TS = jnp.linspace(0.0, 0.5, 2501)
@@ -71,6 +73,7 @@ def phases(drop):
     return [("free fall", 0.0, h["touchdown_time_s"]), ("touchdown (15 ms)", h["touchdown_time_s"], h["touchdown_time_s"] + 0.015),
             ("compression to peak stroke", h["touchdown_time_s"] + 0.015, float(t[im])), ("rebound", float(t[im]), float(t[ir])),
             ("settling", float(t[ir]), 0.5)]
+
 
 
 def main(argv=None):
@@ -128,7 +131,7 @@ def main(argv=None):
 
     print(f"### Steps per phase of a landing - {datetime.datetime.now().astimezone().strftime('%Y-%m-%d %H:%M %Z')}")
     print()
-    print(f"- machine: {platform.machine()}, {platform.processor() or '?'}, JAX {jax.default_backend()}; jax {jax.__version__}, diffrax {diffrax.__version__}")
+    print(f"- machine: {describe()}, JAX {jax.default_backend()}; jax {jax.__version__}, diffrax {diffrax.__version__}")
     print(f"- command: `{command}`; set {args.set}, drop from {args.height} m, 0-0.5 s")
     print()
     print("| solver | " + " | ".join(f"{lab} ({a:.3f}-{b:.3f} s)" for lab, a, b in bounds) + " | total (rejected) | wall time | main force / stroke RRMS |")

@@ -1,8 +1,8 @@
 """Rosenbrock-W solvers for diffrax: linearly implicit, one Jacobian and one factorisation per step.
 
-The landing's fastest mode (the 4.2 kg footpad between the steel aux strut, the damper's
-liquid and the ground: 2-4 kHz, lightly damped) bounds an explicit method's step to about
-0.1 ms whatever the tolerance (``benchmarks/step_profile.py``).  A Rosenbrock method solves
+The landing's fastest mode (the 4.2 kg footpad on the damper's chamber-1 liquid and the steel
+aux strut: 2-3.5 kHz, lightly damped) bounds an explicit method's step to about 0.13 ms
+whatever the tolerance (``benchmarks/step_profile.py``).  A Rosenbrock method solves
 one linear system per stage with the matrix ``I/(h gamma) - W`` (``W`` the Jacobian of the
 vector field at the step's start) and needs no Newton iteration, so its cost per step is
 fixed and its step follows the accuracy asked for.
@@ -14,13 +14,14 @@ for any matrix ``W``, not only the exact Jacobian.  Two consequences are used he
   then differentiates the same W-method applied to the sensitivity equations (the
   augmented system's ``W`` is block-diagonal, which a W-method allows), so the derivative
   of a solve converges at the method's order without second derivatives of the vector field.
-* A stale ``W`` costs accuracy only through the error estimate, never the order.
+* ``W`` need not be exact: here it is the exact Jacobian at each step's start, but a Jacobian
+  kept over several steps would not lower the order (not used: under ``vmap`` the branch that
+  skips it is computed anyway).
 
 Stages, in the transformed variables ``u_i = sum_j Gamma_ij k_j`` (Hairer & Wanner, *Solving
-ODEs II*, section IV.7, eq 7.25): ``(I/(h gamma) - W) u_i = f(t0 + c_i h, y0 + sum_j a_ij u_j)
-+ sum_j (C_ij / h) u_j + h g_i df/dt``.  The method is stiffly accurate (``y1`` is the last
-stage's argument plus ``u_4``); the embedded second-order solution gives the error
-estimate.  The dense output is a second-order polynomial in the stage increments (see
+ODEs II*, section IV.7): ``(I/(h gamma) - W) u_i = f(t0 + c_i h, y0 + sum_j a_ij u_j)
++ sum_j (C_ij / h) u_j + h g_i df/dt``.  The method is stiffly accurate; the difference to its
+embedded second-order solution is the error estimate.  The dense output is a second-order polynomial in the stage increments (see
 :func:`_transformed`).
 """
 
@@ -64,7 +65,7 @@ def _transformed(alpha, gamma_matrix, b, b_embedded):
     return alpha @ Ginv, np.diag(1.0 / np.diag(G)) - Ginv, b @ Ginv, b_embedded @ Ginv, c, g, gamma, dense
 
 
-# ROS34PW2, Rang & Angermann (2005), Table 4: alpha_ij, gamma_ij, b_i and the embedded b^_i.
+# ROS34PW2 (Rang & Angermann 2005): alpha_ij, gamma_ij, b_i and the embedded b^_i.
 _G = 4.3586652150845900e-01
 _TABLEAU = _transformed(
     alpha=[[0.0, 0.0, 0.0, 0.0],

@@ -11,17 +11,18 @@ the loop), so saved forces are exactly the model's.
 Two configurations for the 3-DOF landing:
 
 * :class:`SolverConfig` ``()`` (Tsit5, rtol 1e-6, PI control ``pcoeff = icoeff = 0.3``), the
-  default everywhere.  A landing takes about 3.9k steps whatever the tolerance: the footpad's
-  mode between the stiff aux strut, the damper's liquid and the ground (2-4 kHz, lightly
+  default everywhere.  A landing takes about 3.9k steps whatever the tolerance: the 4.2 kg
+  footpad's mode on the damper's chamber-1 liquid and the steel aux strut (2-3.5 kHz, lightly
   damped) bounds the explicit step (``benchmarks/step_profile.py``).
 * :data:`LANDING_SOLVER` (ROS34PW2, a Rosenbrock-W method of :mod:`lsdjax._rosenbrock`, rtol
   1e-4, integral-only control), opt-in: about 1k steps a landing, main force and stroke within
-  6e-4 RRMS of a tight solution over the Table 4 dampers and 0.02-0.13 m drops.  On this
-  project's 2-core CPU its step costs about three of Tsit5's (a 13-column Jacobian and a
-  13x13 factorisation each step), so it wins only where tangents dominate (``jax.jacfwd``
-  through a solve); it compiles slower and loses in vmapped batches
+  6.3e-4 RRMS of a tight solution over the Table 4 dampers and 0.02-0.13 m drops.  On this
+  project's 2-core CPU its step costs about three of Tsit5's (a 14-column Jacobian and a
+  13x13 factorisation each step): one drop runs 1.4x faster, ``jax.jacfwd``/``jax.grad``
+  through it about 2x, but it compiles slower and runs 2.7x slower in vmapped batches
   (``benchmarks/bench_landing_solver.py``, benchmarks/RESULTS.md).  With the PI gains above it
-  accepted wrong solutions on 13 of 100 landings; its I control does not.
+  accepted wrong solutions (3.6-76 % RRMS) on 12 of 100 landings; its I control did not
+  (``benchmarks/landing_solver_grid.py``).
 
 Reverse-mode gradients use ``RecursiveCheckpointAdjoint`` with one checkpoint per
 step (``checkpoints = max_steps``): the states are small, and storing every step
