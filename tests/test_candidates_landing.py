@@ -4,8 +4,7 @@ and their concealment in synthetic campaigns."""
 import numpy as np
 import pytest
 
-from lsdjax.catalogue import CATALOGUE, build_variant, simulate_drops
-from lsdjax.solver import SolverConfig
+from lsdjax.catalogue import CATALOGUE, DROP_CONFIG, build_variant, simulate_drops
 from lsdjax.physics import smooth
 from lsdjax.physics.transducer import TransducerDynamics
 from lsdjax.synth import parse_conceal
@@ -15,8 +14,8 @@ LANDING_SIDE = ("body_flexibility", "second_body_mode", "strut_compliance", "mai
                 "transducer_dynamics", "asymmetric_landing")
 
 
-# the neutrality test compares models, not solvers: the explicit reference at rtol 1e-6
-EXPLICIT = SolverConfig()
+# the neutrality and algebra tests compare models, not solvers: the explicit reference (rtol 1e-6)
+EXPLICIT = DROP_CONFIG
 
 
 @pytest.fixture(scope="module")
