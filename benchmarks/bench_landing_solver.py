@@ -60,7 +60,6 @@ def _compiled(fn, *args):
     return c, time.perf_counter() - t0
 
 
-
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--batch", type=int, default=256)
@@ -95,8 +94,7 @@ def main(argv=None):
         grad, t_grad = _compiled(jax.grad(lambda x, cfg=cfg: jnp.sum(force(cfg, x) ** 2)), z)
         loss, _ = _compiled(lambda x, cfg=cfg: jnp.sum(force(cfg, x) ** 2), z)
         g = np.asarray(grad(z))
-        rr = {k: float(np.sqrt(np.mean((np.asarray(sol.outputs[k]) - np.asarray(tight.outputs[k])) ** 2))
-                       / np.sqrt(np.mean(np.asarray(tight.outputs[k]) ** 2))) for k in ("main_force_N", "stroke_m")}
+        rr = {k: float(S.rrms(np.asarray(sol.outputs[k]), np.asarray(tight.outputs[k]))) for k in ("main_force_N", "stroke_m")}
         ok = bool(np.all(np.asarray(bres == diffrax.RESULTS.successful))) and bool(np.all(np.isfinite(np.asarray(bf))))
         results[name] = dict(steps=int(sol.num_steps), rejected=int(sol.num_rejected), rr=rr, compile=(t_one, t_batch, t_jac, t_grad),
                              bsteps=np.asarray(bsteps), ok=ok, grad_finite=bool(np.all(np.isfinite(g))))

@@ -75,7 +75,6 @@ def phases(drop):
             ("settling", float(t[ir]), 0.5)]
 
 
-
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--height", type=float, default=0.04)
@@ -85,7 +84,10 @@ def main(argv=None):
     p = L.load_parameter_set(ROOT / "configs" / "paper.toml").parameters(args.set)
     system = L.Landing()
     y0 = system.initial_state(p, args.height)
-    tight = L.Simulation(p, solver=L.SolverConfig(solver="dopri8", rtol=1e-11, atol=1e-13, max_steps=50_000)).drop(args.height)
+    # one tight solution: the reference outputs and the states at which the Jacobian is taken
+    sol = L.solve(system, p, y0, 0.0, 0.5, TS, L.SolverConfig(solver="dopri8", rtol=1e-11, atol=1e-13, max_steps=50_000))
+    tight = {k: np.asarray(v) for k, v in sol.outputs.items() if k != "state"}
+    tight["time_s"] = np.asarray(TS)
     bounds = phases(tight)
     ref_cfg = L.SolverConfig()
     solvers = {
@@ -108,10 +110,8 @@ def main(argv=None):
         rr = {k: np.sqrt(np.mean((drop[k] - tight[k]) ** 2)) / np.sqrt(np.mean(tight[k] ** 2)) for k in ("main_force_N", "stroke_m")}
         rows.append((name, per_phase, len(ts), int(rejected), wall, rr))
 
-    f, sflat, unravel = _scaled_field(system, p, y0)
+    f, sflat, _ = _scaled_field(system, p, y0)
     jac = jax.jit(jax.vmap(jax.jacfwd(f, argnums=1)))
-    states = tight["state"] if "state" in tight else None
-    sol = L.solve(system, p, y0, 0.0, 0.5, TS, L.SolverConfig(solver="dopri8", rtol=1e-11, atol=1e-13, max_steps=50_000))
     z = jax.vmap(lambda y: ravel_pytree(y)[0])(sol.outputs["state"]) / sflat
     jacs = np.asarray(jac(TS, z))
     names = STATE_NAMES + [f"effect state {i}" for i in range(jacs.shape[1] - len(STATE_NAMES))]
@@ -127,7 +127,6 @@ def main(argv=None):
         lam, vec = best
         top = np.argsort(-vec)[:3]
         modes.append((label, lam, ", ".join(names[j] for j in top)))
-    del states
 
     print(f"### Steps per phase of a landing - {datetime.datetime.now().astimezone().strftime('%Y-%m-%d %H:%M %Z')}")
     print()

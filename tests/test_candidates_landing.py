@@ -4,7 +4,7 @@ and their concealment in synthetic campaigns."""
 import numpy as np
 import pytest
 
-from lsdjax.catalogue import CATALOGUE, DROP_CONFIG, build_variant, simulate_drops
+from lsdjax.catalogue import CATALOGUE, build_variant, simulate_drops
 from lsdjax.physics import smooth
 from lsdjax.physics.transducer import TransducerDynamics
 from lsdjax.synth import parse_conceal
@@ -14,18 +14,14 @@ LANDING_SIDE = ("body_flexibility", "second_body_mode", "strut_compliance", "mai
                 "transducer_dynamics", "asymmetric_landing")
 
 
-# the neutrality and algebra tests compare models, not solvers: the explicit reference (rtol 1e-6)
-EXPLICIT = DROP_CONFIG
-
-
 @pytest.fixture(scope="module")
 def base(mean_params):
-    return simulate_drops(build_variant({}), {1: mean_params, 3: mean_params}, 0.10, TS, EXPLICIT)
+    return simulate_drops(build_variant({}), {1: mean_params, 3: mean_params}, 0.10, TS)
 
 
 def test_all_landing_side_candidates_at_neutral_are_the_paper_model(mean_params, base):
     neutral = {n: {p: CATALOGUE[n].neutral(p) for p in CATALOGUE[n].fit} for n in LANDING_SIDE}
-    out = simulate_drops(build_variant(neutral), {1: mean_params, 3: mean_params}, 0.10, TS, EXPLICIT)
+    out = simulate_drops(build_variant(neutral), {1: mean_params, 3: mean_params}, 0.10, TS)
     for leg in (1, 3):
         for ch, ref in base[leg].items():
             scale = np.max(np.abs(ref))
@@ -91,9 +87,7 @@ def test_series_compliance_stroke_rate_is_consistent(mean_params):
     from lsdjax.simulation import Simulation
 
     v = build_variant({"strut_compliance": {"compliance_m_N": 1e-6}})
-    # an algebra check, so the explicit reference solver (rtol 1e-6): the landing solver's own
-    # integration error (rtol 1e-4) would exceed the bound below
-    out = Simulation(mean_params, landing=v.landing, solver=EXPLICIT).drop(0.10, t_end_s=0.3, sample_rate_hz=20000.0)
+    out = Simulation(mean_params, landing=v.landing).drop(0.10, t_end_s=0.3, sample_rate_hz=20000.0)
     t, s, v = out["time_s"], out["stroke_m"], out["velocity_m_s"]
     integral = np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * np.diff(t))])
     assert np.max(np.abs(s - s[0] - integral)) < 1e-5 * np.max(s)  # measured 1.9e-7 m of 20 mm

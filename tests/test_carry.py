@@ -26,6 +26,9 @@ from lsdjax.fit._stages import qs_curves, qs_refits
 from lsdjax.systems import DamperModel
 from lsdjax.params import IDENTIFIED, DamperParams
 
+# a full fit or diagnosis each: CI runs them, the fast tier (-m "not slow") skips them
+pytestmark = pytest.mark.slow
+
 ROOT = Path(__file__).resolve().parents[1]
 LEGS = [1, 2, 3, 4]
 Q = "liquid_bulk_modulus_Pa"

@@ -20,6 +20,9 @@ from lsdjax.data import load_truth
 from lsdjax.diagnose.__main__ import main
 from lsdjax.synth import make_campaign
 
+# a full fit or diagnosis each: CI runs them, the fast tier (-m "not slow") skips them
+pytestmark = pytest.mark.slow
+
 ROOT = Path(__file__).resolve().parents[1]
 BUNDLED = ROOT / "data" / "synthetic-campaign"
 EFFECTS = "body_flexibility,strut_compliance"

@@ -16,7 +16,7 @@ import pytest
 
 import lsdjax as L
 from lsdjax.diagnose._discover import SparseForm, TrainingError, effective_samples, library, sparse_form, stlsq, train
-from lsdjax.physics._effect import describe
+from lsdjax.physics import describe
 from lsdjax.physics.learned_residual import LearnedForce
 
 # toy: x'' = -K x - C v|v| (true); the model knows only x'' = -K x + learned(x, v)

@@ -21,6 +21,9 @@ ENV = dict(os.environ, LSDJAX_JAX_CACHE=str(ROOT / ".jax_cache"))
 
 from conftest import run_fit  # noqa: E402  (the session fixture ``fitted`` lives in conftest: test_diagnose uses it too)
 
+# a full fit or diagnosis each: CI runs them, the fast tier (-m "not slow") skips them
+pytestmark = pytest.mark.slow
+
 
 def test_recovers_the_truth(fitted):
     out, _ = fitted

@@ -8,6 +8,9 @@ from nbclient import NotebookClient
 
 from conftest import ROOT
 
+# a full fit or diagnosis each: CI runs them, the fast tier (-m "not slow") skips them
+pytestmark = pytest.mark.slow
+
 NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
 
 

@@ -130,17 +130,13 @@ class ROS34PW2(diffrax.AbstractAdaptiveSolver):
         n = y0f.shape[0]
         h = t1 - t0
 
-        def f(t, yf):
-            return ravel_pytree(terms.vf(t, unravel(yf), args))[0]
+        def field(fargs):
+            return lambda t, yf: ravel_pytree(terms.vf(t, unravel(yf), fargs))[0]
 
+        f = field(args)
         # W-method: W is computed from values held out of differentiation, so no tangent (forward
         # mode) or cotangent (reverse mode) ever flows through the Jacobian's own computation
-        args_held = jax.lax.stop_gradient(args)
-
-        def f_held(t, yf):
-            return ravel_pytree(terms.vf(t, unravel(yf), args_held))[0]
-
-        W, dfdt = self.jacobian(f_held, jax.lax.stop_gradient(t0), jax.lax.stop_gradient(y0f))
+        W, dfdt = self.jacobian(field(jax.lax.stop_gradient(args)), jax.lax.stop_gradient(t0), jax.lax.stop_gradient(y0f))
         eye = jnp.eye(n, dtype=y0f.dtype)
         # the stages share one matrix: its inverse turns each stage's solve into a matrix-vector
         # product, written as a broadcast sum (XLA fuses it; a 13x13 dot call costs more on CPU)

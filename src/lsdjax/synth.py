@@ -37,7 +37,7 @@ import numpy as np
 from . import __version__
 from ._errors import LsdjaxError
 from .params import ParameterSet, default_config_path, load_parameter_set, parameter_set_to_toml
-from .physics._effect import Effect
+from .physics import Effect
 
 CONDITIONS = {1: 0.04, 2: 0.10}
 DEFAULT_NOISE = {"stroke_m": 5.0e-5, "force_N": 10.0, "accel_m_s2": 0.5, "qs_force_N": 5.0}

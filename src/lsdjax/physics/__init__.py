@@ -24,7 +24,7 @@ viscous_seal_friction, transducer (observation model), asymmetric_landing
 
 from .. import _x64  # noqa: F401  (float64)
 from . import aux_strut, cavitation, chambers, end_stops, fluid, geometry, ground, orifice, seal_friction, smooth
-from ._effect import Effect, describe
+from ._effect import Effect, apply_effects, apply_modifiers, describe
 from .aux_strut import AuxStrut
 from .cavitation import EquilibriumVapor, NoCavitation
 from .end_stops import EndStops
@@ -32,7 +32,7 @@ from .ground import GroundContact, GroundFriction
 from .seal_friction import ResetIntegralSealFriction
 
 __all__ = [
-    "Effect", "describe", "AuxStrut", "EquilibriumVapor", "NoCavitation", "EndStops", "GroundContact",
+    "Effect", "apply_effects", "apply_modifiers", "describe", "AuxStrut", "EquilibriumVapor", "NoCavitation", "EndStops", "GroundContact",
     "GroundFriction", "ResetIntegralSealFriction", "aux_strut", "cavitation", "chambers", "end_stops",
     "fluid", "geometry", "ground", "orifice", "seal_friction", "smooth",
 ]

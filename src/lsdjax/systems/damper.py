@@ -17,7 +17,7 @@ import equinox as eqx
 import jax.numpy as jnp
 
 from ..physics import chambers, fluid, orifice
-from ..physics._effect import Effect, apply_effects, apply_modifiers
+from ..physics import Effect, apply_effects, apply_modifiers
 from ..physics.cavitation import EquilibriumVapor, vapor_per_liquid
 from ..physics.end_stops import EndStops
 from ..physics.seal_friction import ResetIntegralSealFriction

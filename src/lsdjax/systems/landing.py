@@ -34,7 +34,7 @@ import equinox as eqx
 import jax.numpy as jnp
 
 from ..physics import geometry
-from ..physics._effect import Effect, apply_effects, apply_modifiers
+from ..physics import Effect, apply_effects, apply_modifiers
 from ..physics.aux_strut import AuxStrut
 from ..physics.ground import GroundContact, GroundFriction
 from .damper import HYDRAULIC_SCALE, DamperModel, damper_rates

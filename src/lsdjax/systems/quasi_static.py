@@ -23,7 +23,7 @@ import jax
 import jax.numpy as jnp
 
 from ..physics import chambers, fluid
-from ..physics._effect import apply_effects, apply_modifiers
+from ..physics import apply_effects, apply_modifiers
 from .damper import DamperModel
 
 QS_SPEED_M_S = 2.0e-4
