@@ -131,7 +131,7 @@ def test_a_second_body_mode_adds_its_own_oscillation(mean_params):
 def test_an_extension_is_tried_only_with_what_it_extends():
     from types import SimpleNamespace
 
-    from lsdjax._errors import ParameterError
+    from lsdjax.errors import ParameterError
     from lsdjax.catalogue import parse_effects
     from lsdjax.diagnose._run import pair_partners
 

@@ -13,7 +13,7 @@ from importlib import import_module
 # Before equinox is imported anywhere: see lsdjax/_x64.py (persistent compilation cache).
 os.environ.setdefault("EQX_ON_ERROR", "nan")
 
-from ._errors import LsdjaxError, ParameterError, SolverError
+from .errors import LsdjaxError, ParameterError, SolverError
 
 __version__ = "0.1.0"
 

@@ -9,7 +9,7 @@ import shutil
 from pathlib import Path
 from typing import Callable
 
-from ._errors import LsdjaxError
+from .errors import LsdjaxError
 
 
 def default_data_path() -> Path:

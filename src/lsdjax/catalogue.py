@@ -24,7 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import _x64  # noqa: F401
-from ._errors import ParameterError
+from .errors import ParameterError
 from .physics.asymmetric_landing import AsymmetricLanding
 from .physics.body_flexibility import BodyMode, SecondBodyMode
 from .physics.ground_compliance import CompliantGround
@@ -319,7 +319,7 @@ def simulate_drops(variant: ModelVariant, params_by_leg: Mapping[int, Any], drop
     """Every leg's channels (numpy) for one drop condition; raises on solver failure."""
     import diffrax
 
-    from ._errors import SolverError
+    from .errors import SolverError
 
     legs = sorted(params_by_leg)
     stacked = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *[params_by_leg[k] for k in legs])

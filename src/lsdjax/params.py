@@ -28,7 +28,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._errors import ParameterError
+from .errors import ParameterError
 
 PARAMS_FORMAT = "lsd-params/1"
 

@@ -19,7 +19,7 @@ from typing import Optional
 import numpy as np
 
 from . import __version__
-from ._errors import LsdjaxError
+from .errors import LsdjaxError
 from .params import load_parameter_set, default_config_path
 from .simulation import headline_numbers
 from .synth import CONDITIONS, simulate_campaign

@@ -43,7 +43,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._errors import SolverError
+from .errors import SolverError
 from ._rosenbrock import ROS34PW2
 
 _SOLVERS = {"tsit5": diffrax.Tsit5, "dopri5": diffrax.Dopri5, "dopri8": diffrax.Dopri8, "kvaerno5": diffrax.Kvaerno5, "kvaerno3": diffrax.Kvaerno3,
@@ -116,9 +116,17 @@ def solve(system, params, y0, t0, t1, ts, config: SolverConfig = SolverConfig(),
     return Solution(jnp.asarray(ts), dict(outputs, state=ys), sol.result, sol.stats["num_steps"], sol.stats["num_rejected_steps"])
 
 
+def succeeded(result) -> jnp.ndarray:
+    """Boolean array: where a solve's (possibly batched) result code says it succeeded.
+
+    The one place outside diffrax that reads its result codes; works inside jit.
+    """
+    return result == diffrax.RESULTS.successful
+
+
 def check(solution: Solution, what: str) -> Solution:
     """Raise :class:`SolverError` naming ``what`` if the solve failed or produced non-finite outputs."""
-    ok = np.asarray(solution.result == diffrax.RESULTS.successful)
+    ok = np.asarray(succeeded(solution.result))
     if not np.all(ok):
         msg = diffrax.RESULTS[solution.result].replace("\n", " ") if np.ndim(ok) == 0 else "one or more batch members failed"
         raise SolverError(f"{what}: the ODE solver failed after {np.max(np.asarray(solution.num_steps))} steps: {msg}")

@@ -62,7 +62,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._errors import LsdjaxError
+from .errors import LsdjaxError
 
 OUTPUTS = ("peak_main_force_N", "peak_aux_force_N", "max_stroke_m", "peak_accel_m_s2", "rebound_m", "cavitation", "bottomed_out")
 SPREAD_PARAMS = ("air_content", "liquid_bulk_modulus_Pa", "bulk_modulus_slope", "friction_rate_N_m",

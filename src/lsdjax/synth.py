@@ -35,7 +35,7 @@ from typing import Optional, Sequence
 import numpy as np
 
 from . import __version__
-from ._errors import LsdjaxError
+from .errors import LsdjaxError
 from .params import ParameterSet, default_config_path, load_parameter_set, parameter_set_to_toml
 from .physics import Effect
 

@@ -5,16 +5,19 @@ version 1) is reported as one exception type, :class:`RecordingError`, so a
 caller needs a single ``except`` clause and a test engineer always gets the
 same three facts: which file, where in it, and what is wrong.
 
+Both are :class:`lsdjax.LsdjaxError` subclasses (:mod:`lsdjax.errors`, no JAX).
 Signal-preparation helpers (:mod:`lsdjax.data._prep`) raise
 :class:`PrepError`, a :class:`ValueError`, for arguments they cannot use.
 """
 
 from __future__ import annotations
 
+from ..errors import LsdjaxError
+
 __all__ = ["RecordingError", "PrepError"]
 
 
-class RecordingError(Exception):
+class RecordingError(LsdjaxError):
     """A dataset (or a record about to be written) breaks the exchange format.
 
     Attributes
@@ -52,5 +55,5 @@ class RecordingError(Exception):
         return (type(self), (self.file, self.where, self.what))
 
 
-class PrepError(ValueError):
+class PrepError(LsdjaxError, ValueError):
     """Arguments that signal preparation (smoothing, RRMS) cannot use."""

@@ -22,7 +22,7 @@ import numpy as np
 
 from .. import __version__
 from .._cli import run_cli
-from .._errors import LsdjaxError
+from ..errors import LsdjaxError
 
 
 # bumped whenever a stage's checkpointed result changes form, so --resume refuses (with a clear

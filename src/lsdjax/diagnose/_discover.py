@@ -31,7 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from .._errors import LsdjaxError
+from ..errors import LsdjaxError
 
 
 class TrainingError(LsdjaxError, FloatingPointError):

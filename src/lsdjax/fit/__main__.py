@@ -26,7 +26,7 @@ import numpy as np
 
 from .. import __version__
 from .._cli import default_data_path, enable_compilation_cache, open_checkpoints, run_cli  # noqa: F401 (re-exported)
-from .._errors import LsdjaxError
+from ..errors import LsdjaxError
 
 
 class Progress:

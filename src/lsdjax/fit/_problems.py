@@ -25,7 +25,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._errors import LsdjaxError
+from ..errors import LsdjaxError
 from ..data import DropTest, QuasiStaticTest, savgol_stroke_velocity
 from ..solver import SolverConfig, solve
 from ..systems import LocalDamper, QuasiStatic
