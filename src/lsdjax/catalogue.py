@@ -224,12 +224,27 @@ def effects_of(pset) -> dict[str, dict[str, float]]:
 
 
 def parse_effects(text: str) -> list[str]:
-    """``all`` or comma-separated catalogue names (validated)."""
+    """``all`` or comma-separated catalogue names, validated; errors name ``--effects``.
+
+    A name not in the catalogue raises :class:`ParameterError` with the nearest catalogue
+    name (``--effects 'body_flex': unknown effect 'body_flex' (did you mean
+    body_flexibility?)``); so does an extension named without the effect it extends.
+    """
+    import difflib
+
     if text.strip() == "all":
         return list(CATALOGUE)
     names = [t.strip() for t in text.split(",") if t.strip()]
     if not names:
-        raise ParameterError(f"--effects {text!r}: expected 'all' or catalogue names")
+        raise ParameterError(f"--effects {text!r}: expected 'all' or catalogue names (python -m lsdjax.diagnose --list)")
+    for n in names:
+        if n not in CATALOGUE:
+            close = difflib.get_close_matches(n, list(CATALOGUE), n=1, cutoff=0.6)
+            hint = f"did you mean {close[0]}?" if close else "python -m lsdjax.diagnose --list shows the catalogue"
+            raise ParameterError(f"--effects {text!r}: unknown effect {n!r} ({hint})")
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise ParameterError(f"--effects {text!r}: {', '.join(dup)} named twice")
     for n in names:
         base = get(n).extends
         if base and base not in names:

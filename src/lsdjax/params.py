@@ -9,7 +9,11 @@ names of that format; everything else lives in tool tables
 which other readers keep and ignore.
 
 Values are validated on the way in (:func:`validate`): a value outside its
-physical range raises :class:`ParameterError` naming the table and key.
+physical range raises :class:`ParameterError` naming the table and key, and so
+does a key lsdjax does not know in a table it interprets (with the nearest
+known name, so a misspelling is never silently ignored).  Copies with changed
+values come from ``.replace`` (:meth:`ParameterSet.replace`,
+:meth:`ParameterSet.replace_damper`, and ``.replace`` on every parameter table).
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ from __future__ import annotations
 from . import _x64  # noqa: F401  (float64)
 
 import dataclasses
+import difflib
 import math
 import os
 import tomllib
@@ -37,7 +42,36 @@ def _f(x) -> jnp.ndarray:
     return jnp.asarray(x, dtype=jnp.float64)
 
 
-class DamperParams(eqx.Module):
+def nearest(name: str, known) -> str:
+    """`` (did you mean X?)`` for the known name closest to ``name``, or ``""`` when none is close."""
+    close = difflib.get_close_matches(str(name), list(known), n=1, cutoff=0.6)
+    return f" (did you mean {close[0]}?)" if close else ""
+
+
+def _concrete(value) -> bool:
+    """Whether ``value`` holds numbers now (not a JAX tracer inside jit/grad/vmap)."""
+    return not any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree_util.tree_leaves(value))
+
+
+class _Table(eqx.Module):
+    """A table of named float64 parameters (one TOML table); adds :meth:`replace`."""
+
+    def replace(self, **fields):
+        """A copy with the named fields changed; an unknown name raises :class:`ParameterError`
+        with the nearest known name, and a concrete value outside its physical range raises
+        :class:`ParameterError` naming the field (traced values pass unchecked, so this works
+        inside ``jax.jit``)."""
+        known = [f.name for f in dataclasses.fields(self)]
+        where = type(self).__name__
+        for key, value in fields.items():
+            if key not in known:
+                raise ParameterError(f"{where}.replace: unknown field {key!r}{nearest(key, known)}")
+            if _concrete(value):
+                _check_value(where, key, value)
+        return dataclasses.replace(self, **fields)
+
+
+class DamperParams(_Table):
     """The eight identified parameters of one damper (Table 4; DATA_FORMAT names)."""
 
     air_content: jnp.ndarray = eqx.field(converter=_f, default=1.06e-3)
@@ -50,7 +84,7 @@ class DamperParams(eqx.Module):
     discharge_coefficient: jnp.ndarray = eqx.field(converter=_f, default=0.661)
 
 
-class DamperConstants(eqx.Module):
+class DamperConstants(_Table):
     """Fixed damper and fluid constants (Table 1, Table 3 friction, and additions)."""
 
     liquid_density_kg_m3: jnp.ndarray = eqx.field(converter=_f, default=960.0)
@@ -79,7 +113,7 @@ class DamperConstants(eqx.Module):
     end_stop_damping_N_s_m: jnp.ndarray = eqx.field(converter=_f, default=2.0e4)
 
 
-class VehicleParams(eqx.Module):
+class VehicleParams(_Table):
     """3-DOF vehicle, auxiliary strut and ground contact (Tables 2-3, and additions)."""
 
     upper_mass_kg: jnp.ndarray = eqx.field(converter=_f, default=44.5)
@@ -106,7 +140,7 @@ class VehicleParams(eqx.Module):
     aux_rake_angle_deg: jnp.ndarray = eqx.field(converter=_f, default=33.0)  # Table 2, a check only
 
 
-class Smoothing(eqx.Module):
+class Smoothing(_Table):
     """Widths of the smooth switches (addition; the sharp model is the limit -> 0)."""
 
     cavitation_pressure_width_Pa: jnp.ndarray = eqx.field(converter=_f, default=100.0)
@@ -130,16 +164,24 @@ class Parameters(eqx.Module):
     smoothing: Smoothing = Smoothing()
 
     def replace(self, **kw) -> "Parameters":
-        """A copy with the named sub-sets (or identified damper keys) replaced."""
+        """A copy with the named sub-sets (``damper``, ``constants``, ``vehicle``,
+        ``smoothing``) or identified damper keys (``discharge_coefficient=...``) replaced.
+
+        Traceable and not range-checked (fits call it on trial points inside ``jax.jit``);
+        :func:`validate` checks a result.  An unknown name raises :class:`ParameterError`
+        with the nearest known name."""
         out = self
         for key, value in kw.items():
-            if key in ("damper", "constants", "vehicle", "smoothing"):
+            if key in _SUBSETS:
                 out = eqx.tree_at(lambda p, k=key: getattr(p, k), out, value)
             elif key in IDENTIFIED:
                 out = eqx.tree_at(lambda p, k=key: getattr(p.damper, k), out, _f(value))
             else:
-                raise ParameterError(f"unknown parameter {key!r}")
+                raise ParameterError(f"Parameters.replace: unknown parameter {key!r}{nearest(key, _SUBSETS + IDENTIFIED)}")
         return out
+
+
+_SUBSETS: tuple[str, ...] = ("damper", "constants", "vehicle", "smoothing")
 
 
 IDENTIFIED: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(DamperParams))
@@ -231,6 +273,137 @@ class ParameterSet:
             d = self.dampers[n]
         return Parameters(d, self.constants, self.vehicle, self.smoothing)
 
+    def replace(self, **changes) -> "ParameterSet":
+        """A new set with fields replaced, like :func:`dataclasses.replace`, then validated.
+
+        Keys are the fields (``dampers``, ``mean``, ``std_error``, ``constants``, ``vehicle``,
+        ``smoothing``, ``extra``, ``source``).  ``mean``, ``constants``, ``vehicle`` and
+        ``smoothing`` take the table itself or a mapping of the fields to change
+        (``vehicle={"upper_mass_kg": 50.0}``); ``dampers`` takes ``{n: DamperParams or mapping}``,
+        a mapping changing damper ``n``'s fields (or the mean set's, for a new ``n``).  The mean
+        set is not recomputed.  Every damper set (and the mean) is validated with the fixed
+        tables (:func:`validate`): an unknown name or an out-of-range value raises
+        :class:`ParameterError` naming the table and field.
+        """
+        names = [f.name for f in dataclasses.fields(self)]
+        new = {}
+        for key, value in changes.items():
+            if key not in names:
+                raise ParameterError(f"ParameterSet.replace: unknown field {key!r}{nearest(key, names)}")
+            current = getattr(self, key)
+            if key in ("mean", "constants", "vehicle", "smoothing"):
+                value = _merged(current, value, f"ParameterSet.replace {key}")
+            elif key == "dampers":
+                if not isinstance(value, Mapping):
+                    raise ParameterError(f"ParameterSet.replace dampers: expected {{n: DamperParams}}, got {type(value).__name__}")
+                value = {_damper_number(n): _merged(self.dampers.get(_damper_number(n), self.mean), d,
+                                                    f"ParameterSet.replace dampers[{n}]")
+                         for n, d in value.items()}
+            new[key] = value
+        out = dataclasses.replace(self, **new)
+        out.check(where="ParameterSet.replace")
+        return out
+
+    def replace_damper(self, damper: "int | str", **fields) -> "ParameterSet":
+        """A new set whose damper ``damper`` (a number, or ``"mean"``) has the named identified
+        parameters changed, e.g. ``pset.replace_damper(2, discharge_coefficient=0.7)``; validated
+        like :meth:`replace`.  A damper number the set lacks raises :class:`ParameterError`."""
+        if damper == "mean":
+            return self.replace(mean=fields)
+        n = _damper_number(damper)
+        if n not in self.dampers:
+            raise ParameterError(f"{self.source or 'parameter set'}: no [damper.{n}] table (have {sorted(self.dampers)})")
+        return self.replace(dampers={**self.dampers, n: fields})
+
+    def check(self, where: str = "") -> None:
+        """Validate every damper set and the mean set with the fixed tables (:func:`validate`)."""
+        where = where or self.source or "parameter set"
+        for n, d in sorted(self.dampers.items()):
+            validate(Parameters(d, self.constants, self.vehicle, self.smoothing), where=f"{where} [damper.{n}]")
+        validate(Parameters(self.mean, self.constants, self.vehicle, self.smoothing), where=f"{where} [mean]")
+
+
+def _damper_number(n) -> int:
+    """A damper number (an int >= 1, or its text) or a :class:`ParameterError`."""
+    try:
+        k = int(n)
+    except (TypeError, ValueError):
+        raise ParameterError(f"damper {n!r} is not a damper number") from None
+    if isinstance(n, bool) or k < 1:
+        raise ParameterError(f"damper {n!r} is not a damper number >= 1")
+    return k
+
+
+def _merged(current, value, where: str):
+    """``value`` if it is a table of ``current``'s class, else ``current`` with the mapping's fields changed."""
+    if isinstance(value, type(current)):
+        return value
+    if not isinstance(value, Mapping):
+        raise ParameterError(f"{where}: expected a {type(current).__name__} or a mapping of its fields, "
+                             f"got {type(value).__name__}")
+    for key, v in value.items():
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer, jnp.ndarray, np.ndarray)):
+            raise ParameterError(f"{where}.{key} = {v!r} is not a number")
+    try:
+        return current.replace(**dict(value))
+    except ParameterError as err:
+        raise ParameterError(f"{where}: {err}") from None
+
+
+# The tables lsdjax interprets in [lsdjax] (strict keys) and those it keeps as written (free-form).
+_TOOL_TABLES = {"damper_constants": DamperConstants, "vehicle": VehicleParams, "smoothing": Smoothing}
+_TOOL_FREE = ("mean_std_dev", "fit", "diagnose", "effects")  # effects: checked by lsdjax.catalogue.effects_of
+_TOP_LEVEL = ("format", "source", "damper", "mean", "lsdjax")
+
+
+def _unknown_keys(doc: Mapping[str, Any]) -> list[str]:
+    """Every key of ``doc`` (an lsd-params/1 document) that lsdjax would ignore by mistake:
+    ``[TABLE] key (did you mean X?)``.
+
+    The tables lsdjax interprets are strict (``[damper.N]``, its ``std_error``, ``[mean]``,
+    ``[lsdjax.damper_constants]``, ``[lsdjax.vehicle]``, ``[lsdjax.smoothing]``,
+    ``[lsdjax.mean_std_dev]``).  The top level and ``[lsdjax]`` may carry other tools' or
+    later versions' tables, which are kept; there a name is refused only when it is close to
+    one lsdjax knows (``[lsdjax.vehicel]``) or when its table holds keys of a table lsdjax
+    interprets there (identified parameters or damper numbers at the top level, ``[maen]``,
+    ``[dampers.1]``; constants, vehicle or smoothing keys in ``[lsdjax]``), as a misspelling
+    would otherwise silently drop a whole table.
+    """
+    bad: list[str] = []
+
+    def strict(table, known, label):
+        if isinstance(table, Mapping):
+            bad.extend(f"[{label}] {k}{nearest(k, known)}" for k in table if k not in known)
+
+    def lenient(table, known, label, telltale: dict):
+        for k, v in table.items():
+            if k in known:
+                continue
+            # a name close to a known one, or a table holding keys only a known table has
+            hint = nearest(k, known) if difflib.get_close_matches(k, known, n=1, cutoff=0.75) else ""
+            owners = sorted({telltale[str(x)] for x in v if str(x) in telltale}) if isinstance(v, Mapping) else []
+            if not hint and owners:
+                hint = f" (its keys belong in {' or '.join(owners)})"
+            if hint:
+                bad.append(f"[{label}] {k}{hint}" if label else f"{k}{hint}")
+
+    lenient(doc, _TOP_LEVEL, "", {**{k: "[mean] or [damper.N]" for k in IDENTIFIED},
+                                  **{str(n): "[damper.N]" for n in range(1, 100)}})
+    dampers = doc.get("damper")
+    for n, table in (dampers.items() if isinstance(dampers, Mapping) else ()):
+        strict(table, IDENTIFIED + ("std_error",), f"damper.{n}")
+        if isinstance(table, Mapping):
+            strict(table.get("std_error"), IDENTIFIED, f"damper.{n}.std_error")
+    strict(doc.get("mean"), IDENTIFIED, "mean")
+    tool = doc.get("lsdjax")
+    if isinstance(tool, Mapping):
+        fields = {f.name: f"[lsdjax.{name}]" for name, cls in _TOOL_TABLES.items() for f in dataclasses.fields(cls)}
+        lenient(tool, tuple(_TOOL_TABLES) + _TOOL_FREE, "lsdjax", fields)
+        for name, cls in _TOOL_TABLES.items():
+            strict(tool.get(name), [f.name for f in dataclasses.fields(cls)], f"lsdjax.{name}")
+        strict(tool.get("mean_std_dev"), IDENTIFIED, "lsdjax.mean_std_dev")
+    return bad
+
 
 def _table_to_module(cls, table: Mapping[str, Any], where: str):
     known = {f.name for f in dataclasses.fields(cls)}
@@ -260,14 +433,29 @@ def load_parameter_set(path: "str | os.PathLike") -> ParameterSet:
             doc = tomllib.load(fh)
     except FileNotFoundError:
         raise ParameterError(f"{path}: parameter file not found") from None
-    except (OSError, UnicodeDecodeError) as err:
-        raise ParameterError(f"{path}: cannot read parameter file ({err})") from None
+    except IsADirectoryError:
+        raise ParameterError(f"{path}: is a folder, not a parameter file") from None
+    except OSError as err:
+        raise ParameterError(f"{path}: cannot read parameter file ({err.strerror or err})") from None
+    except UnicodeDecodeError as err:
+        raise ParameterError(f"{path}: cannot read parameter file (not UTF-8: {err.reason} at byte {err.start})") from None
     except tomllib.TOMLDecodeError as err:
         raise ParameterError(f"{path}: not valid TOML ({err})") from None
     fmt = doc.get("format")
     if fmt != PARAMS_FORMAT:
         raise ParameterError(f"{path}: format = {fmt!r}, expected {PARAMS_FORMAT!r}")
     src = str(path)
+    bad = _unknown_keys(doc)
+    if bad:  # before any other check, so a misspelled key is not reported as a missing one
+        raise ParameterError(f"{src}: unknown key{'s' if len(bad) > 1 else ''} {'; '.join(bad)}")
+    tool = doc.get("lsdjax", {})
+    if not isinstance(tool, Mapping):
+        raise ParameterError(f"{src}: lsdjax = {tool!r} is not a table")
+    for name in _TOOL_TABLES:
+        if not isinstance(tool.get(name, {}), Mapping):
+            raise ParameterError(f"{src}: [lsdjax.{name}] is not a table")
+    if not isinstance(doc.get("damper", {}), Mapping) or not isinstance(doc.get("mean", {}), Mapping):
+        raise ParameterError(f"{src}: 'damper' and 'mean' must be tables ([damper.N], [mean])")
     dampers: dict[int, DamperParams] = {}
     std: dict[int, dict[str, float]] = {}
     for key, table in (doc.get("damper") or {}).items():
@@ -278,15 +466,21 @@ def load_parameter_set(path: "str | os.PathLike") -> ParameterSet:
         if n < 1 or not isinstance(table, dict):
             raise ParameterError(f"{src}: [damper.{key}] is not a damper table with a number >= 1")
         dampers[n] = _identified(table, f"{src} [damper.{n}]", required=True)
-        if isinstance(table.get("std_error"), dict):
-            std[n] = {k: float(v) for k, v in table["std_error"].items() if k in IDENTIFIED}
+        if "std_error" in table:
+            errs = table["std_error"]
+            where = f"{src} [damper.{n}.std_error]"
+            if not isinstance(errs, dict):
+                raise ParameterError(f"{where}: expected a table of standard errors, got {errs!r}")
+            for k, v in errs.items():
+                if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+                    raise ParameterError(f"{where}.{k} = {v!r} is not a standard error (a finite number >= 0)")
+            std[n] = {k: float(v) for k, v in errs.items()}
     if "mean" in doc:
         mean = _identified(doc["mean"], f"{src} [mean]", required=True)
     elif dampers:
         mean = jax.tree_util.tree_map(lambda *xs: jnp.mean(jnp.stack(xs)), *dampers.values())
     else:
         raise ParameterError(f"{src}: neither [mean] nor any [damper.N] table")
-    tool = doc.get("lsdjax", {})
     constants = _table_to_module(DamperConstants, tool.get("damper_constants", {}), f"{src} [lsdjax.damper_constants]")
     vehicle = _table_to_module(VehicleParams, tool.get("vehicle", {}), f"{src} [lsdjax.vehicle]")
     smoothing = _table_to_module(Smoothing, tool.get("smoothing", {}), f"{src} [lsdjax.smoothing]")

@@ -20,7 +20,7 @@ import numpy as np
 
 from . import __version__
 from .errors import LsdjaxError
-from .params import load_parameter_set, default_config_path
+from .params import default_config_path
 from .simulation import headline_numbers
 from .synth import CONDITIONS, simulate_campaign
 
@@ -33,6 +33,9 @@ PAPER = {  # the paper's numbers, for side-by-side printing (section 5; Fig 9 me
 }
 
 
+OVERVIEW = "overview.png"  # the figure written into the dataset folder with the records
+
+
 def _parse_dampers(text: str, available: list[int]) -> list:
     if text == "mean":
         return ["mean"]
@@ -42,6 +45,8 @@ def _parse_dampers(text: str, available: list[int]) -> list:
         out = [int(x) for x in text.split(",")]
     except ValueError:
         raise LsdjaxError(f"--damper {text!r}: expected mean, all or damper numbers like 1,3") from None
+    if len(set(out)) != len(out):
+        raise LsdjaxError(f"--damper {text!r}: a damper is named twice")
     missing = [d for d in out if d not in available]
     if missing:
         raise LsdjaxError(f"--damper {text!r}: the parameter file has no damper {missing} (it has {available})")
@@ -87,42 +92,59 @@ def main(argv=None) -> int:
     ap.add_argument("--damper", default="mean", help="mean | all | damper numbers, e.g. 1,3")
     ap.add_argument("--conditions", default="1,2", help="drop conditions: 1 = 0.04 m, 2 = 0.10 m")
     ap.add_argument("--quasi-static", action="store_true", help="also simulate each damper's quasi-static test")
-    ap.add_argument("--overwrite", action="store_true")
+    ap.add_argument("--overwrite", action="store_true",
+                    help="replace an earlier simulated dataset in --out (never measured data, never other files)")
     args = ap.parse_args(argv)
-    from .data import RecordingError
+    from ._cli import run_cli
 
+    message = lambda text: print(text, file=sys.stderr)  # noqa: E731
+    return run_cli(lambda: _run(args), "lsdjax.simulate", message, interrupted="interrupted: nothing was written")
+
+
+def _parse_conditions(text: str) -> list[int]:
     try:
-        from .data import write_dataset
-        from .plots import drop_overview
+        conditions = [int(c) for c in text.split(",") if c.strip()]
+    except ValueError:
+        raise LsdjaxError(f"--conditions {text!r}: expected a list like 1,2") from None
+    bad = [c for c in conditions if c not in CONDITIONS]
+    if bad or not conditions:
+        raise LsdjaxError(f"--conditions {text!r}: known conditions are 1 (0.04 m) and 2 (0.10 m)")
+    if len(set(conditions)) != len(conditions):
+        raise LsdjaxError(f"--conditions {text!r}: a condition is named twice")
+    return conditions
 
-        cfg = Path(args.config) if args.config else default_config_path()
-        pset = load_parameter_set(cfg)
-        dampers = _parse_dampers(args.damper, sorted(pset.dampers))
-        try:
-            conditions = [int(c) for c in args.conditions.split(",") if c]
-        except ValueError:
-            raise LsdjaxError(f"--conditions {args.conditions!r}: expected a list like 1,2") from None
-        bad = [c for c in conditions if c not in CONDITIONS]
-        if bad or not conditions:
-            raise LsdjaxError(f"--conditions {args.conditions!r}: known conditions are 1 (0.04 m) and 2 (0.10 m)")
-        from .catalogue import effects_of
 
-        effects = effects_of(pset)  # checked before anything is simulated
-        tests, drops, qs, heads = build_campaign(pset, dampers, conditions, args.quasi_static, effects)
-        label = "mean damper on every leg" if dampers == ["mean"] else f"dampers {dampers}"
-        if effects:
-            label += "; with " + ", ".join(f"{n} ({', '.join(f'{k} = {v:.4g}' for k, v in vals.items())})" for n, vals in effects.items())
-            print(f"the parameter file carries catalogue effects, simulated with the paper's model: {label.split('; with ')[1]}")
-        out = write_dataset(
-            args.out, "lsdjax-simulate", f"SYNTHETIC noise-free predictions of lsdjax {__version__} ({label}), config {cfg}",
-            tests, synthetic=True, overwrite=args.overwrite, extra_manifest={"generator": f"lsdjax.simulate {__version__}"},
-        )
-        png = drop_overview(drops, qs, Path(out) / "overview.png")
-    except (LsdjaxError, RecordingError, OSError, ValueError) as err:
-        print(f"lsdjax.simulate: error: {err}", file=sys.stderr)
-        return 2
+def _run(args) -> int:
+    import tempfile
+
+    from ._cli import check_dataset_out, load_parameter_set_arg
+    from .catalogue import effects_of
+    from .data import write_dataset
+
+    # every option first, then --out, and only then the simulation (which takes seconds)
+    cfg = Path(args.config) if args.config else default_config_path()
+    pset = load_parameter_set_arg(cfg, "--config")
+    dampers = _parse_dampers(args.damper, sorted(pset.dampers))
+    conditions = _parse_conditions(args.conditions)
+    effects = effects_of(pset)
+    out = check_dataset_out(args.out, args.overwrite, "--out", keep=(OVERVIEW,))
+
+    tests, drops, qs, heads = build_campaign(pset, dampers, conditions, args.quasi_static, effects)
+    label = "mean damper on every leg" if dampers == ["mean"] else f"dampers {dampers}"
+    if effects:
+        label += "; with " + ", ".join(f"{n} ({', '.join(f'{k} = {v:.4g}' for k, v in vals.items())})" for n, vals in effects.items())
+        print(f"the parameter file carries catalogue effects, simulated with the paper's model: {label.split('; with ')[1]}")
+    from .plots import drop_overview
+
+    with tempfile.TemporaryDirectory() as tmp:  # the figure is written with the dataset, in one step
+        png = drop_overview(drops, qs, Path(tmp) / OVERVIEW).read_bytes()
+    out = write_dataset(
+        out, "lsdjax-simulate", f"SYNTHETIC noise-free predictions of lsdjax {__version__} ({label}), config {cfg}",
+        tests, synthetic=True, overwrite=args.overwrite, extra_manifest={"generator": f"lsdjax.simulate {__version__}"},
+        attachments={OVERVIEW: png},
+    )
     print(format_headlines(heads))
-    print(f"wrote {out} ({len(tests)} tests) and {png}")
+    print(f"wrote {out} ({len(tests)} tests) and {Path(out) / OVERVIEW}")
     return 0
 
 

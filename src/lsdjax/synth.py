@@ -43,6 +43,13 @@ CONDITIONS = {1: 0.04, 2: 0.10}
 DEFAULT_NOISE = {"stroke_m": 5.0e-5, "force_N": 10.0, "accel_m_s2": 0.5, "qs_force_N": 5.0}
 
 
+def _check_seed(seed, flag: str = "seed") -> int:
+    """``seed`` as an int >= 0 (what numpy's PCG64 takes), else :class:`LsdjaxError` naming ``flag``."""
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise LsdjaxError(f"{flag} {seed!r}: expected an integer >= 0")
+    return int(seed)
+
+
 def parse_noise(text: str) -> dict[str, float]:
     """``default``, ``none``, or ``key=value`` pairs (keys of :data:`DEFAULT_NOISE`), comma separated."""
     if text in ("", "default"):
@@ -89,7 +96,10 @@ def parse_conceal(text: str, seed: int) -> dict[str, dict[str, float]]:
     rng = np.random.Generator(np.random.PCG64([int(seed), 7]))  # a stream apart from the noise's
     for item in [t.strip() for t in text.split(",") if t.strip()]:
         name, _, rest = item.partition(":")
-        cand = get(name.strip())
+        try:
+            cand = get(name.strip())
+        except LsdjaxError as err:
+            raise LsdjaxError(f"--conceal {item!r}: {err}") from None
         vals = cand.draw(rng)
         for kv in [x for x in rest.split(";") if x.strip()]:
             k, sep, v = kv.partition("=")
@@ -219,11 +229,19 @@ def truth_document(pset: ParameterSet, legs, noise, seed, conditions, effects: S
 def make_campaign(out_dir, *, config=None, noise=None, seed: int = 0, damper_effects=(), landing_effects=(),
                   conceal: Optional[dict] = None, name: str = "lsdjax-synthetic-campaign", overwrite: bool = False,
                   description: str = ""):
-    """Simulate, add noise and write a full synthetic campaign; return its path."""
+    """Simulate, add noise and write a full synthetic campaign; return its path.
+
+    ``out_dir`` is checked before anything is simulated (:func:`lsdjax.data._writer.check_target`:
+    an existing folder needs ``overwrite`` and is replaced only if it holds a synthetic dataset
+    and nothing else; its parent must exist), and so are the parameter file and ``seed``.
+    """
     from .data import write_dataset
+    from .data._writer import check_target
 
     cfg = Path(config) if config else default_config_path()
     pset = load_parameter_set(cfg)
+    _check_seed(seed)
+    check_target(out_dir, overwrite=overwrite)
     legs = sorted(pset.dampers) or ["mean"] * 4
     noise = dict(DEFAULT_NOISE) if noise is None else noise
     tests, _ = simulate_campaign(pset, legs, damper_effects=damper_effects, landing_effects=landing_effects, conceal=conceal)
@@ -249,17 +267,26 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--conceal", default="", help="catalogue effects to conceal: NAME[:param=value;...][,NAME...] "
                     "(amplitudes not given are drawn from the catalogue's ranges with --seed)")
-    ap.add_argument("--overwrite", action="store_true")
+    ap.add_argument("--overwrite", action="store_true",
+                    help="replace an earlier synthetic dataset in --out (never measured data, never other files)")
     args = ap.parse_args(argv)
-    from .data import RecordingError
+    from ._cli import run_cli
 
-    try:
-        conceal = parse_conceal(args.conceal, args.seed) if args.conceal else None
-        path = make_campaign(args.out, config=args.config, noise=parse_noise(args.noise), seed=args.seed, overwrite=args.overwrite,
-                             conceal=conceal)
-    except (LsdjaxError, RecordingError, OSError, ValueError) as err:
-        print(f"lsdjax.synth: error: {err}", file=sys.stderr)
-        return 2
+    message = lambda text: print(text, file=sys.stderr)  # noqa: E731
+    return run_cli(lambda: _run(args), "lsdjax.synth", message, interrupted="interrupted: nothing was written")
+
+
+def _run(args) -> int:
+    from ._cli import check_dataset_out, load_parameter_set_arg
+
+    # every option first, then --out, and only then the simulation (which takes seconds)
+    seed = _check_seed(args.seed, "--seed")
+    noise = parse_noise(args.noise)
+    conceal = parse_conceal(args.conceal, seed) if args.conceal else None
+    if args.config:
+        load_parameter_set_arg(Path(args.config), "--config")
+    out = check_dataset_out(args.out, args.overwrite, "--out")
+    path = make_campaign(out, config=args.config, noise=noise, seed=seed, overwrite=args.overwrite, conceal=conceal)
     print(f"wrote SYNTHETIC campaign {path}")
     return 0
 

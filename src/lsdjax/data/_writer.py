@@ -8,6 +8,11 @@ folder ``.<name>.partial-XXXX`` and that folder is renamed onto ``out_dir``
 in one step: an interrupted write leaves no partial dataset (at worst a
 hidden ``.partial-`` folder, which is removed on any Python-level failure).
 
+An existing folder is replaced only when asked (``overwrite``) and only when it is
+a dataset and nothing else (:func:`check_target`): measured data is never replaced
+by a synthetic dataset, and a folder holding files that are not part of its dataset
+is never replaced at all.
+
 Floats are written with ``repr(float)``, the shortest text that reads back to
 the same 64-bit value, so a write/read round trip is bit-exact.
 """
@@ -26,13 +31,14 @@ from typing import Any
 import numpy as np
 import tomli_w
 
+from ..errors import LsdjaxError
 from ._checks import check_drop_header, check_quasi_static_header, check_values
 from ._errors import RecordingError
 from ._manifest import MANIFEST, OPTIONAL_KEYS, REQUIRED_KEYS, TOP_LEVEL_KEYS, validate_manifest
 from ._reader import TRUTH
 from ._records import FORMAT, DropTest, QuasiStaticTest, thaw
 
-__all__ = ["write_dataset", "to_toml_value"]
+__all__ = ["write_dataset", "to_toml_value", "check_target", "DatasetExistsError", "DatasetWriteError"]
 
 _BAD_NAME_CHARS = set("\n\r")
 
@@ -181,10 +187,88 @@ def _write_file(path: Path, text: str) -> None:
         os.fsync(fh.fileno())
 
 
-def _is_replaceable(folder: Path) -> bool:
-    return folder.is_dir() and not folder.is_symlink() and (
-        (folder / MANIFEST).is_file() or not any(folder.iterdir())
-    )
+class DatasetExistsError(LsdjaxError, FileExistsError):
+    """The output folder exists and may not be replaced (no ``overwrite``, measured data, or
+    files that are not part of a dataset); the message names the folder and the reason."""
+
+
+class DatasetWriteError(LsdjaxError, OSError):
+    """The dataset cannot be written where asked (missing parent, read-only, disk full); the
+    message names the output folder and the reason in words, never a temporary name."""
+
+
+class _ParentMissing(DatasetWriteError, FileNotFoundError):
+    """The output folder's parent does not exist."""
+
+
+OVERWRITE_HINT = "pass overwrite=True (--overwrite on the command line)"
+
+
+def _dataset_files(folder: Path) -> tuple[bool, set[str]]:
+    """``(synthetic, files)`` of the dataset in ``folder``, read leniently from its manifest:
+    ``synthetic`` is true only when the manifest says so; ``files`` are the manifest,
+    ``truth.toml`` and the file of every ``[[tests]]`` table (relative POSIX paths)."""
+    try:
+        doc = tomllib.loads((folder / MANIFEST).read_bytes().decode("utf-8-sig"))
+    except OSError as err:
+        raise DatasetExistsError(f"{folder} holds a {MANIFEST} that cannot be read ({err.strerror or err}); "
+                                 "not replacing it") from None
+    except (UnicodeDecodeError, tomllib.TOMLDecodeError) as err:
+        reason = " ".join(str(err).split())
+        raise DatasetExistsError(f"{folder} holds a {MANIFEST} that is not a readable manifest ({reason}); "
+                                 "not replacing it") from None
+    tests = doc.get("tests") if isinstance(doc.get("tests"), list) else []
+    files = {MANIFEST, TRUTH} | {PurePosixPath(t["file"]).as_posix() for t in tests
+                                 if isinstance(t, dict) and isinstance(t.get("file"), str)}
+    return doc.get("synthetic") is True, files
+
+
+def check_target(out_dir: str | os.PathLike[str], *, overwrite: bool, synthetic: bool = True,
+                 keep: Sequence[str] = ()) -> None:
+    """Refuse, before anything is computed or written, an output folder a dataset may not replace.
+
+    ``out_dir`` may be missing or an empty folder.  An existing dataset folder is replaced
+    only with ``overwrite``, and then only if it holds nothing but its dataset's files
+    (manifest, ``truth.toml``, the files its ``[[tests]]`` name) and the names in ``keep``
+    (files the caller writes itself, e.g. a figure), and -- when the new dataset is
+    ``synthetic`` -- only if its manifest says ``synthetic = true``: measured recordings are
+    never replaced by a simulation, whatever ``overwrite`` says.  Raises
+    :class:`DatasetExistsError` (a :class:`FileExistsError`) naming the folder and the files,
+    or :class:`DatasetWriteError` (a :class:`FileNotFoundError`) when the parent folder is
+    missing.  Writes nothing.
+    """
+    out = Path(out_dir)
+    if out.exists() or out.is_symlink():
+        _check_existing(out, overwrite=overwrite, synthetic=synthetic, keep=keep)
+    parent = out.absolute().parent
+    if not parent.is_dir():
+        raise _ParentMissing(f"{out}: the parent folder {parent} does not exist")
+
+
+def _check_existing(out: Path, *, overwrite: bool, synthetic: bool, keep: Sequence[str]) -> None:
+    """The refusals of :func:`check_target` for an ``out`` that exists."""
+    if out.is_symlink():
+        raise DatasetExistsError(f"{out} is a symbolic link; not replacing it")
+    if not out.is_dir():
+        raise DatasetExistsError(f"{out} is a file, not a dataset folder; not replacing it")
+    present = sorted(p.relative_to(out).as_posix() for p in out.rglob("*") if not p.is_dir() or p.is_symlink())
+    if not present and not any(out.iterdir()):
+        return  # an empty folder holds nothing to lose
+    if not (out / MANIFEST).is_file():
+        listed = ", ".join(present[:5]) + (" ..." if len(present) > 5 else "")
+        raise DatasetExistsError(f"{out} exists and is not a dataset folder (no {MANIFEST}; holds {listed or 'empty folders'}); "
+                                 "not replacing it")
+    was_synthetic, files = _dataset_files(out)
+    if synthetic and not was_synthetic:
+        raise DatasetExistsError(f"{out} holds measured data ({MANIFEST} does not say synthetic = true); "
+                                 "a synthetic dataset never replaces it: choose another folder")
+    foreign = [f for f in present if f not in files and f not in set(keep)]
+    if foreign:
+        listed = ", ".join(foreign[:5]) + (f" and {len(foreign) - 5} more" if len(foreign) > 5 else "")
+        raise DatasetExistsError(f"{out} holds files that are not part of its dataset ({listed}); not replacing it: "
+                                 "move them away or choose another folder")
+    if not overwrite:
+        raise DatasetExistsError(f"{out} exists; {OVERWRITE_HINT} to replace it")
 
 
 def write_dataset(
@@ -197,6 +281,7 @@ def write_dataset(
     truth: Mapping[str, Any] | None = None,
     overwrite: bool = False,
     extra_manifest: Mapping[str, Any] | None = None,
+    attachments: Mapping[str, bytes] | None = None,
 ) -> Path:
     """Write ``tests`` as the dataset folder ``out_dir``; return its path.
 
@@ -208,12 +293,18 @@ def write_dataset(
     ``synthetic`` must be given: ``True`` for simulator output, whose
     ``description`` must then start with ``"SYNTHETIC"``.
 
+    ``attachments`` (file name -> bytes) are written into the folder with the
+    dataset, in the same atomic step (e.g. a figure); a later ``overwrite`` with
+    the same attachment names may replace them.
+
     Raises :class:`RecordingError` if a record breaks the format (same checks
     and messages as :func:`load_dataset`), :class:`ValueError`/:class:`TypeError`
-    for bad arguments, :class:`FileExistsError` if ``out_dir`` exists and
-    ``overwrite`` is false, or if it exists and is neither a dataset folder
-    nor empty (never replaced), :class:`FileNotFoundError` if the parent folder
-    does not exist.  On any failure ``out_dir`` is left as it was.
+    for bad arguments, :class:`DatasetExistsError` (a :class:`FileExistsError`)
+    when :func:`check_target` refuses ``out_dir`` (exists without ``overwrite``;
+    not a dataset folder; holds other files; measured data about to be replaced
+    by a synthetic dataset), :class:`DatasetWriteError` (an :class:`OSError`;
+    :class:`FileNotFoundError` too when the parent folder does not exist) when
+    the files cannot be written.  On any failure ``out_dir`` is left as it was.
     """
     out = Path(out_dir)
     if not isinstance(name, str) or not name.strip():
@@ -235,22 +326,28 @@ def write_dataset(
     for t in tests:
         if not isinstance(t, (QuasiStaticTest, DropTest)):
             raise TypeError(f"tests must be QuasiStaticTest or DropTest records, got {type(t).__name__}")
-    if out.exists() or out.is_symlink():
-        if not overwrite:
-            raise FileExistsError(f"{out} exists; pass overwrite=True to replace it")
-        if not _is_replaceable(out):
-            raise FileExistsError(f"{out} exists and is not a dataset folder (no {MANIFEST}); not replacing it")
+    attachments = dict(attachments or {})
+    for rel, data in attachments.items():
+        if not isinstance(rel, str) or "/" in rel or rel in ("", ".", "..", MANIFEST, TRUTH) or not isinstance(data, bytes):
+            raise ValueError(f"attachment {rel!r}: expected a plain file name (not {MANIFEST} or {TRUTH}) and bytes")
+    check_target(out, overwrite=overwrite, synthetic=synthetic, keep=tuple(attachments))
     parent = out.absolute().parent
-    if not parent.is_dir():
-        raise FileNotFoundError(f"parent folder {parent} does not exist")
 
     files = _render(name, description, tests, synthetic, truth, extra_manifest)
+    clash = sorted(set(attachments) & {PurePosixPath(f).as_posix() for f in files})
+    if clash:
+        raise ValueError(f"attachment {clash[0]!r} has the name of a file of the dataset")
 
     tmp = parent / f".{out.name}.partial-{secrets.token_hex(4)}"
-    os.mkdir(tmp)
+    try:
+        os.mkdir(tmp)
+    except OSError as err:  # name the output folder, not the temporary sibling
+        raise DatasetWriteError(f"{out}: cannot write the dataset there ({err.strerror or err})") from None
     try:
         for rel, text in files.items():
             _write_file(tmp / rel, text)
+        for rel, data in attachments.items():
+            (tmp / rel).write_bytes(data)
         if out.exists():
             old = parent / f".{out.name}.old-{secrets.token_hex(4)}"
             os.rename(out, old)
@@ -262,6 +359,11 @@ def write_dataset(
             shutil.rmtree(old, ignore_errors=True)
         else:
             os.rename(tmp, out)
+    except OSError as err:  # the reason in words, naming the output folder, not the temporary sibling
+        shutil.rmtree(tmp, ignore_errors=True)
+        if isinstance(err, LsdjaxError):
+            raise
+        raise DatasetWriteError(f"{out}: cannot write the dataset there ({err.strerror or err})") from None
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
