@@ -1,5 +1,9 @@
 """Tests of lsdjax.diagnose._locate: noise floor, drop phases, mismatch location, outputs.
 
+The pieces live in _noise, _phases, _spectra, _statistics, _prose and _figures; the tests reach
+them through _locate's re-exports, as the rest of the package does, and check that the pieces
+import one way only.
+
 All signals are synthetic and small (0.5 s drops at 5 kHz, 380 s quasi-static cycles at
 30 Hz); the whole module runs in a few seconds and needs no JAX.
 """
@@ -368,3 +372,27 @@ def test_tilt_start_from_touchdown_times():
     assert got["asymmetric_landing.tilt_y_m"] == pytest.approx(ty, abs=3e-4)
     level = [SimpleNamespace(stroke_m={k: np.where(t > 0.09, 0.5 * (t - 0.09), 0.0) for k in (1, 2, 3, 4)}, time_s=t, drop_height_m=h)]
     assert tilt_start(SimpleNamespace(drops=lambda: level), [1, 2, 3, 4], g) is None  # level: nothing to start from
+
+
+#: The modules of the locate step, lowest first: each imports only from those before it.
+LAYERS = ("_noise", "_phases", "_spectra", "_statistics", "_prose", "_figures", "_locate")
+
+
+def test_locate_modules_import_one_way_and_reexport():
+    """No piece imports a later one (nor _locate) at run time, and every name the package, the
+    benchmarks and the tests use as ``_locate.<name>`` is still there."""
+    import ast
+    from pathlib import Path
+
+    import lsdjax.diagnose as D
+
+    root = Path(D.__file__).parent
+    for k, name in enumerate(LAYERS):
+        tree = ast.parse((root / f"{name}.py").read_text())
+        for node in tree.body:  # top level only: an ``if TYPE_CHECKING:`` block is not run
+            if isinstance(node, ast.ImportFrom) and node.level == 1:
+                assert node.module in LAYERS[:k], f"{name} imports .{node.module}"
+    used = ["ChannelResidual", "PHASE_NAMES", "detect_phases", "detect_quasi_static_phases", "locate",
+            "mismatch_map_figure", "noise_rms", "spectra_figure", "BAND_FACTOR"]
+    for n in used + list(L.__all__):
+        assert hasattr(L, n), n

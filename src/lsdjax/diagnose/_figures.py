@@ -1,7 +1,10 @@
-"""Figures of a located mismatch: the mismatch map and the residual spectra (matplotlib, Agg canvas).
+"""Figures of a diagnosis: the mismatch map, the residual spectra and the model-vs-recording overlays.
 
-Each figure is drawn on its own :class:`matplotlib.figure.Figure` with an Agg canvas (no
-pyplot, no global matplotlib state) and saved as PNG.
+Each ``build_<name>`` function returns a :class:`matplotlib.figure.Figure` drawn on its own Agg
+canvas (:func:`lsdjax.plots.new_figure`: no pyplot, no global matplotlib state); the
+``<name>_figure`` function saves it as PNG and returns the path.  The figures follow the
+conventions of :mod:`lsdjax.plots`: units in brackets on every axis, stroke in mm, time in s,
+and a residual panel (measured - model) under every overlay.
 """
 
 from __future__ import annotations
@@ -9,36 +12,35 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ..plots import axis_label, draw_overlay, new_figure, overlay_axes, quantity
 from ._noise import noise_rms
 from ._phases import PHASE_NAMES
-from ._prose import _unit, _x
+from ._prose import _x
 from ._spectra import BAND_FACTOR, residual_spectrum
 from ._statistics import _CHANNEL_ORDER, _sort_key
 
 if TYPE_CHECKING:  # annotations only: _locate imports this module to re-export its figures
     from ._locate import ChannelResidual, Located
 
-__all__ = ["mismatch_map_figure", "spectra_figure"]
+__all__ = [
+    "build_mismatch_map",
+    "mismatch_map_figure",
+    "build_spectra",
+    "spectra_figure",
+    "build_overlays",
+    "overlay_figure",
+]
 
 
-def _new_figure(w: float, h: float):
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(w, h), constrained_layout=True)
-    FigureCanvasAgg(fig)
-    return fig
-
-
-def mismatch_map_figure(located: Located, path: str | Path) -> Path:
+def build_mismatch_map(located: Located):
     """Heat map of the mismatch: rows = (test, channel, damper), columns = the whole record and
     each phase, colour = residual rms / noise floor (log scale; 1 = noise), with the values
-    written in; a side panel gives each row's spectral peak frequency (filled marker: above 3x
-    the noise floor).  Saved as PNG (Agg backend, no global matplotlib state); returns the path."""
+    written in; a side panel gives each row's spectral peak frequency in Hz (filled marker:
+    above 3x the noise floor)."""
     from matplotlib.colors import LogNorm
 
     rows = sorted(located.channels, key=_sort_key)
@@ -58,7 +60,7 @@ def mismatch_map_figure(located: Located, path: str | Path) -> Path:
     finite = z[np.isfinite(z) & (z > 0)]
     vmax = max(3.0, float(finite.max()) if finite.size else 3.0)
     h = max(3.0, 0.28 * len(rows) + 1.6)
-    fig = _new_figure(11.0, h)
+    fig = new_figure(11.0, h)
     gs = fig.add_gridspec(1, 2, width_ratios=[3.2, 1.0])
     ax = fig.add_subplot(gs[0, 0])
     zz = np.where(np.isfinite(z) & (z > 0), z, np.nan)
@@ -68,6 +70,8 @@ def mismatch_map_figure(located: Located, path: str | Path) -> Path:
     im = ax.imshow(zz, aspect="auto", cmap=cmap, norm=LogNorm(vmin=1.0, vmax=vmax), interpolation="nearest")
     ax.set_xticks(range(len(cols)), cols, rotation=30, ha="right")
     ax.set_yticks(range(len(rows)), [c.label for c in rows], fontsize=7)
+    ax.set_xlabel("part of the record (whole, or phase)")
+    ax.set_ylabel("test, channel (damper)")
     if len(rows) <= 60:
         for i in range(len(rows)):
             for j in range(len(cols)):
@@ -76,7 +80,7 @@ def mismatch_map_figure(located: Located, path: str | Path) -> Path:
                     ax.text(j, i, _x(v), ha="center", va="center", fontsize=6,
                             color="white" if v > math.sqrt(vmax) * 1.3 else "black")
     cb = fig.colorbar(im, ax=ax, shrink=0.8, extend="min")
-    cb.set_label("residual rms / noise floor (white: below 1)")
+    cb.set_label("residual rms / noise floor [-] (white: below 1)")
     ax.set_title(f"mismatch map (significant: > {located.threshold:g}x)")
     ax2 = fig.add_subplot(gs[0, 1], sharey=ax)
     for i, c in enumerate(rows):
@@ -93,23 +97,28 @@ def mismatch_map_figure(located: Located, path: str | Path) -> Path:
     ax2.tick_params(labelleft=False)
     ax2.set_title("peak (filled: > 3x floor)", fontsize=9)
     ax.set_ylim(len(rows) - 0.5, -0.5)
+    return fig
+
+
+def mismatch_map_figure(located: Located, path: str | Path) -> Path:
+    """:func:`build_mismatch_map` saved as PNG at ``path``; returns the path."""
     path = Path(path)
-    fig.savefig(path, dpi=110)
+    build_mismatch_map(located).savefig(path, dpi=110)
     return path
 
 
-def spectra_figure(
+def build_spectra(
     residuals_before: Sequence[ChannelResidual],
     residuals_after: Sequence[ChannelResidual],
-    path: str | Path,
     labels: tuple[str, str] = ("before", "after"),
     smooth_bins: int = 9,
-) -> Path:
+):
     """Residual amplitude spectral densities before/after (e.g. two models), one panel per
     channel kind (channel name), power-averaged over the channels of that kind, with the
     noise-floor level ``sqrt(2 sigma^2 / fs)`` (sigma: :func:`noise_rms` of the measured
     signals) as a dashed line.  Spectra of channels of one kind are interpolated onto the
-    frequency grid of the first one.  Saved as PNG; returns the path."""
+    frequency grid of the first one.  Each panel is in its channel's plotted unit per
+    sqrt(Hz) (:func:`lsdjax.plots.quantity`: stroke in mm/sqrt(Hz), forces in N/sqrt(Hz))."""
     kinds: list[str] = []
     for r in list(residuals_before) + list(residuals_after):
         if r.channel not in kinds:
@@ -118,7 +127,7 @@ def spectra_figure(
     n = max(1, len(kinds))
     ncol = min(3, n)
     nrow = (n + ncol - 1) // ncol
-    fig = _new_figure(4.3 * ncol, 3.2 * nrow)
+    fig = new_figure(4.3 * ncol, 3.2 * nrow)
     axes = [fig.add_subplot(nrow, ncol, i + 1) for i in range(n)]
 
     def avg(rs: Sequence[ChannelResidual]):
@@ -137,24 +146,87 @@ def spectra_figure(
         return grid, np.sqrt(np.mean(acc, axis=0)), math.sqrt(float(np.mean(floors)))
 
     for ax, k in zip(axes, kinds):
+        what, unit, scale = quantity(k)
         floor = None
         for rs, lab, col in ((residuals_before, labels[0], "C0"), (residuals_after, labels[1], "C3")):
             out = avg([r for r in rs if r.channel == k])
             if out is None:
                 continue
             f, a, fl = out
+            a, fl = scale * a, scale * fl
             m = f > 0
             ax.loglog(f[m], a[m], "-", color=col, lw=1.1, label=f"{lab} ({sum(r.channel == k for r in rs)} ch)")
             floor = fl if floor is None else floor
         if floor is not None:
             ax.axhline(floor, color="0.3", ls="--", lw=1, label="noise floor")
             ax.axhline(BAND_FACTOR * floor, color="0.6", ls=":", lw=1, label=f"{BAND_FACTOR:.0f}x floor")
-        u, _ = _unit(k)
-        ax.set_title(k)
+        ax.set_title(f"{what} ({k})")
         ax.set_xlabel("frequency [Hz]")
-        ax.set_ylabel("residual ASD [unit/sqrt(Hz)]")
+        asd_unit = (f"({unit})" if "/" in unit else unit) + r"/$\sqrt{\mathrm{Hz}}$"  # a compound unit in parentheses
+        ax.set_ylabel(axis_label("residual ASD", asd_unit))
         ax.grid(alpha=0.3, which="both")
         ax.legend(fontsize=7)
+    return fig
+
+
+def spectra_figure(
+    residuals_before: Sequence[ChannelResidual],
+    residuals_after: Sequence[ChannelResidual],
+    path: str | Path,
+    labels: tuple[str, str] = ("before", "after"),
+    smooth_bins: int = 9,
+) -> Path:
+    """:func:`build_spectra` saved as PNG at ``path``; returns the path."""
     path = Path(path)
-    fig.savefig(path, dpi=110)
+    build_spectra(residuals_before, residuals_after, labels, smooth_bins).savefig(path, dpi=110)
+    return path
+
+
+#: The channels of the diagnosis overlays, one row each, top to bottom.
+_OVERLAY_CHANNELS = ("main_force_N", "aux_force_N", "stroke_m", "accel_m_s2")
+
+
+def build_overlays(diag: Any, xlim_s: tuple[float, float] | None = (0.05, 0.5)):
+    """Recording, the fitted paper's model and (when an effect was found) the improved model against
+    time, one column per drop condition and one row per channel (main force, aux force, stroke,
+    body acceleration), each with its residual panel (measured - model for each model) under it.
+
+    ``diag`` provides ``residuals_before`` and ``residuals_after`` (sequences of
+    :class:`~._locate.ChannelResidual`, the latter empty when nothing was found) and ``finding``
+    (the found effect's label).  The lowest-numbered leg is drawn for the leg channels.
+    Units: forces in N, stroke in mm, acceleration in m/s^2, time in s; ``xlim_s`` is the time
+    window shown (None: the whole record).
+    """
+    before = {(r.condition, r.damper, r.channel): r for r in diag.residuals_before}
+    after = {(r.condition, r.damper, r.channel): r for r in diag.residuals_after}
+    conds = sorted({k[0] for k in before})
+    legs = [k[1] for k in before if k[1] is not None]
+    leg = min(legs) if legs else None
+    fig = new_figure(6.0 * max(len(conds), 1), 3.8 * len(_OVERLAY_CHANNELS))
+    gs = fig.add_gridspec(len(_OVERLAY_CHANNELS), max(len(conds), 1))
+    for j, c in enumerate(conds):
+        for i, ch in enumerate(_OVERLAY_CHANNELS):
+            key = (c, None if ch == "accel_m_s2" else leg, ch)
+            if key not in before:
+                continue
+            ax, res = overlay_axes(fig, gs[i, j])
+            what, unit, scale = quantity(ch)
+            r = before[key]
+            models = [(scale * r.model, "paper's model (fitted)", {"color": "C0"})]
+            if key in after:
+                models.append((scale * after[key].model, f"with {diag.finding}", {"color": "C3", "ls": "--"}))
+            draw_overlay(ax, res, r.time_s, scale * r.measured, models, what=what, unit=unit, xlabel="time [s]",
+                         measured_label="recorded")
+            ax.set_title(f"drop c{c} {what}" + ("" if key[1] is None else f" (leg {key[1]})"), fontsize=9)
+            if xlim_s is not None:
+                ax.set_xlim(*xlim_s)
+            if not (i == 0 and j == 0):
+                ax.get_legend().remove()
+    return fig
+
+
+def overlay_figure(diag: Any, path: str | Path) -> Path:
+    """:func:`build_overlays` saved as PNG at ``path``; returns the path."""
+    path = Path(path)
+    build_overlays(diag).savefig(path, dpi=110)
     return path

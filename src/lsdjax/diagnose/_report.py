@@ -1,4 +1,5 @@
-"""``report.md``, ``diagnosis.toml`` and figures of a diagnosis (written atomically)."""
+"""``report.md``, ``diagnosis.toml`` and figures of a diagnosis (written atomically; the figures are drawn
+by :mod:`._figures`)."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ import numpy as np
 from .. import __version__
 from ..catalogue import CATALOGUE
 from . import _locate as L
+from ._figures import overlay_figure
 
 CH_LABEL = {"stroke_m": "stroke", "main_force_N": "main force", "aux_force_N": "aux force", "accel_m_s2": "acceleration"}
 
@@ -114,39 +116,6 @@ def _atomic_write(path: Path, text: str | bytes):
     os.replace(tmp, path)
 
 
-def _overlay_figure(diag, path: Path):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    chans = ["main_force_N", "aux_force_N", "stroke_m", "accel_m_s2"]
-    before = {(r.condition, r.damper, r.channel): r for r in diag.residuals_before}
-    after = {(r.condition, r.damper, r.channel): r for r in diag.residuals_after}
-    conds = sorted({k[0] for k in before})
-    fig, axes = plt.subplots(len(chans), len(conds), figsize=(6 * len(conds), 2.6 * len(chans)), squeeze=False)
-    for j, c in enumerate(conds):
-        for i, ch in enumerate(chans):
-            key = (c, None if ch == "accel_m_s2" else min(k[1] for k in before if k[1] is not None), ch)
-            ax = axes[i, j]
-            if key not in before:
-                ax.set_visible(False)
-                continue
-            r = before[key]
-            ax.plot(r.time_s, r.measured, color="0.6", lw=0.6, label="recorded")
-            ax.plot(r.time_s, r.model, color="C0", lw=1.0, label="paper's model (fitted)")
-            if key in after:
-                ax.plot(r.time_s, after[key].model, color="C3", lw=1.0, ls="--", label=f"with {diag.finding}")
-            ax.set_title(f"drop c{c} {CH_LABEL[ch]}" + ("" if key[1] is None else f" (leg {key[1]})"), fontsize=9)
-            ax.set_xlim(0.05, 0.5)
-            if i == 0 and j == 0:
-                ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
-
-
 def _table6(before: dict, after: dict) -> list[str]:
     lines = ["| condition | channel | RRMS before | RRMS after |", "|---|---|---|---|"]
     for c, row in sorted(before.items()):
@@ -190,7 +159,7 @@ def write_outputs(out: Path, diag, *, dataset, data_dir, effects, pset) -> list[
     if diag.residuals_after:
         figs.append(L.spectra_figure(diag.residuals_before, diag.residuals_after, out / "residual_spectra.png",
                                      labels=("paper's model", f"with {diag.finding}")))
-    figs.append(_overlay_figure(diag, out / "overlays.png"))
+    figs.append(overlay_figure(diag, out / "overlays.png"))
     doc = toml_document(diag, data_dir, effects)
     _atomic_write(out / "diagnosis.toml", tomli_w.dumps(doc))
     n = diag.n_residuals
