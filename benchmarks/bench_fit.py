@@ -25,7 +25,7 @@ import lsdjax as L
 from lsdjax.data import load_dataset
 from lsdjax.fit import _problems as P
 from lsdjax.fit import _transforms as T
-from lsdjax.fit._optimize import adam, levenberg_marquardt
+from lsdjax.optimize import adam, levenberg_marquardt
 
 ds = load_dataset("data/synthetic-campaign")
 base = L.load_parameter_set("configs/paper.toml").parameters("mean")

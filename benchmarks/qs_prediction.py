@@ -20,7 +20,7 @@ import lsdjax  # noqa: F401  (float64)
 from lsdjax.catalogue import CATALOGUE
 from lsdjax.data import load_dataset
 from lsdjax.diagnose._locate import noise_rms
-from lsdjax.fit._stages import qs_curves
+from lsdjax.fit import qs_curves
 from lsdjax.params import IDENTIFIED, default_config_path, load_parameter_set
 from lsdjax.systems import DamperModel
 

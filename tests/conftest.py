@@ -3,7 +3,11 @@
 import os
 from pathlib import Path
 
-import jax
+# Before equinox is imported: equinox's checks return NaN instead of calling back to Python, so the
+# compiled solves can be stored in the persistent compilation cache below (see lsdjax/_x64.py).
+os.environ.setdefault("EQX_ON_ERROR", "nan")
+
+import jax  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 _CACHE = os.environ.get("LSDJAX_JAX_CACHE", str(ROOT / ".jax_cache"))

@@ -22,7 +22,8 @@ from lsdjax.data import load_dataset
 from lsdjax.diagnose import _carry as C
 from lsdjax.diagnose import _problem as P
 from lsdjax.diagnose._locate import noise_rms
-from lsdjax.fit._stages import qs_curves, qs_refits
+from lsdjax.diagnose._qs_refits import qs_refits
+from lsdjax.fit import qs_curves
 from lsdjax.systems import DamperModel
 from lsdjax.params import IDENTIFIED, DamperParams
 

@@ -59,7 +59,7 @@ def test_rrms_and_report(fitted):
 def test_drop_rrms_at_the_noise_floor(fitted):
     """The fitted local-damper RRMS is no worse than that of the true parameters through the same pipeline
     (filtered noisy strokes in, noisy force out): the floor set by the data, not by the fit."""
-    from lsdjax.fit._stages import local_curves
+    from lsdjax.fit import local_curves
 
     out, _ = fitted
     ds = load_dataset(BUNDLED)
@@ -153,7 +153,7 @@ def test_lm_resumes_between_iterations_to_the_same_bits():
     uninterrupted run ends, a member that failed (non-finite residual) staying failed."""
     import jax.numpy as jnp
 
-    from lsdjax.fit._optimize import levenberg_marquardt
+    from lsdjax.optimize import levenberg_marquardt
 
     def residual(u, a):  # Rosenbrock as residuals; a member with a = nan fails
         return jnp.stack([10.0 * (u[1] - u[0] ** 2), a * (1.0 - u[0])])
@@ -174,7 +174,7 @@ def test_lm_in_chunks_steps_only_the_unfinished_members_to_the_same_bits(monkeyp
     stepped as they finish; a failed member is never stepped."""
     import jax.numpy as jnp
 
-    from lsdjax.fit import _optimize as O
+    from lsdjax import optimize as O
 
     def residual(u, a):  # Rosenbrock as residuals; a member with a = nan fails
         return jnp.stack([10.0 * (u[1] - u[0] ** 2), a * (1.0 - u[0])])

@@ -88,7 +88,7 @@ def check_dataset_out(path: "str | os.PathLike", overwrite: bool, flag: str = "-
     a file.  The parent folder is created when missing and must take new files (the dataset is
     written beside it and renamed into place).  Returns ``path`` as a :class:`Path`.
     """
-    from .data._writer import check_target
+    from .data import check_target
 
     out = Path(path)
     parent = out.absolute().parent

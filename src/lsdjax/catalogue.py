@@ -31,7 +31,7 @@ from .physics.ground_compliance import CompliantGround
 from .physics.joint_freeplay import AuxJointFreeplay, MainJointFreeplay
 from .physics.strut_compliance import StrutCompliance
 from .physics.transducer import TransducerDynamics
-from .solver import SolverConfig, solve
+from .solver import SolverConfig, solve, succeeded
 from .systems import DamperModel, Landing
 
 
@@ -332,15 +332,13 @@ def _campaign_drops(variant, params_legs, legs, heights, ts, config):
 
 def simulate_drops(variant: ModelVariant, params_by_leg: Mapping[int, Any], drop_height_m: float, ts, config=DROP_CONFIG) -> dict[int, dict]:
     """Every leg's channels (numpy) for one drop condition; raises on solver failure."""
-    import diffrax
-
     from .errors import SolverError
 
     legs = sorted(params_by_leg)
     stacked = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *[params_by_leg[k] for k in legs])
     out, result = _campaign_drops(variant, stacked, jnp.asarray(legs, dtype=jnp.float64),
                                   jnp.full(len(legs), drop_height_m, dtype=jnp.float64), jnp.asarray(ts), config)
-    ok = np.asarray(result == diffrax.RESULTS.successful)
+    ok = np.asarray(succeeded(result))
     if not ok.all():
         raise SolverError(f"drop from {drop_height_m} m: the solver failed for leg(s) {[l for l, o in zip(legs, ok) if not o]}")
     return {leg: {k: np.asarray(v[i]) for k, v in out.items()} for i, leg in enumerate(legs)}

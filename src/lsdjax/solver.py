@@ -116,6 +116,16 @@ def solve(system, params, y0, t0, t1, ts, config: SolverConfig = SolverConfig(),
     return Solution(jnp.asarray(ts), dict(outputs, state=ys), sol.result, sol.stats["num_steps"], sol.stats["num_rejected_steps"])
 
 
+def adjoint(mode: str):
+    """The differentiation mode of a solve: ``"forward"`` (``jax.jacfwd`` through it, diffrax's
+    ``ForwardMode``) or ``"reverse"`` (``None``: :func:`solve`'s checkpointed reverse mode)."""
+    if mode == "forward":
+        return diffrax.ForwardMode()
+    if mode == "reverse":
+        return None
+    raise ValueError(f"adjoint mode {mode!r}: expected 'forward' or 'reverse'")
+
+
 def succeeded(result) -> jnp.ndarray:
     """Boolean array: where a solve's (possibly batched) result code says it succeeded.
 

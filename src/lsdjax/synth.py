@@ -231,12 +231,12 @@ def make_campaign(out_dir, *, config=None, noise=None, seed: int = 0, damper_eff
                   description: str = ""):
     """Simulate, add noise and write a full synthetic campaign; return its path.
 
-    ``out_dir`` is checked before anything is simulated (:func:`lsdjax.data._writer.check_target`:
+    ``out_dir`` is checked before anything is simulated (:func:`lsdjax.data.check_target`:
     an existing folder needs ``overwrite`` and is replaced only if it holds a synthetic dataset
     and nothing else; its parent must exist), and so are the parameter file and ``seed``.
     """
     from .data import write_dataset
-    from .data._writer import check_target
+    from .data import check_target
 
     cfg = Path(config) if config else default_config_path()
     pset = load_parameter_set(cfg)

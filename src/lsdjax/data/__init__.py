@@ -29,7 +29,7 @@ from ._prep import (
 from ._reader import load_dataset, load_truth
 from ._records import FORMAT, Dataset, DropTest, QuasiStaticTest
 from ._summary import summarize_dataset
-from ._writer import write_dataset
+from ._writer import check_target, write_dataset
 
 __all__ = [
     "FORMAT",
@@ -38,6 +38,7 @@ __all__ = [
     "PrepError",
     "QuasiStaticTest",
     "RecordingError",
+    "check_target",
     "ResidualRow",
     "format_residual_table",
     "load_dataset",

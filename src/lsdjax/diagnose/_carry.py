@@ -1,6 +1,6 @@
 """The quasi-static tests carried along: a damper-side candidate re-identifies the quasi-static parameters.
 
-Why.  The baseline's compressibility and friction parameters (``T.QS_NAMES``) are identified
+Why.  The baseline's compressibility and friction parameters (``lsdjax.fit.QS_NAMES``) are identified
 from the quasi-static tests *without* any candidate effect.  An effect that those tests see
 (the catalogue's ``quasi_static`` flag: the cylinder wall's compliance) is then absorbed
 there: the wall's compliance ``c_w`` adds to the liquid's ``1 / B``, and the quasi-static fit
@@ -11,7 +11,7 @@ lowered the criterion by 14,339 but failed the held-out test (+17 % / -16 %), an
 was a false "none".
 
 What.  :func:`profile` refits every damper's quasi-static parameters with the effect in the
-reduced quasi-static model at a path of values of its parameter (:func:`lsdjax.fit._stages.qs_refits`,
+reduced quasi-static model at a path of values of its parameter (:func:`._qs_refits.qs_refits`,
 a continuation from the baseline sets) and records, per damper, how far each parameter moved
 (log for the parameters the fit bounds on a log scale), how fast (the implicit-function theorem) and the
 quasi-static chi-square at each value.  The :class:`Carry` interpolates both by cubic Hermite
@@ -38,7 +38,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..catalogue import CATALOGUE
-from ..fit import _transforms as T
+from ..fit import BOUNDS, QS_NAMES, to_unconstrained
 from ._locate import noise_rms
 
 CARRY_KNOTS = 8  # values of the candidate's parameter along which the quasi-static parameters are refitted
@@ -158,16 +158,16 @@ def to_natural(q: str, x, xp=np):
     scale, ``x`` itself for a linear one.  Not the fit's bounded coordinate: near a bound (C_B runs
     to 40 where the wall can no longer be absorbed) that one steepens without limit, and a cubic
     through it overshoots (measured: C_B 16 % off a direct refit at 1e-9 1/Pa)."""
-    return xp.log(x) if T.BOUNDS[q][2] == "log" else x
+    return xp.log(x) if BOUNDS[q][2] == "log" else x
 
 
 def from_natural(q: str, y, xp=np):
-    return xp.exp(y) if T.BOUNDS[q][2] == "log" else y
+    return xp.exp(y) if BOUNDS[q][2] == "log" else y
 
 
 def _natural_slope(q: str, u: float) -> float:
-    """d(natural coordinate)/du of :func:`lsdjax.fit._transforms.to_physical` at ``u``."""
-    lo, hi, kind = T.BOUNDS[q]
+    """d(natural coordinate)/du of :func:`lsdjax.fit.to_physical` at ``u``."""
+    lo, hi, kind = BOUNDS[q]
     s = 1.0 / (1.0 + np.exp(-u))
     return (np.log(hi) - np.log(lo) if kind == "log" else hi - lo) * s * (1.0 - s)
 
@@ -195,14 +195,14 @@ def profile(dataset, legs, base, sets: dict, name: str, *, n_knots: int = CARRY_
     consistently).  The chi-square uses each quasi-static record's own noise estimate
     (:func:`._locate.noise_rms`), as the drops' does.  Between the knots the path is a cubic
     Hermite segment on the refits' values *and* their exact slopes (implicit-function theorem,
-    :func:`lsdjax.fit._stages.qs_refits`): the quasi-static tests pin the liquid to a narrow
+    :func:`._qs_refits.qs_refits`): the quasi-static tests pin the liquid to a narrow
     valley, and a monotone interpolant of the values alone (PCHIP) left C_B 1.4 % off a direct
     refit half way between two knots, which raised the quasi-static chi2/N from 1.00 to 1.20
     and pulled a fitted wall 19 % low (measured on the wall campaign of docs/diagnose.md).
     """
     from scipy.interpolate import CubicHermiteSpline, PchipInterpolator
 
-    from ..fit._stages import qs_refits
+    from ._qs_refits import qs_refits
 
     cand = CATALOGUE[name]
     p = cand.fit[0]
@@ -211,7 +211,7 @@ def profile(dataset, legs, base, sets: dict, name: str, *, n_knots: int = CARRY_
     if not tests:
         return None
     steps = qs_refits(dataset, list(legs), base, sets, cand.module, p, [float(v) for v in knots], progress=progress)
-    names = tuple(T.QS_NAMES)
+    names = tuple(QS_NAMES)
     u, du_dv = (np.zeros((len(knots), len(legs), len(names))) for _ in range(2))
     chi2 = np.zeros(len(knots))
     for k, step in enumerate(steps):
@@ -220,7 +220,7 @@ def profile(dataset, legs, base, sets: dict, name: str, *, n_knots: int = CARRY_
                 vals, sse, _, du = step[d]
                 s2 = max(noise_rms(tests[d].force_N), 1e-12) ** 2
                 u[k, i] = [float(to_natural(q, vals[q])) for q in names]
-                uu = [float(T.to_unconstrained(q, vals[q])) for q in names]
+                uu = [float(to_unconstrained(q, vals[q])) for q in names]
                 du_dv[k, i] = [_natural_slope(q, x) * du[q] for q, x in zip(names, uu)]
                 chi2[k] += sse / s2
     span = knots[-1] - knots[0]
@@ -239,7 +239,7 @@ def exact_sets(carry: Carry, dataset, base, sets: dict, value: float) -> tuple[d
     """``sets`` with the quasi-static parameters refitted *at* ``value`` (one more refit, from the
     interpolated path's nearest knot below it): the improved model's sets, and the quasi-static
     chi-square there.  Returns ``(sets, chi2)``."""
-    from ..fit._stages import qs_refits
+    from ._qs_refits import qs_refits
 
     cand = CATALOGUE[carry.candidate]
     k = max(int(np.searchsorted(carry.knots, value, side="right")) - 1, 0)

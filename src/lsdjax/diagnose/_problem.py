@@ -19,14 +19,16 @@ from __future__ import annotations
 import dataclasses
 from typing import Optional, Sequence
 
-import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from ..catalogue import CATALOGUE, CHANNELS, build_variant, drop_channels
-from ..fit._problems import FitError, stack
+from .. import optimize as O
+from ..fit import FitError
+from ..optimize import stack
+from ..solver import adjoint as solver_adjoint, succeeded
 from ._carry import delta_u, from_natural, qs_residual, to_natural
 from ._locate import noise_rms
 
@@ -181,18 +183,12 @@ class Layout:
                 np.asarray(lg + [False] * pad), np.asarray(u0 + [0.0] * pad), len(idx))
 
 
-def to_unconstrained(x, lo, hi, log):
-    if log:
-        x, lo, hi = np.log(x), np.log(lo), np.log(hi)
-    f = np.clip((x - lo) / (hi - lo), 1e-6, 1 - 1e-6)
-    return float(np.log(f / (1 - f)))
+def to_unconstrained(x, lo, hi, log) -> float:
+    """:func:`lsdjax.optimize.to_unconstrained` as a Python float, a start 1e-6 of the range inside a bound."""
+    return float(O.to_unconstrained(x, lo, hi, log, margin=1e-6))
 
 
-def to_physical(u, lo, hi, log):
-    s = jax.nn.sigmoid(u)
-    lin = lo + (hi - lo) * s
-    lg = jnp.exp(jnp.log(jnp.where(log, lo, 1.0)) + (jnp.log(jnp.where(log, hi, 2.0)) - jnp.log(jnp.where(log, lo, 1.0))) * s)
-    return jnp.where(log, lg, lin)
+to_physical = O.to_physical  # the candidates' bounded coordinates are the optimizer layer's
 
 
 class Member(eqx.Module):
@@ -239,7 +235,7 @@ def model_channels(layout: Layout, theta, data: Data, mode: str = "forward", key
     variant = build_variant(layout.values(theta))
     scales = cd_scales(layout, theta, data.legs.shape[0])
     params_legs = carried(layout, theta, data.params_legs, data.carry)
-    adjoint = diffrax.ForwardMode() if mode == "forward" else None
+    adjoint = solver_adjoint(mode)
 
     def leg(p, leg_no, scale, h):
         p = p.replace(discharge_coefficient=p.damper.discharge_coefficient * scale)
@@ -301,5 +297,5 @@ def residual(layout: Layout, u, member: Member, data: Data):
     # the quasi-static tests carried along: one residual per carried candidate (._carry.Carry.qs_residual)
     r += [qs_residual(data.carry[c.candidate], theta[layout.index(c.candidate, c.parameter)])[None] for c in layout.carry]
     r = jnp.concatenate(r)
-    ok = jnp.all(result == diffrax.RESULTS.successful)
+    ok = jnp.all(succeeded(result))
     return jnp.where(ok, r, jnp.nan)

@@ -1,6 +1,6 @@
 """The diagnosis loop: baseline, locate, hypothesise, test, name and model.
 
-Follow one campaign: :func:`lsdjax.fit._stages.qs_stage` / ``drop_stage`` give each damper's
+Follow one campaign: :func:`lsdjax.fit.qs_stage` / ``drop_stage`` give each damper's
 parameters (the baseline identification of ``lsdjax.fit``); :func:`._problem.drop_records`
 stacks the drops with their noise levels; the baseline's 3-DOF residuals are *located*
 (:mod:`._locate`); every candidate of the catalogue is fitted in one batched problem
@@ -18,6 +18,7 @@ from typing import Callable, Optional, Sequence
 import numpy as np
 
 from ..catalogue import CATALOGUE
+from ..errors import LsdjaxError
 from ..params import DamperParams
 from . import _carry as C
 from . import _locate as L
@@ -52,6 +53,66 @@ class Diagnosis:
     n_channel: dict = dataclasses.field(default_factory=dict)  # residual samples per channel
     heldout_by_channel: dict = dataclasses.field(default_factory=dict)  # 'c1->c2' -> label -> channel -> gain
     quasi_static_check: dict = dataclasses.field(default_factory=dict)  # a damper-side winner against the quasi-static tests
+    dataset: object = dataclasses.field(default=None, repr=False)  # what was diagnosed (set by lsdjax.diagnose)
+    effects: list = dataclasses.field(default_factory=list)  # the candidates tested
+    parameter_set: object = dataclasses.field(default=None, repr=False)  # the fixed parameters (configs/paper.toml)
+
+    @property
+    def located(self):
+        """Where the paper's model (the baseline) and the recordings disagree (:class:`._locate.Located`)."""
+        return self.located_before
+
+    @property
+    def found_effects(self) -> dict:
+        """effect -> {parameter: fitted value} of the finding (empty when it is ``"none"``)."""
+        found: dict = {}
+        for key, v in self.winner_values.items():  # "name.parameter" (the Cd scale is folded into the sets)
+            name, dot, par = key.partition(".")
+            if dot:
+                found.setdefault(name, {})[par] = float(v)
+        return found
+
+    def _sets_as_parameter_set(self, sets: dict, extra: dict):
+        from ..params import DamperParams, ParameterSet
+
+        if self.parameter_set is None:
+            raise LsdjaxError("this Diagnosis was not made by lsdjax.diagnose (no fixed parameters attached)")
+        pset = self.parameter_set
+        names = list(next(iter(sets.values())))
+        mean = {k: float(np.mean([v[k] for v in sets.values()])) for k in names}
+        return ParameterSet(dampers={d: DamperParams(**v) for d, v in sets.items()}, mean=DamperParams(**mean), std_error={},
+                            constants=pset.constants, vehicle=pset.vehicle, smoothing=pset.smoothing, extra=extra)
+
+    @property
+    def baseline(self):
+        """The baseline's damper sets (the paper's model) as a :class:`lsdjax.ParameterSet`."""
+        return self._sets_as_parameter_set(self.baseline_sets, {"lsdjax": {"diagnose": {"role": "baseline"}}})
+
+    @property
+    def model(self):
+        """The improved model as a :class:`lsdjax.ParameterSet`: the damper sets refitted with the found
+        effect, the effect's fitted parameters in ``extra["lsdjax"]["effects"]`` (what
+        ``lsdjax.simulate --config`` simulates); the baseline's when the finding is ``"none"``."""
+        if self.finding == "none":
+            return self.baseline
+        return self._sets_as_parameter_set(self.damper_sets, {"lsdjax": {
+            "effects": self.found_effects,
+            "diagnose": {"role": "improved", "effect": self.finding,
+                         "effect_parameters": {k: float(v) for k, v in self.winner_values.items()}}}})
+
+    def save(self, out_dir) -> list:
+        """Write figures, diagnosis.toml, report.md, baseline_params.toml (and params.toml of the improved
+        model when an effect was found) into ``out_dir``; returns the paths."""
+        from pathlib import Path
+
+        from ._report import write_outputs
+
+        if self.dataset is None or self.parameter_set is None:
+            raise LsdjaxError("this Diagnosis was not made by lsdjax.diagnose (no dataset attached)")
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        return write_outputs(out, self, dataset=self.dataset, data_dir=self.dataset.path, effects=self.effects,
+                             pset=self.parameter_set)
 
 
 def _residuals(records: P.DropRecords, model: dict, test_ids) -> list:
@@ -78,7 +139,7 @@ def _residuals(records: P.DropRecords, model: dict, test_ids) -> list:
 
 def _qs_residuals(dataset, legs, base, sets) -> list:
     """The quasi-static tests against the baseline (so the map can say "drops only" or "quasi-static too")."""
-    from ..fit._stages import qs_curves
+    from ..fit import qs_curves
 
     out = []
     curves = qs_curves(dataset, [d for d in legs if any(t.damper == d for t in dataset.quasi_static())], base, sets)
@@ -106,7 +167,7 @@ def quasi_static_check(dataset, legs, base, sets, improved_sets, layout, fit, ca
     carried candidate is the winner's only damper-side effect it is the answer, not recomputed.
     Empty when there is nothing to check.
     """
-    from ..fit._stages import qs_curves
+    from ..fit import qs_curves
     from ..systems import DamperModel
 
     damper_side = [c for c in fit.names if CATALOGUE[c].where == "damper"]
@@ -242,7 +303,7 @@ def _phases(dataset) -> dict:
 
 def baseline_sets(dataset, legs, base, progress=None):
     """Each damper's parameters from the quasi-static and drop stages of ``lsdjax.fit``."""
-    from ..fit._stages import combine, drop_stage, qs_stage
+    from ..fit import combine, drop_stage, qs_stage
 
     cb = (lambda st: (lambda i, c: progress(f"baseline {st}", i, c))) if progress else (lambda st: None)
     qs = qs_stage(dataset, legs, base, progress=cb("qs"))
@@ -251,7 +312,7 @@ def baseline_sets(dataset, legs, base, progress=None):
     return sets
 
 
-def diagnose(dataset, base, effects: Sequence[str], *, progress: Optional[Callable] = None, message: Callable = print,
+def diagnose_loop(dataset, base, effects: Sequence[str], *, progress: Optional[Callable] = None, message: Callable = print,
              stage_cache: Optional[Callable] = None, max_iterations: int = 10, given_sets: Optional[dict] = None,
              learn: str = "auto", learn_steps: int = 150, iterations: Optional[Callable] = None, polish: bool = True) -> Diagnosis:
     """Run the whole loop on ``dataset`` for the catalogue ``effects``.
@@ -274,7 +335,7 @@ def diagnose(dataset, base, effects: Sequence[str], *, progress: Optional[Callab
     if given_sets is not None:
         missing = [d for d in legs if d not in given_sets]
         if missing:
-            from ..fit._problems import FitError
+            from ..fit import FitError
 
             raise FitError(f"--baseline: the parameter file has no set for damper(s) {missing}, recorded in the drops")
         sets = {d: dict(given_sets[d]) for d in legs}

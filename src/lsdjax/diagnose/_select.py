@@ -1,6 +1,6 @@
 """Fitting and scoring candidate effects: batched fits, held-out prediction, information criterion.
 
-One batched Levenberg-Marquardt fit (:func:`lsdjax.fit._optimize.levenberg_marquardt`)
+One batched Levenberg-Marquardt fit (:func:`lsdjax.optimize.levenberg_marquardt`)
 fits every member at once: the baseline (the paper's model, only the Cd scale free) and one
 member per candidate (its parameters and the Cd scale).  Scores:
 
@@ -26,7 +26,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..catalogue import CATALOGUE
-from ..fit._optimize import CHUNK, WORKERS, levenberg_marquardt, map_chunks
+from ..optimize import CHUNK, WORKERS, levenberg_marquardt, map_chunks
+from ..solver import succeeded
 from . import _problem as P
 
 BIC_THRESHOLD = 50.0  # chi-square units; calibrated on null campaigns (benchmarks/RESULTS.md)
@@ -122,7 +123,6 @@ def evaluate(layout: P.Layout, rows: Sequence[tuple], data: P.Data, width: int):
     the number of rows.  Returns ``(models, ok)``: a dict of numpy ``(conditions, legs, n)``
     arrays per row, and whether its integration succeeded.
     """
-    import diffrax
 
     if not rows:
         return [], []
@@ -132,7 +132,7 @@ def evaluate(layout: P.Layout, rows: Sequence[tuple], data: P.Data, width: int):
     with ThreadPoolExecutor(max_workers=WORKERS) as pool:
         out, result = map_chunks(_channels_fn(layout), arrays, np.arange(len(rows)), CHUNK, pool,
                                  shared=(data,))
-    good = np.asarray(result == diffrax.RESULTS.successful).reshape(len(rows), -1).all(axis=1)
+    good = np.asarray(succeeded(result)).reshape(len(rows), -1).all(axis=1)
     models = [{key: v[i] for key, v in out.items()} for i in range(len(rows))]
     return models, [bool(g) for g in good]
 

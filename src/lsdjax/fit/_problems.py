@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import dataclasses
 
-import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -27,13 +26,14 @@ import numpy as np
 
 from ..errors import LsdjaxError
 from ..data import DropTest, QuasiStaticTest, savgol_stroke_velocity
-from ..solver import SolverConfig, solve
+from .. import optimize as O
+from ..solver import SolverConfig, adjoint, solve, succeeded
 from ..systems import LocalDamper, QuasiStatic
 
 QS_CONFIG = SolverConfig(dt0=1e-3, max_steps=20_000)
 # Jacobians for Gauss-Newton are taken in forward mode (a few parameters, many residuals);
 # reverse mode (for gradient-descent optimisers) uses the solver's checkpointed adjoint.
-ADJOINTS = {"forward": diffrax.ForwardMode(), "reverse": None}
+ADJOINTS = {"forward": adjoint("forward"), "reverse": adjoint("reverse")}
 DROP_CONFIG = SolverConfig(max_steps=100_000)  # noisy measured inputs take ~15k steps
 QS_CYCLES = 2
 
@@ -58,9 +58,7 @@ class DropData(eqx.Module):
     norm: jnp.ndarray  # (conditions,)
 
 
-def stack(items):
-    """Stack pytrees (records, parameter sets) along a new leading axis."""
-    return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *items)
+stack = O.stack  # records and parameter sets stacked along a batch axis
 
 
 def qs_motion(tests: list[QuasiStaticTest]) -> QuasiStatic:
@@ -100,7 +98,7 @@ def qs_model_force(params, system: QuasiStatic, ts, mode: str = "forward") -> jn
 
 def _failed_to_nan(r, result):
     """NaN residuals where the solver failed, so an optimiser rejects the step instead of using garbage."""
-    return jnp.where(result == diffrax.RESULTS.successful, r, jnp.nan)
+    return jnp.where(succeeded(result), r, jnp.nan)
 
 
 def qs_residual(params, system, data: QSData, mode: str = "forward"):

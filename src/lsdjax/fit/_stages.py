@@ -2,15 +2,14 @@
 
 Follow one recording: :func:`lsdjax.data.load_dataset` -> stacked stage data
 (:mod:`._problems`) -> residuals in unconstrained coordinates (:mod:`._transforms`) ->
-batched Levenberg-Marquardt (:mod:`._optimize`) -> physical parameters with
+batched Levenberg-Marquardt (:mod:`lsdjax.optimize`) -> physical parameters with
 Gauss-Newton standard errors -> :mod:`._report`.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import functools
-from typing import Callable, Optional, Sequence
+from typing import Callable, Optional
 
 import jax
 import jax.numpy as jnp
@@ -19,10 +18,10 @@ import numpy as np
 from ..data import Dataset, rrms
 from ..params import IDENTIFIED, DamperParams, Parameters
 from ..simulation import Simulation
-from ..systems import DamperModel, QuasiStatic
+from ..systems import DamperModel
 from . import _problems as P
 from . import _transforms as T
-from ._optimize import gauss_newton_covariance, levenberg_marquardt
+from ..optimize import gauss_newton_covariance, levenberg_marquardt, stack
 
 # A weak Gaussian prior on the unconstrained coordinates, centred on the start vector:
 # its weight is far below the data's curvature for every identifiable parameter (the data
@@ -68,7 +67,6 @@ class StageResult:
     skipped: dict  # damper -> reason
 
 
-_stack_params = P.stack  # stack DamperParams (or any pytrees) along a new leading axis
 
 
 def _best_of_starts(res, n_d, n_s):
@@ -99,7 +97,7 @@ def qs_stage(dataset: Dataset, dampers: list[int], base: Parameters, *, starts: 
     u0 = np.tile(u_starts[None], (n_d, 1, 1)).reshape(n_d * starts, -1)
     rep = lambda tree: jax.tree_util.tree_map(lambda x: jnp.repeat(x, starts, axis=0), tree)
     start_d = T.start(names)
-    bases = _stack_params([start_d] * (n_d * starts))
+    bases = stack([start_d] * (n_d * starts))
     args = (bases, rep(data))
 
     def data_residual(u, a):
@@ -109,7 +107,7 @@ def qs_stage(dataset: Dataset, dampers: list[int], base: Parameters, *, starts: 
     args = args + (jnp.asarray(u0),)
     res = levenberg_marquardt(_with_prior(data_residual), u0, args, progress=progress, checkpoint=checkpoint, state=resume)
     u, cost, reach, best, hist = _best_of_starts(res, n_d, starts)
-    args_best = (_stack_params([start_d] * n_d), data)
+    args_best = (stack([start_d] * n_d), data)
     n_eff = np.asarray(jnp.sum(data.weight, axis=1))
     cov = _covariances(data_residual, names, u, args_best, n_eff)
     out = _collect(names, fit_d, u, cov)
@@ -122,92 +120,6 @@ def qs_stage(dataset: Dataset, dampers: list[int], base: Parameters, *, starts: 
                        {d: {f"qs-d{d}": float(x)} for d, x in zip(fit_d, r0)},
                        {d: bool(c) for d, c in zip(fit_d, conv)}, res.iterations,
                        {d: int(k) for d, k in zip(fit_d, reach)}, starts, hist, skipped)
-
-
-@functools.lru_cache(maxsize=8)
-def _qs_effect_residual(speed_m_s: float, amplitude_m: float, names: tuple):
-    """The quasi-static residual (with the prior) whose model carries one extra effect, passed as data:
-    one compiled program for every value of the effect's parameters."""
-    def residual(u, a):
-        d0, dat, effect, base, u_start = a
-        system = QuasiStatic(model=DamperModel(effects=DamperModel().effects + (effect,)), speed_m_s=speed_m_s,
-                             amplitude_m=amplitude_m)
-        r = P.qs_residual(base.replace(damper=T.unpack(u, names, d0)), system, dat)
-        return jnp.concatenate([r, PRIOR_WEIGHT * (u - u_start)])
-
-    return residual
-
-
-def qs_refits(dataset: Dataset, dampers: list[int], base: Parameters, sets: dict, effect_type, parameter: str,
-              values: Sequence[float], *, max_iterations: int = 12, progress: Optional[Callable] = None) -> list[dict]:
-    """Each damper's quasi-static parameters refitted with an extra effect, along a path of its values.
-
-    ``effect_type(**{parameter: value})`` is the effect at each of ``values`` (in path order);
-    ``sets``: damper -> identified parameters, the first step's start.  Each step refits
-    :data:`T.QS_NAMES` of every damper with a quasi-static test (one vmapped
-    Levenberg-Marquardt problem, the reduced quasi-static model carrying the effect) from the
-    previous step's optimum: a continuation, since the optimum moves far along the path (a
-    cylinder wall of 1.2e-9 1/Pa is absorbed by a bulk modulus 2.8 times the rigid wall's) and a
-    cold start can stop in a worse minimum.  ``max_iterations`` 12: from the previous step the
-    refits converge in 1-10 iterations where the effect can be absorbed (measured on the
-    bundled and a wall campaign); where it cannot, the parameters run to their bounds and more
-    iterations only refine a chi-square already far above the noise (an upper bound there).
-
-    Returns one dict per step: ``{damper: (params, sse_N2, n_samples, du_dvalue)}``:
-    ``sse_N2`` the sum of squared force residuals at the optimum; ``du_dvalue`` (per name) how the
-    optimum moves with the value in the fit's unconstrained coordinates, by the implicit-function
-    theorem on the Gauss-Newton normal equations, ``-(J_u^T J_u)^-1 J_u^T dr/dvalue``: exact where
-    the refit converged, it lets :mod:`lsdjax.diagnose._carry` interpolate the path by cubic
-    Hermite segments.
-    """
-    tests = {t.damper: t for t in dataset.quasi_static() if t.damper in dampers}
-    fit_d = [d for d in dampers if d in tests]
-    if not fit_d or not len(values):
-        return [{} for _ in values]
-    system = P.qs_motion([tests[d] for d in fit_d])
-    data = P.qs_data([tests[d] for d in fit_d], system)
-    names = T.QS_NAMES
-    key = (float(system.speed_m_s), float(system.amplitude_m), tuple(names))
-    residual = _qs_effect_residual(*key)
-    path_derivative = _qs_path_derivative(*key, effect_type, parameter)
-    d0 = _stack_params([DamperParams(**{**T.PAPER_START, **{k: v for k, v in sets[d].items() if k in T.PAPER_START}})
-                        for d in fit_d])
-    bases = _stack_params([base] * len(fit_d))
-    u = np.asarray(T.pack(d0, names))
-    norm2 = np.asarray(data.norm) ** 2
-    out = []
-    for k, value in enumerate(values):
-        effect = effect_type(**{parameter: float(value)})
-        args = (d0, data, _stack_params([effect] * len(fit_d)), bases, jnp.asarray(u))
-        res = levenberg_marquardt(residual, u, args, max_iterations=max_iterations,
-                                  progress=(lambda i, c, k=k: progress(k, i, c)) if progress else None)
-        cost = np.asarray(res.cost) - PRIOR_WEIGHT**2 * np.sum((res.u - u) ** 2, axis=1)
-        if not np.all(np.isfinite(res.u)) or not np.all(np.isfinite(cost)):
-            bad = [d for d, c in zip(fit_d, cost) if not np.isfinite(c)]
-            raise P.FitError(f"quasi-static refit with {effect_type.__name__}.{parameter} = {value:g} (step {k + 1} of "
-                             f"{len(values)}): the reduced quasi-static model failed to integrate for damper(s) {bad}")
-        du = np.asarray(path_derivative(jnp.asarray(res.u), jnp.asarray(float(value)), d0, data, bases, jnp.asarray(u)))
-        u = np.asarray(res.u)
-        step = {}
-        for i, d in enumerate(fit_d):
-            vals = {n: float(T.to_physical(n, jnp.asarray(u[i, j]))) for j, n in enumerate(names)}
-            step[d] = (vals, float(cost[i] * norm2[i]), int(tests[d].n_samples), dict(zip(names, map(float, du[i]))))
-        out.append(step)
-    return out
-
-
-@functools.lru_cache(maxsize=8)
-def _qs_path_derivative(speed_m_s: float, amplitude_m: float, names: tuple, effect_type, parameter: str):
-    """``du/dvalue`` of each damper's quasi-static optimum (see :func:`qs_refits`), vmapped."""
-    residual = _qs_effect_residual(speed_m_s, amplitude_m, names)
-
-    def one(u, value, d0, dat, base, u_start):
-        f = lambda uu, vv: residual(uu, (d0, dat, effect_type(**{parameter: vv}), base, u_start))
-        ju = jax.jacfwd(f, argnums=0)(u, value)
-        jv = jax.jacfwd(f, argnums=1)(u, value)
-        return -jnp.linalg.solve(ju.T @ ju, ju.T @ jv)
-
-    return jax.jit(jax.vmap(one, in_axes=(0, None, 0, 0, 0, 0)))
 
 
 def _collect(names, dampers, u, cov):
@@ -242,7 +154,7 @@ def drop_stage(dataset: Dataset, dampers: list[int], base: Parameters, qs: Stage
     u_starts = T.perturbed_starts(names, starts, seed + 1)
     u0 = np.tile(u_starts[None], (n_d, 1, 1)).reshape(n_d * starts, -1)
     rep = lambda tree: jax.tree_util.tree_map(lambda x: jnp.repeat(x, starts, axis=0), tree)
-    args = (rep(_stack_params(bases)), rep(data))
+    args = (rep(stack(bases)), rep(data))
 
     def residual(u, a):
         d0, dat = a
@@ -251,7 +163,7 @@ def drop_stage(dataset: Dataset, dampers: list[int], base: Parameters, qs: Stage
     args = args + (jnp.asarray(u0),)
     res = levenberg_marquardt(_with_prior(residual), u0, args, progress=progress, checkpoint=checkpoint, state=resume)
     u, cost, reach, _, hist = _best_of_starts(res, n_d, starts)
-    args_best = (_stack_params(bases), data)
+    args_best = (stack(bases), data)
     n_eff = np.asarray(jnp.sum(data.weight, axis=(1, 2)))
     cov = _covariances(residual, names, u, args_best, n_eff)
     params, se = _collect(names, dampers, u, cov)
@@ -325,7 +237,7 @@ def qs_curves(dataset: Dataset, dampers, base: Parameters, sets: dict, model: Da
         return {}
     system = dataclasses.replace(P.qs_motion(tests), model=model)
     data = P.qs_data(tests, system)
-    params = _stack_params([DamperParams(**sets[t.damper]) for t in tests])
+    params = stack([DamperParams(**sets[t.damper]) for t in tests])
     force = jax.jit(jax.vmap(lambda d, ts: P.qs_model_force(base.replace(damper=d), system, ts)[0]))(params, data.ts)
     return {t.damper: (t.stroke_m, t.force_N, np.asarray(force[i])[: t.n_samples]) for i, t in enumerate(tests)}
 
@@ -336,7 +248,7 @@ def local_curves(dataset: Dataset, dampers, base: Parameters, sets: dict, window
     if not tests:
         return {}
     data, available = P.drop_data(tests, dampers, model, window)
-    params = _stack_params([DamperParams(**sets[d]) for d in dampers])
+    params = stack([DamperParams(**sets[d]) for d in dampers])
 
     def per_damper(d, dat):
         return jax.vmap(lambda s, ts, t0: P.local_force(base.replace(damper=d), s, ts, t0)[0])(dat.system, dat.ts, dat.t_start)
@@ -373,7 +285,7 @@ def joint_stage(dataset: Dataset, dampers: list[int], base: Parameters, qs: Stag
     ddata, _ = P.drop_data(sorted(dataset.drops(), key=lambda t: t.condition), both, model, window)
     start_sets = [DamperParams(**{**T.PAPER_START, **qs.params[d], **drop.params[d]}) for d in both]
     u0 = np.stack([np.asarray(T.pack(s, names)) for s in start_sets])
-    d0 = _stack_params(start_sets)
+    d0 = stack(start_sets)
 
     def data_residual(u, a):
         dd, qd, dr = a

@@ -1,10 +1,9 @@
-"""Unconstrained coordinates for the identified parameters (small composable bijections).
+"""The identified parameters' fit bounds, start vector and unconstrained coordinates.
 
-Each identified parameter is optimised in an unconstrained coordinate ``u``
-mapped to its physical value inside fit bounds: ``log-logistic`` for positive
-parameters spanning decades (``theta = exp(log lo + (log hi - log lo) sigmoid(u))``)
-and ``logistic`` for the one that may be zero (``C_K``).  Every ``u`` gives a
-physical value, so the optimiser cannot leave the physical range.
+Each identified parameter is optimised in an unconstrained coordinate ``u`` mapped to its
+physical value inside the fit bounds :data:`BOUNDS` by :func:`lsdjax.optimize.to_physical`:
+log-logistic for positive parameters spanning decades, logistic for the one that may be zero
+(``C_K``).  Every ``u`` gives a physical value, so the optimiser cannot leave the physical range.
 """
 
 from __future__ import annotations
@@ -15,6 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .. import optimize as O
 from ..params import IDENTIFIED, DamperParams
 
 # fit bounds: (low, high, kind); kind "log" or "lin"
@@ -41,19 +41,15 @@ DROP_NAMES = ("discharge_coefficient",)
 
 
 def to_physical(name: str, u):
+    """The physical value of identified parameter ``name`` at unconstrained ``u``."""
     lo, hi, kind = BOUNDS[name]
-    s = jax.nn.sigmoid(u)
-    if kind == "log":
-        return jnp.exp(jnp.log(lo) + (jnp.log(hi) - jnp.log(lo)) * s)
-    return lo + (hi - lo) * s
+    return O.to_physical(u, lo, hi, kind == "log")
 
 
 def to_unconstrained(name: str, x):
+    """The unconstrained coordinate of identified parameter ``name`` at physical ``x``."""
     lo, hi, kind = BOUNDS[name]
-    x = jnp.asarray(x, dtype=jnp.float64)
-    s = (jnp.log(x) - jnp.log(lo)) / (jnp.log(hi) - jnp.log(lo)) if kind == "log" else (x - lo) / (hi - lo)
-    s = jnp.clip(s, 1e-9, 1 - 1e-9)
-    return jnp.log(s) - jnp.log1p(-s)
+    return O.to_unconstrained(x, lo, hi, kind == "log")
 
 
 def pack(d: DamperParams, names) -> jnp.ndarray:

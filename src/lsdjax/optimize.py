@@ -1,4 +1,6 @@
-"""Optimisers for the batched least-squares problems.
+"""Batched least squares, bounded coordinates and chunked mapping: what fit and diagnose share.
+
+The lower layer under :mod:`lsdjax.fit` and :mod:`lsdjax.diagnose` (neither owns it):
 
 * :func:`levenberg_marquardt` - Gauss-Newton with Levenberg-Marquardt damping, the
   Jacobian by forward-mode autodiff through diffrax (``jax.jacfwd``; a handful of
@@ -8,7 +10,14 @@
   gradients by reverse-mode autodiff (used for comparison in benchmarks/).
 
 Both work on a batch (leading axis) of independent problems - dampers, or dampers x
-starts - and stop each member on its own criterion.
+starts, or candidate models - and stop each member on its own criterion.
+
+* :func:`map_chunks` - a jitted function over the active members of a batch, a fixed
+  width at a time (one compiled program for any number of members), calls overlapped.
+* :func:`to_physical` / :func:`to_unconstrained` - the bounded bijection every fitted
+  parameter is optimised through (logistic, or log-logistic for parameters spanning decades),
+  so an unconstrained optimiser cannot leave the physical range.
+* :func:`stack` - pytrees (records, parameter sets) stacked along a new batch axis.
 """
 
 from __future__ import annotations
@@ -17,6 +26,8 @@ import functools
 import os
 from concurrent.futures import ThreadPoolExecutor
 from typing import Callable, NamedTuple, Optional
+
+from . import _x64  # noqa: F401  (float64)
 
 import equinox as eqx
 import jax
@@ -33,6 +44,33 @@ import optax
 # minimum; at two the screen's chi-squares are the whole batch's to 1e-15 (measured).
 CHUNK = 2
 WORKERS = max(1, min(4, os.cpu_count() or 1))
+
+
+def stack(items):
+    """Stack pytrees (records, parameter sets) along a new leading axis."""
+    return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *items)
+
+
+def to_physical(u, lo, hi, log):
+    """The value in ``(lo, hi)`` of the unconstrained coordinate ``u``.
+
+    ``lo + (hi - lo) sigmoid(u)``, or ``exp(log lo + (log hi - log lo) sigmoid(u))`` where ``log``
+    (a Python or a traced boolean: both forms are evaluated and one chosen, so batches may mix them).
+    """
+    s = jax.nn.sigmoid(u)
+    lin = lo + (hi - lo) * s
+    lo1, hi1 = jnp.where(log, lo, 1.0), jnp.where(log, hi, 2.0)  # finite logs on the linear branch too
+    return jnp.where(log, jnp.exp(jnp.log(lo1) + (jnp.log(hi1) - jnp.log(lo1)) * s), lin)
+
+
+def to_unconstrained(x, lo, hi, log, margin: float = 1e-9):
+    """The inverse of :func:`to_physical`; values at or beyond a bound map to ``margin`` inside it
+    (a fraction of the range), so a start on a bound stays finite."""
+    x = jnp.asarray(x, dtype=jnp.float64)
+    if log:
+        x, lo, hi = jnp.log(x), jnp.log(lo), jnp.log(hi)
+    f = jnp.clip((x - lo) / (hi - lo), margin, 1 - margin)
+    return jnp.log(f) - jnp.log1p(-f)
 
 
 class FitResult(NamedTuple):

@@ -1,0 +1,157 @@
+"""``lsdjax.diagnose``: find the physics the paper's model is missing, as one call.
+
+Checks the options, loads what was given as paths, runs the loop of :mod:`._run` (baseline
+identification, locate, screen every candidate, held-out test, pairs, polish, learned term)
+and returns its :class:`~._run.Diagnosis`, which knows how to save itself.
+``python -m lsdjax.diagnose`` is a thin face over this function.
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+from pathlib import Path
+from typing import Optional, Sequence, Union
+
+import numpy as np
+
+from ..catalogue import CATALOGUE, parse_effects
+from ..errors import LsdjaxError
+from ..params import IDENTIFIED, ParameterSet
+from ._run import Diagnosis, diagnose_loop
+
+LEARN = ("auto", "always", "never")
+
+
+class Progress:
+    """One line per Levenberg-Marquardt iteration of a batched fit, and news, on stderr.
+
+    ``progress(stage, iteration, cost)`` and ``progress.message(text)``; pass your own object
+    with these two methods to :func:`diagnose` to route them elsewhere.
+    """
+
+    def __init__(self, stream=None):
+        import sys
+        import time
+
+        self._clock = time.perf_counter
+        self.stream, self.t0 = stream or sys.stderr, time.perf_counter()
+
+    def __call__(self, stage, iteration, cost):
+        c = np.asarray(cost)
+        self.stream.write(f"[{self._clock() - self.t0:6.1f} s] {stage:12s} iteration {iteration:3d}  "
+                          f"best cost {np.nanmin(c):.4g}  members {c.size}\n")
+        self.stream.flush()
+
+    def message(self, text):
+        self.stream.write(text + "\n")
+        self.stream.flush()
+
+
+def _effects(effects: Union[str, Sequence[str]], flag: str) -> list[str]:
+    if isinstance(effects, str):
+        return parse_effects(effects)
+    return parse_effects(",".join(effects)) if effects else parse_effects("")
+
+
+def check_options(*, max_iterations, learn, learn_steps, cli: bool = False):
+    """Validate :func:`diagnose`'s numeric and choice options before any work."""
+    name = (lambda n: "--" + n.replace("_", "-")) if cli else (lambda n: n)
+    for key, value in (("max_iterations", max_iterations), ("learn_steps", learn_steps)):
+        if not isinstance(value, (int, np.integer)) or value < 1:
+            raise LsdjaxError(f"{name(key)} {value!r}: must be an integer of at least 1")
+    if learn not in LEARN:
+        raise LsdjaxError(f"{name('learn')} {learn!r}: choose from {', '.join(LEARN)}")
+
+
+def baseline_sets_of(baseline: Union[ParameterSet, str, os.PathLike, dict, None]) -> Optional[dict]:
+    """damper -> identified parameters, from a ParameterSet, a params TOML (an earlier ``lsdjax.fit``),
+    an :class:`lsdjax.fit.Identification` or such a dict; ``None`` stays ``None``."""
+    if baseline is None or isinstance(baseline, dict):
+        return baseline
+    if hasattr(baseline, "parameters") and isinstance(getattr(baseline, "parameters"), ParameterSet):
+        baseline = baseline.parameters  # an Identification
+    if not isinstance(baseline, ParameterSet):
+        from ..params import load_parameter_set
+
+        baseline = load_parameter_set(Path(baseline))
+    return {d: {k: float(getattr(p, k)) for k in IDENTIFIED} for d, p in baseline.dampers.items()}
+
+
+def diagnose(dataset, *, effects: Union[str, Sequence[str]] = "all", baseline=None, config=None, progress=True,
+             max_iterations: int = 10, learn: str = "auto", learn_steps: int = 150, polish: bool = True,
+             checkpoint_dir=None, resume: bool = False) -> Diagnosis:
+    """Locate where the paper's model and the recordings disagree, name the missing effect, model it.
+
+    ``dataset``: a :class:`lsdjax.data.Dataset` or its folder; ``truth.toml`` is never read.
+    ``effects``: ``"all"``, catalogue names (a list or ``"a,b"``; ``lsdjax.catalogue.CATALOGUE``).
+    ``baseline``: the damper sets to start from instead of identifying them again (a
+    :class:`ParameterSet`, an :class:`lsdjax.fit.Identification`, a params TOML of ``lsdjax.fit``
+    or a diagnosis's ``baseline_params.toml``).  ``config``: the fixed parameters (default
+    configs/paper.toml).  ``max_iterations``: Levenberg-Marquardt iterations per batched fit.
+    ``learn``: fit a learned residual term and state its sparse form when the best model leaves
+    structure (``"auto"``), ``"always"`` or ``"never"`` (``learn_steps`` Adam steps).  ``polish``:
+    refit the winner with each damper's discharge coefficient free before naming its values.
+    ``progress``: ``True`` (lines on stderr), ``False`` or an object like :class:`Progress`.
+    ``checkpoint_dir``: a folder where each finished stage and the batched fits' iterations are
+    saved; with ``resume=True`` they are loaded instead of rerun (the caller makes sure they
+    belong to this run: ``python -m lsdjax.diagnose`` fingerprints its options).
+
+    Returns a :class:`Diagnosis`: ``.finding`` (``"none"`` or the effect, ``"a+b"`` for a pair),
+    ``.ranking``, ``.located``, ``.model`` (a ParameterSet of the improved model) and
+    ``.save(out_dir)``.  Every option is checked before any work.
+    """
+    check_options(max_iterations=max_iterations, learn=learn, learn_steps=learn_steps)
+    chosen = _effects(effects, "effects")
+    from ..fit import as_dataset, as_parameter_set
+
+    report = progress
+    if progress is True:
+        report = Progress()
+    elif progress is False or progress is None:
+        report = None
+    elif not (callable(progress) and callable(getattr(progress, "message", None))):
+        raise LsdjaxError("progress: expected True, False or an object with __call__(stage, iteration, cost) and message(text)")
+    data = as_dataset(dataset)
+    pset = as_parameter_set(config)
+    given = baseline_sets_of(baseline)
+    ck = Path(checkpoint_dir) if checkpoint_dir is not None else None
+    message = report.message if report is not None else (lambda text: None)
+
+    stage_cache = iterations = None
+    if ck is not None:
+        def stage_cache(name, fn):
+            path = ck / f"{name}.pkl"
+            if resume and path.exists():
+                message(f"{name}: loaded from checkpoint")
+                return pickle.loads(path.read_bytes())
+            message(f"{name}: running")
+            res = fn()
+            tmp = path.with_name(path.name + ".tmp")
+            tmp.write_bytes(pickle.dumps(res))
+            os.replace(tmp, path)
+            return res
+
+        def iterations(name):
+            """(save after every iteration, the last saved state or None) of one batched fit."""
+            path = ck / f"{name}.iterations.pkl"
+
+            def save(state):
+                tmp = path.with_name(path.name + ".tmp")
+                tmp.write_bytes(pickle.dumps(state))
+                os.replace(tmp, path)
+
+            state = pickle.loads(path.read_bytes()) if (resume and path.exists()) else None
+            if state is not None and not (ck / f"{name.split('.')[0]}.pkl").exists():
+                message(f"{name}: continuing from iteration {state['iteration']}")
+            return save, state
+
+    diag = diagnose_loop(data, pset.parameters("mean"), chosen, progress=report, message=message, stage_cache=stage_cache,
+                         max_iterations=max_iterations, given_sets=given, learn=learn, learn_steps=learn_steps,
+                         iterations=iterations, polish=polish)
+    import dataclasses
+
+    return dataclasses.replace(diag, dataset=data, effects=chosen, parameter_set=pset)
+
+
+__all__ = ["CATALOGUE", "Diagnosis", "Progress", "check_options", "diagnose"]
