@@ -31,9 +31,8 @@ from typing import Any
 import numpy as np
 import tomli_w
 
-from ..errors import LsdjaxError
 from ._checks import check_drop_header, check_quasi_static_header, check_values
-from ._errors import RecordingError
+from ._errors import LsdjaxError, RecordingError  # lsdjax.errors' base class, through the data layer's one link to it
 from ._manifest import MANIFEST, OPTIONAL_KEYS, REQUIRED_KEYS, TOP_LEVEL_KEYS, validate_manifest
 from ._reader import TRUTH
 from ._records import FORMAT, DropTest, QuasiStaticTest, thaw
