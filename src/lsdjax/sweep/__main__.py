@@ -90,8 +90,8 @@ def _run(args) -> int:
     from . import LIMIT_ALIASES, OUTPUTS, sweep
     from ._options import CLI_SPELLING, OptionError
 
-    kwargs = dict(velocity=_range(args.velocity, "--velocity") if args.velocity else None, mass=_range(args.mass, "--mass"),
-                  height=_range(args.height, "--height") if args.height else None, dispersion=args.dispersion, limits=_limits(args.limit),
+    kwargs = dict(velocity=None if args.velocity is None else _range(args.velocity, "--velocity"), mass=_range(args.mass, "--mass"),
+                  height=None if args.height is None else _range(args.height, "--height"), dispersion=args.dispersion, limits=_limits(args.limit),
                   seed=args.seed, batch=args.batch, rtol=args.rtol, envelope=args.envelope, out_dir=args.out, resume=args.resume,
                   fresh=args.fresh, process_index=args.process_index, process_count=args.process_count, wait_s=args.wait_s)
     enable_compilation_cache()

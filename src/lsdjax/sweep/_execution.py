@@ -94,10 +94,10 @@ def open_batches(out_dir: Path, options: dict, fingerprint: str, *, resume: bool
 
 
 def _differences(old, new: dict) -> str:
-    """The options of ``old`` (a meta.json's) that differ from ``new``, as ``"n 24 (now 48), ..."``."""
+    """The options of ``old`` (a meta.json's) that differ from ``new``, as ``"n 24 (now 48), ..."`` (keys of both only)."""
     if not isinstance(old, dict):
         return "written by another version of lsdjax"
-    diff = [f"{k} {old.get(k)!r} (now {new.get(k)!r})" for k in sorted(set(old) | set(new)) if old.get(k) != new.get(k)]
+    diff = [f"{k} {old[k]!r} (now {new[k]!r})" for k in sorted(set(old) & set(new)) if old[k] != new[k]]
     return ", ".join(diff) if diff else "other parameter values in the same file"
 
 

@@ -58,7 +58,7 @@ def number(option: str, value, lo: float = -math.inf, hi: float = math.inf) -> f
     if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(float(value)):
         raise OptionError(option, value, "must be a finite number")
     if not lo <= float(value) <= hi:
-        raise OptionError(option, value, f"must lie in [{lo:g}, {hi:g}]")
+        raise OptionError(option, value, f"must be at least {lo:g}" if hi == math.inf else f"must lie in [{lo:g}, {hi:g}]")
     return float(value)
 
 

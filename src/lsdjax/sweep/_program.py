@@ -28,11 +28,10 @@ def _one_landing(landing, base, dvals, velocity, mass, forward_mode: bool = Fals
     ``ok`` is false where the solver failed or an output is not finite; ``forward_mode`` uses
     diffrax's forward-mode adjoint (for ``jax.jacfwd`` through the solve).
     """
-    import diffrax
     import jax.numpy as jnp
 
     from ..params import DamperParams, VehicleParams
-    from ..solver import SolverConfig, solve, succeeded
+    from ..solver import SolverConfig, adjoint, solve, succeeded
     from ..systems import max_stroke_m
 
     ts = jnp.linspace(0.0, HORIZON_S, int(HORIZON_S * SAVE_HZ) + 1)
@@ -40,7 +39,7 @@ def _one_landing(landing, base, dvals, velocity, mass, forward_mode: bool = Fals
     vfields = {f.name: getattr(base.vehicle, f.name) for f in dataclasses.fields(VehicleParams)}
     p = base.replace(damper=d, vehicle=VehicleParams(**{**vfields, "upper_mass_kg": mass}))
     sol = solve(landing, p, landing.initial_state(p, GAP_M, velocity), 0.0, HORIZON_S, ts,
-                SolverConfig(rtol=rtol, atol=rtol * 1e-2, max_steps=20_000), adjoint=diffrax.ForwardMode() if forward_mode else None)
+                SolverConfig(rtol=rtol, atol=rtol * 1e-2, max_steps=20_000), adjoint=adjoint("forward" if forward_mode else "reverse"))
     o = sol.outputs
     s = o["stroke_m"]
     i_max = jnp.argmax(s)

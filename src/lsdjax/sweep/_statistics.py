@@ -8,9 +8,11 @@ log outputs on log inputs over the samples (average slopes over the sampled rang
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
-from ._program import CONTINUOUS, OUTPUTS, _one_landing
+from ._program import CONTINUOUS, OUTPUTS, _Constant, _one_landing
 from ._sampling import INPUTS, SPREAD_PARAMS
 
 # Short names accepted for the limits of the continuous outputs (the full names work too).
@@ -47,22 +49,30 @@ def sensitivities(base, velocity_m_s: float, mass_kg: float, landing=None):
     :data:`INPUTS` (the spread damper parameters, touchdown velocity [m/s], upper mass [kg]),
     solved at the sweep's default tolerance.
     """
-    import jax
     import jax.numpy as jnp
 
     from ..systems import Landing
 
     landing = Landing() if landing is None else landing
     x0 = jnp.asarray([float(getattr(base.damper, k)) for k in SPREAD_PARAMS] + [velocity_m_s, mass_kg])
+    jac = np.asarray(_jacobian_program(_Constant(landing), _Constant(base))(jnp.log(x0)))
+    return {CONTINUOUS[j]: {INPUTS[i]: float(jac[j, i]) for i in range(len(INPUTS))} for j in range(len(CONTINUOUS))}
+
+
+@functools.lru_cache(maxsize=4)
+def _jacobian_program(landing: _Constant, base: _Constant):
+    """jit(jacfwd) of the log outputs in the log inputs for one model and base set (kept, like the batch program,
+    so a second sweep of the same set is not traced again)."""
+    import jax
+    import jax.numpy as jnp
 
     def outs(logx):
         x = jnp.exp(logx)
         d = {k: x[i] for i, k in enumerate(SPREAD_PARAMS)}
-        o, _, _ = _one_landing(landing, base, d, x[-2], x[-1], forward_mode=True)
+        o, _, _ = _one_landing(landing.tree, base.tree, d, x[-2], x[-1], forward_mode=True)
         return jnp.log(o[:len(CONTINUOUS)])
 
-    jac = np.asarray(jax.jit(jax.jacfwd(outs))(jnp.log(x0)))
-    return {CONTINUOUS[j]: {INPUTS[i]: float(jac[j, i]) for i in range(len(INPUTS))} for j in range(len(CONTINUOUS))}
+    return jax.jit(jax.jacfwd(outs))
 
 
 def regression_check(samples, outputs, ok):
