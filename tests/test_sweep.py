@@ -20,7 +20,7 @@ import lsdjax
 from lsdjax import sweep
 from lsdjax.errors import LsdjaxError, ParameterError
 from lsdjax.sweep.__main__ import main
-from lsdjax.sweep._execution import open_batches
+from lsdjax.sweep._execution import finish_batches, open_batches
 from lsdjax.sweep._program import _simulate_batch
 
 from conftest import ROOT
@@ -112,8 +112,11 @@ def test_api_checkpoints_only_where_asked_and_resumes_the_same_bits(tiny, paper_
     assert sorted(p.name for p in out.iterdir()) == [".batches"]  # block files only; .save() writes the rest
     assert len(list((out / ".batches").glob("block_*.npz"))) == 2
     assert np.array_equal(first.outputs(), tiny.outputs())
+    assert json.loads((out / ".batches" / "meta.json").read_text())["done"] is True
+    mtimes = {p: p.stat().st_mtime_ns for p in (out / ".batches").glob("block_*.npz")}
     again = lsdjax.sweep(paper_set, 8, **API, out_dir=out, resume=True)
     assert np.array_equal(again.outputs(), tiny.outputs())
+    assert {p: p.stat().st_mtime_ns for p in (out / ".batches").glob("block_*.npz")} == mtimes  # read, not recomputed
 
 
 # ----------------------------------------------------------------------------- option checks (fast, nothing simulated)
@@ -157,9 +160,10 @@ def _other_run(out, n_blocks=2):
 
 def test_another_runs_blocks_are_refused_not_deleted(paper_set, tmp_path):
     kept = _other_run(tmp_path)
-    with pytest.raises(ParameterError, match=r"holds 2 finished block\(s\) of a sweep with other options \(n 48 \(now 8\).*fresh=True"):
+    with pytest.raises(ParameterError, match=r"holds 2 finished block\(s\) of an unfinished sweep with other options "
+                                             r"\(n 48 \(now 8\), seed 9 \(now 0\)\).*pass fresh=True to discard them"):
         lsdjax.sweep(paper_set, 8, out_dir=tmp_path, progress=False)
-    with pytest.raises(ParameterError, match="other options"):
+    with pytest.raises(ParameterError, match=r"of a sweep with other options .*pass fresh=True instead of resume=True"):
         lsdjax.sweep(paper_set, 8, out_dir=tmp_path, resume=True, progress=False)
     assert sorted((tmp_path / ".batches").iterdir()) == kept
 
@@ -172,25 +176,36 @@ def test_the_command_line_names_its_flags_and_keeps_the_blocks(tmp_path, monkeyp
     assert main(["--batch", "0", "--out", str(tmp_path)]) == 2
     assert main(["--n", "8", "--out", str(tmp_path)]) == 2
     assert main(["--limit", "forc_N=6000", "--out", str(tmp_path)]) == 2
+    assert main(["--resume", "--fresh", "--out", str(tmp_path)]) == 2
     err = capsys.readouterr().err
     assert "lsdjax.sweep: error: --batch 0: must be at least 1" in err and "Traceback" not in err
     assert "error: --out " in err and "pass --fresh to discard them" in err and "fresh=True" not in err
     assert "--limit forc_N=6000: unknown output 'forc_N'" in err
+    assert "--fresh: cannot be combined with --resume" in err
     assert sorted((tmp_path / ".batches").iterdir()) == kept
 
 
 def test_open_batches_discards_only_what_it_says(tmp_path):
+    """Another run's unfinished blocks go only with fresh; an identical run's are resumed, refused
+    without resume while unfinished, and replaced once finished; every discard is said."""
     said = []
-    options = {"n": 8, "seed": 0}
+    options, digest = {"n": 8, "seed": 0}, "f" * 64
     _other_run(tmp_path)
-    bdir = open_batches(tmp_path, options, "f" * 64, resume=False, fresh=True, message=said.append)
-    assert "discarding 2 finished block(s) of a sweep with other options" in said[-1] and list(bdir.glob("block_*")) == []
+    bdir = open_batches(tmp_path, options, digest, resume=False, fresh=True, message=said.append)
+    assert "discarding 2 finished block(s) of an unfinished sweep" in said[-1] and list(bdir.glob("block_*")) == []
+    open_batches(tmp_path, options, digest, resume=True, fresh=False, message=said.append)
+    assert "no finished blocks" in said[-1]
     np.savez(bdir / "block_000000_8.npz", outputs=np.zeros((8, 7)))
-    open_batches(tmp_path, options, "f" * 64, resume=True, fresh=False, message=said.append)  # identical run, resumed: kept
+    open_batches(tmp_path, options, digest, resume=True, fresh=False, message=said.append)  # identical run, resumed: kept
     assert "resuming: 1 finished block(s)" in said[-1] and len(list(bdir.glob("block_*"))) == 1
-    open_batches(tmp_path, options, "f" * 64, resume=False, fresh=False, message=said.append)  # identical run, not resumed
-    assert "discarding 1 finished block(s) of an identical earlier sweep" in said[-1] and list(bdir.glob("block_*")) == []
-    assert json.loads((bdir / "meta.json").read_text())["options"] == options
+    with pytest.raises(ParameterError, match="an unfinished sweep with these options; pass resume=True to continue it"):
+        open_batches(tmp_path, options, digest, resume=False, fresh=False, message=said.append)
+    assert len(list(bdir.glob("block_*"))) == 1
+    finish_batches(bdir)
+    open_batches(tmp_path, {"n": 9}, "e" * 64, resume=False, fresh=False, message=said.append)  # finished: replaced, said
+    assert "replacing the 1 block(s) of the finished sweep" in said[-1] and list(bdir.glob("block_*")) == []
+    meta = json.loads((bdir / "meta.json").read_text())
+    assert meta["options"] == {"n": 9} and meta["done"] is False
 
 
 def test_bad_arguments_are_clear():

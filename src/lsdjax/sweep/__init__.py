@@ -49,13 +49,13 @@ import numpy as np
 
 from ..errors import ParameterError, SolverError
 from . import _options as _opt
-from ._execution import ENVELOPE_SAMPLES, open_batches, plan_blocks, run_batches
+from ._execution import ENVELOPE_SAMPLES, finish_batches, open_batches, plan_blocks, run_batches
 from ._program import CONTINUOUS, GAP_M, HORIZON_S, OUTPUTS, RTOL, SAVE_HZ, envelope_times, landing_of
 from ._sampling import INPUTS, SPREAD_PARAMS, Samples, draw_samples
 from ._statistics import LIMIT_ALIASES, regression_check, sensitivities, statistics
 
 __all__ = ["CONTINUOUS", "ENVELOPE_SAMPLES", "GAP_M", "HORIZON_S", "INPUTS", "LIMIT_ALIASES", "OUTPUTS", "RTOL", "SAVE_HZ",
-           "SPREAD_PARAMS", "Samples", "Sweep", "draw_samples", "envelope_times", "landing_of", "open_batches", "plan_blocks",
+           "SPREAD_PARAMS", "Samples", "Sweep", "draw_samples", "envelope_times", "landing_of", "plan_blocks",
            "regression_check", "run_batches", "sensitivities", "statistics", "sweep"]
 
 # The defaults, shared with the command line.
@@ -180,8 +180,9 @@ def sweep(params, n: int, *, velocity=None, mass=MASS_KG, height=None, dispersio
         out_dir: a folder for the block files (``out_dir/.batches``), so an interrupted sweep can
             resume; ``None`` keeps everything in memory.  Nothing else is written there (see
             :meth:`Sweep.save`).
-        resume: reuse the block files of an identical earlier sweep in ``out_dir``.
-        fresh: discard block files of a sweep with other options in ``out_dir`` (refused otherwise).
+        resume: continue an interrupted sweep: reuse the block files of an identical one in ``out_dir``.
+        fresh: discard the block files of an unfinished sweep in ``out_dir``; without it they are
+            refused (a finished sweep's blocks are replaced unasked, and the message says so).
         progress: report progress and messages on stderr.
         process_index, process_count: this process's place among the processes sharing ``out_dir``
             (default ``jax.process_index()``, ``jax.process_count()``); several imply ``resume``.
@@ -250,9 +251,10 @@ def sweep(params, n: int, *, velocity=None, mass=MASS_KG, height=None, dispersio
                "drop_height_m": None if height is None else list(height), "dispersion": dispersion, "seed": seed, "batch": batch,
                "rtol": rtol, "envelope": envelope}
     keep = resume or nproc > 1
+    bdir = None
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
-        open_batches(out, options, _fingerprint(pset, options), resume=resume, fresh=fresh, process_count=nproc, message=say)
+        bdir = open_batches(out, options, _fingerprint(pset, options), resume=resume, fresh=fresh, process_count=nproc, message=say)
     tty = sys.stderr.isatty()
 
     def report(done, total, failed):
@@ -268,6 +270,8 @@ def sweep(params, n: int, *, velocity=None, mass=MASS_KG, height=None, dispersio
     if result is None:
         return None
     outputs, ok, env, t_env, n_dev = result
+    if bdir is not None:
+        finish_batches(bdir)  # every block is in: a later sweep may replace them unasked
     if not np.any(ok):
         raise SolverError(f"every one of the {n} samples failed to integrate; nothing to report"
                           + (f" (their blocks are in {out / '.batches'})" if out is not None else ""))

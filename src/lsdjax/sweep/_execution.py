@@ -53,12 +53,18 @@ def open_batches(out_dir: Path, options: dict, fingerprint: str, *, resume: bool
                  message=None) -> Path:
     """Prepare ``out_dir/.batches`` for a run with these ``options`` (readable) and ``fingerprint``.
 
-    Block files of an identical run (same fingerprint) are kept with ``resume`` or several
-    processes and discarded, with a message, otherwise.  Block files of a run with other options
-    are an error (naming the options that differ) unless ``fresh``, which discards them with a
-    message; ``resume`` or several processes never discard anything.  Then writes ``meta.json``
-    and returns the folder.  Messages and errors name other options as ``{token}``s
-    (:func:`lsdjax.sweep._options.spell`).
+    Saved progress is never lost unsaid: ``meta.json`` keeps the fingerprint and whether that
+    run finished (:func:`finish_batches`).
+
+    * ``resume`` or several processes: block files of an identical run are kept and reused;
+      those of a run with other options are an error naming the options that differ.
+    * Otherwise the block files of a *finished* run are replaced (said through ``message``);
+      those of an unfinished run are an error (pass ``resume`` to continue an identical one)
+      unless ``fresh``, which discards them and says so.
+
+    Writes ``meta.json`` (``done`` false) and returns the folder.  Messages and errors name
+    other options as ``{token}``s (:func:`lsdjax.sweep._options.spell`).  Several processes
+    may call it at once: with more than one nothing is ever removed.
     """
     say = message or (lambda text: None)
     bdir = Path(out_dir) / ".batches"
@@ -67,36 +73,60 @@ def open_batches(out_dir: Path, options: dict, fingerprint: str, *, resume: bool
         old = json.loads((bdir / "meta.json").read_text()) if (bdir / "meta.json").is_file() else None
     except (OSError, ValueError):
         old = {}  # unreadable: treated as another run's
-    if not isinstance(old, dict) and old is not None:
+    if old is not None and not isinstance(old, dict):
         old = {}
     same = old is not None and old.get("layout") == META_LAYOUT and old.get("fingerprint") == fingerprint
+    done = old is not None and old.get("done") is True
     keep = resume or process_count > 1
-    if old is not None and not same and (blocks or keep):
-        if fresh and not keep:
-            say(f"lsdjax.sweep: discarding {len(blocks)} finished block(s) of a sweep with other options in {bdir} (fresh)")
-        else:
+    what = f"{bdir} holds {len(blocks)} finished block(s) of "
+    if keep:
+        if old is not None and not same:
             differ = _differences(old.get("options"), options)
-            raise OptionError("out_dir", str(out_dir), f"{bdir} holds {len(blocks)} finished block(s) of a sweep with other options "
-                              f"({differ}); " + ("give every process the same options, or use another {out_dir}" if process_count > 1
-                                                 else "rerun with those options and {resume}, or pass {fresh} to discard them"))
-    elif blocks and same and not keep:
-        say(f"lsdjax.sweep: discarding {len(blocks)} finished block(s) of an identical earlier sweep in {bdir} "
-            "(pass {resume} to reuse them)")
-    elif blocks and same:
-        say(f"lsdjax.sweep: resuming: {len(blocks)} finished block(s) in {bdir}")
+            raise OptionError("out_dir", str(out_dir), what + f"a sweep with other options ({differ}); "
+                              + ("give every process the same options, or use another {out_dir}" if process_count > 1
+                                 else "rerun with those options, or pass {fresh} instead of {resume} to discard them"))
+        if blocks:
+            say(f"lsdjax.sweep: resuming: {len(blocks)} finished block(s) in {bdir}")
+        elif resume and process_count == 1:
+            say(f"lsdjax.sweep: {{resume}}: no finished blocks in {bdir}; starting from the beginning")
+    elif blocks:
+        if done:
+            say(f"lsdjax.sweep: replacing the {len(blocks)} block(s) of the finished sweep in {bdir}")
+        elif fresh:
+            say(f"lsdjax.sweep: discarding {len(blocks)} finished block(s) of an unfinished sweep in {bdir} ({{fresh}})")
+        elif same:
+            raise OptionError("out_dir", str(out_dir), what + "an unfinished sweep with these options; pass {resume} to continue "
+                              "it, or {fresh} to discard them")
+        else:
+            differ = _differences(old.get("options") if old else None, options)
+            raise OptionError("out_dir", str(out_dir), what + f"an unfinished sweep with other options ({differ}); rerun with "
+                              "those options and {resume} to continue it, or pass {fresh} to discard them")
     if not keep:
         shutil.rmtree(bdir, ignore_errors=True)
+        if bdir.exists():
+            raise LsdjaxError(f"{bdir}: cannot remove the old block files; remove the folder by hand")
     bdir.mkdir(parents=True, exist_ok=True)
-    tmp = bdir / f"meta.json.{os.getpid()}.tmp"  # one temporary name per process: several may write at once
-    tmp.write_text(json.dumps({"layout": META_LAYOUT, "fingerprint": fingerprint, "options": options}, indent=1))
-    os.replace(tmp, bdir / "meta.json")
+    _write_meta(bdir, {"layout": META_LAYOUT, "fingerprint": fingerprint, "done": False, "options": options})
     return bdir
+
+
+def finish_batches(bdir: Path) -> None:
+    """Mark the run of ``bdir`` (from :func:`open_batches`) finished: a later run may replace its blocks unasked."""
+    meta = json.loads((Path(bdir) / "meta.json").read_text())
+    _write_meta(Path(bdir), {**meta, "done": True})
+
+
+def _write_meta(bdir: Path, meta: dict) -> None:
+    """``meta.json`` written whole under a temporary name, then renamed (one name per process: several may write at once)."""
+    tmp = bdir / f"meta.json.{os.getpid()}.tmp"
+    tmp.write_text(json.dumps(meta, indent=1))
+    os.replace(tmp, bdir / "meta.json")
 
 
 def _differences(old, new: dict) -> str:
     """The options of ``old`` (a meta.json's) that differ from ``new``, as ``"n 24 (now 48), ..."`` (keys of both only)."""
     if not isinstance(old, dict):
-        return "written by another version of lsdjax"
+        return "no readable meta.json: another version of lsdjax, or not a sweep's"
     diff = [f"{k} {old[k]!r} (now {new[k]!r})" for k in sorted(set(old) & set(new)) if old[k] != new[k]]
     return ", ".join(diff) if diff else "other parameter values in the same file"
 
