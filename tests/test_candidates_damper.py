@@ -362,6 +362,7 @@ FD_STEPS = {"transition_reynolds": 0.5, "wall_compliance_per_Pa": 1e-13, "rate_p
             "viscosity_temperature_coefficient_per_K": 1e-3, "viscous_coefficient_N_s_m": 0.2}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("point", ["neutral", "reynolds_500"])
 def test_gradient_matches_finite_differences(params, grad_fn, point):
     """``d(force rms)/d(theta)`` by ``jax.grad`` through diffrax against central differences, to 1e-4.

@@ -355,15 +355,17 @@ def test_recording_error_shape():
 
 
 def test_data_package_imports_nothing_of_jax_or_the_rest_of_lsdjax():
-    """Static check of every module of lsdjax.data."""
+    """Static check of every module of lsdjax.data: no JAX, and of the rest of lsdjax only the error
+    hierarchy (``lsdjax.errors``, plain Python: RecordingError is an LsdjaxError)."""
     for path in SRC.glob("*.py"):
         tree = ast.parse(path.read_text(), filename=str(path))
         for node in ast.walk(tree):
             if isinstance(node, ast.Import):
                 names = [a.name for a in node.names]
             elif isinstance(node, ast.ImportFrom):
-                if node.level:  # relative: must stay inside lsdjax.data
-                    assert node.level == 1, f"{path.name}: relative import leaves lsdjax.data"
+                if node.level:  # relative: inside lsdjax.data, or the error hierarchy one level up
+                    assert node.level == 1 or (node.level == 2 and node.module == "errors"), \
+                        f"{path.name}: relative import leaves lsdjax.data"
                     continue
                 names = [node.module or ""]
             else:
@@ -375,13 +377,14 @@ def test_data_package_imports_nothing_of_jax_or_the_rest_of_lsdjax():
 
 
 def test_data_package_runs_without_jax():
-    """Import lsdjax.data with the parent package stubbed out: jax never loads."""
+    """Import lsdjax.data with the parent package stubbed out: jax never loads, nor any of lsdjax but
+    lsdjax.data and lsdjax.errors."""
     code = (
         "import sys, types\n"
         "m = types.ModuleType('lsdjax'); m.__path__ = [sys.argv[1]]; sys.modules['lsdjax'] = m\n"
         "import lsdjax.data, lsdjax.data.__main__\n"
         "bad = sorted(k for k in sys.modules if k.split('.')[0] in ('jax', 'jaxlib') "
-        "or (k.startswith('lsdjax.') and not k.startswith('lsdjax.data')))\n"
+        "or (k.startswith('lsdjax.') and not k.startswith('lsdjax.data') and k != 'lsdjax.errors'))\n"
         "print(bad); sys.exit(1 if bad else 0)\n"
     )
     res = subprocess.run([sys.executable, "-c", code, str(SRC.parent)], capture_output=True, text=True, timeout=60)

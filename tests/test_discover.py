@@ -62,6 +62,7 @@ def toy():
     return dict(model0=model0, model=model, history=history, form=form, feats=feats, learned=learned)
 
 
+@pytest.mark.slow
 def test_training_fits_the_trajectories_to_the_noise(toy):
     h = toy["history"]
     assert h.shape == (601,)
@@ -74,6 +75,7 @@ def test_training_fits_the_trajectories_to_the_noise(toy):
     assert float(toy["model"].force_scale_N) == float(toy["model0"].force_scale_N)
 
 
+@pytest.mark.slow
 def test_sparse_form_recovers_the_missing_quadratic_damping(toy):
     form = toy["form"]
     assert form.terms[0] == "v_m_s*|v_m_s|"  # dominant term

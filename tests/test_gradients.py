@@ -14,6 +14,9 @@ import pytest
 
 import lsdjax as L
 
+# finite differences and sharp references through whole landings (minutes): CI runs them, the fast tier skips them
+pytestmark = pytest.mark.slow
+
 NAMES = [f.name for f in dataclasses.fields(L.DamperParams)]
 TIGHT = L.SolverConfig(rtol=1e-10, atol=1e-12, max_steps=50_000)
 

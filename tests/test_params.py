@@ -61,6 +61,7 @@ def test_bad_values_are_refused_by_name(tmp_path, edit, needle):
         L.load_parameter_set(tmp_path / "bad.toml")
 
 
+@pytest.mark.slow
 def test_simulate_cli_writes_a_readable_dataset(tmp_path):
     out = tmp_path / "sim"
     r = subprocess.run([sys.executable, "-m", "lsdjax.simulate", "--out", str(out), "--conditions", "1", "--damper", "all"],

@@ -13,6 +13,7 @@ from lsdjax.systems import triangle_stroke
 WALL = L.DamperModel(effects=L.DamperModel().effects + (WallCompliance(wall_compliance_per_Pa=jnp.asarray(8.3e-11)),))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("model", [L.DamperModel(), WALL], ids=["paper", "wall_compliance"])
 def test_reduced_form_agrees_with_full_model(mean_params, qs_fn, model):
     """Full 6-state damper (orifice, inertance, two pressures; Kvaerno5) driven by the machine motion

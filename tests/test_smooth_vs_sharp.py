@@ -79,6 +79,9 @@ import pytest
 
 import lsdjax as L
 
+# finite differences and sharp references through whole landings (minutes): CI runs them, the fast tier skips them
+pytestmark = pytest.mark.slow
+
 ROOT = Path(__file__).resolve().parents[1]
 
 

@@ -70,6 +70,7 @@ def test_ros34pw2_is_stable_on_a_very_stiff_problem():
     assert not abs(run(diffrax.Tsit5()) - np.sin(2.0)) < 1.0
 
 
+@pytest.mark.slow
 def test_ros34pw2_gradient_converges_at_third_order():
     """Differentiating through the W-method (its W held out of the gradient) applies the same
     third-order method to the sensitivity equation: the gradient converges to the exact one at
@@ -93,6 +94,7 @@ def paper_sets():
     return L.load_parameter_set(L.params.default_config_path())
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("which,height_m", [("mean", 0.04), ("4", 0.10)])
 def test_landing_solver_matches_a_tight_solution(paper_sets, which, height_m):
     """The landing solver: main force, stroke and aux force within 1e-3 RRMS of a tight Dopri8

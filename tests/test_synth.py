@@ -62,6 +62,7 @@ def test_truth_records_everything(campaign):
     assert truth["effects"] == []
 
 
+@pytest.mark.slow
 def test_same_seed_same_bytes_different_seed_differs(campaign, tmp_path):
     again = tmp_path / "again"
     r = subprocess.run([sys.executable, "-m", "lsdjax.synth", "--out", str(again), "--seed", "7"], capture_output=True,
