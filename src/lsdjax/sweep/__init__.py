@@ -159,8 +159,7 @@ class Sweep:
 
 def sweep(params, n: int, *, velocity=None, mass=MASS_KG, height=None, dispersion: str = "covariance", limits=None, seed: int = 0,
           batch: int = BATCH, rtol: float = RTOL, envelope: int = ENVELOPE_SAMPLES, out_dir=None, resume: bool = False,
-          fresh: bool = False, progress=True, process_index=None, process_count=None, wait_s: float = 86400.0,
-          _spelling=None) -> Sweep | None:
+          fresh: bool = False, progress=True, process_index=None, process_count=None, wait_s: float = 86400.0) -> Sweep | None:
     """Sample ``n`` dampers and landings, simulate them all, and return their loads' statistics as a :class:`Sweep`.
 
     Args:
@@ -197,6 +196,12 @@ def sweep(params, n: int, *, velocity=None, mass=MASS_KG, height=None, dispersio
         lsdjax.SolverError: every sample failed.
         lsdjax.LsdjaxError: process 0 gave up waiting for another process's blocks.
     """
+    return _sweep(**locals(), spelling=_opt.PYTHON_SPELLING)  # first statement: locals() holds the arguments only
+
+
+def _sweep(params, n, *, velocity, mass, height, dispersion, limits, seed, batch, rtol, envelope, out_dir, resume, fresh, progress,
+           process_index, process_count, wait_s, spelling: dict) -> Sweep | None:
+    """:func:`sweep`, with its messages and errors naming other options in ``spelling`` (the command line's are flags)."""
     t0 = time.perf_counter()
     # every option is checked before the parameter file is read, a sample drawn or a folder touched
     n = _opt.integer("n", n, 2)
@@ -236,7 +241,7 @@ def sweep(params, n: int, *, velocity=None, mass=MASS_KG, height=None, dispersio
 
     def say(text: str) -> None:
         if progress:
-            print(_opt.spell(text, _spelling or _opt.PYTHON_SPELLING), file=sys.stderr)
+            print(_opt.spell(text, spelling), file=sys.stderr)
 
     pset = _parameter_set(params)
     base = pset.parameters("mean")

@@ -1,4 +1,4 @@
-"""``python -m lsdjax.sweep``: parse the options, call :func:`lsdjax.sweep.sweep`, save and print.
+"""``python -m lsdjax.sweep``: parse the options, call :func:`lsdjax.sweep.sweep` (spelling options as flags), save and print.
 
 Writes ``OUT/summary.toml``, ``OUT/samples.npz`` and the figures (:meth:`lsdjax.sweep.Sweep.save`),
 checkpointing every block to ``OUT/.batches``.  docs/sweep.md has the commands for several devices
@@ -87,7 +87,7 @@ def _run(args) -> int:
     from ..params import default_config_path
     import numpy as np
 
-    from . import LIMIT_ALIASES, OUTPUTS, sweep
+    from . import LIMIT_ALIASES, OUTPUTS, _sweep
     from ._options import CLI_SPELLING, OptionError
 
     kwargs = dict(velocity=None if args.velocity is None else _range(args.velocity, "--velocity"), mass=_range(args.mass, "--mass"),
@@ -100,7 +100,7 @@ def _run(args) -> int:
 
         jax.distributed.initialize()
     try:
-        result = sweep(args.params or args.config or str(default_config_path()), args.n, **kwargs, _spelling=CLI_SPELLING)
+        result = _sweep(args.params or args.config or str(default_config_path()), args.n, **kwargs, progress=True, spelling=CLI_SPELLING)
     except OptionError as err:
         raise LsdjaxError(err.for_cli(_flag(args, err))) from None
     if result is None:

@@ -19,28 +19,31 @@ HORIZON_S = 0.35
 SAVE_HZ = 2000.0
 GAP_M = 1.0e-3
 ENVELOPE_STRIDE = 4  # the kept time histories are saved every 4th step of the save grid (500 Hz)
+_KEYS = ("stroke_m", "main_force_N", "aux_force_N", "accel_m_s2", "vapor1_m3", "vapor2_m3")  # the outputs reduced below
 RTOL = 1e-5  # the solver's error on the statistics is < 1e-3 of their sampling error (benchmarks/RESULTS.md)
 
 
 def _one_landing(landing, base, dvals, velocity, mass, forward_mode: bool = False, rtol: float = RTOL):
     """One sample: ``(outputs vector, ok, envelope series)``; ``dvals`` maps damper parameter names to scalars.
 
-    ``ok`` is false where the solver failed or an output is not finite; ``forward_mode`` uses
-    diffrax's forward-mode adjoint (for ``jax.jacfwd`` through the solve).
+    ``ok`` is false where the solver failed or an output is not finite; ``forward_mode`` solves
+    with the forward-mode adjoint (for ``jax.jacfwd`` through the solve).
     """
     import jax.numpy as jnp
 
     from ..params import DamperParams, VehicleParams
-    from ..solver import SolverConfig, adjoint, solve, succeeded
+    from ..simulation import drop_channels
+    from ..solver import SolverConfig, adjoint, succeeded
     from ..systems import max_stroke_m
 
     ts = jnp.linspace(0.0, HORIZON_S, int(HORIZON_S * SAVE_HZ) + 1)
     d = DamperParams(**{**{f.name: getattr(base.damper, f.name) for f in dataclasses.fields(DamperParams)}, **dvals})
     vfields = {f.name: getattr(base.vehicle, f.name) for f in dataclasses.fields(VehicleParams)}
     p = base.replace(damper=d, vehicle=VehicleParams(**{**vfields, "upper_mass_kg": mass}))
-    sol = solve(landing, p, landing.initial_state(p, GAP_M, velocity), 0.0, HORIZON_S, ts,
-                SolverConfig(rtol=rtol, atol=rtol * 1e-2, max_steps=20_000), adjoint=adjoint("forward" if forward_mode else "reverse"))
-    o = sol.outputs
+    # the one drop path, from t = 0 with the footpad GAP_M above the ground at the touchdown speed
+    o, result = drop_channels(landing, p, GAP_M, None, ts, adjoint=adjoint("forward" if forward_mode else "reverse"), keys=_KEYS,
+                              from_release=True, velocity_m_s=velocity,
+                              config=SolverConfig(rtol=rtol, atol=rtol * 1e-2, max_steps=20_000))
     s = o["stroke_m"]
     i_max = jnp.argmax(s)
     after = jnp.where(jnp.arange(s.shape[0]) >= i_max, s, jnp.inf)  # the rebound is measured after the maximum stroke only
@@ -50,7 +53,7 @@ def _one_landing(landing, base, dvals, velocity, mass, forward_mode: bool = Fals
         (jnp.max(jnp.maximum(o["vapor1_m3"], o["vapor2_m3"])) > 1e-9).astype(jnp.float64),
         (jnp.max(s) > max_stroke_m(p) - 1e-3).astype(jnp.float64),
     ])
-    ok = succeeded(sol.result) & jnp.all(jnp.isfinite(outs))
+    ok = succeeded(result) & jnp.all(jnp.isfinite(outs))
     return outs, ok, jnp.stack([o["main_force_N"][::ENVELOPE_STRIDE], s[::ENVELOPE_STRIDE]])
 
 
