@@ -197,3 +197,19 @@ def test_lm_in_chunks_steps_only_the_unfinished_members_to_the_same_bits(monkeyp
     steps = stepped[1:]  # the first call is the starting cost of every member
     assert stepped[0] == [0, 1, 2, 3, 4] and all(2 not in s for s in steps)
     assert all(set(b) <= set(a_) for a_, b in zip(steps, steps[1:])) and len(steps[-1]) < len(steps[0])
+
+
+def test_python_api_matches_the_command_line(fitted, tmp_path):
+    """``lsdjax.identify`` is what the command line runs: damper 1's quasi-static parameters agree with the
+    CLI's fit of all four (independent members of one batched problem), and ``.save`` writes a loadable set."""
+    out, _ = fitted
+    ident = L.identify(BUNDLED, dampers=[1], stages=["qs"], progress=False)
+    cli = L.load_parameter_set(out / "params.toml")
+    for n in L.fit.QS_NAMES:
+        assert ident.sets[1][n] == pytest.approx(float(getattr(cli.dampers[1], n)), rel=1e-5), n
+        assert ident.std_errors[1][n] > 0
+    assert ident.validation == {} and "qs" in ident.stages and "drop" not in ident.stages
+    files = ident.save(tmp_path / "api")
+    assert [f.name for f in files[:2]] == ["params.toml", "report.md"] and all(f.exists() for f in files)
+    saved = L.load_parameter_set(files[0])
+    assert float(saved.dampers[1].air_content) == pytest.approx(ident.sets[1]["air_content"], rel=1e-12)
