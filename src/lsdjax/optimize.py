@@ -29,7 +29,6 @@ from typing import Callable, NamedTuple, Optional
 
 from . import _x64  # noqa: F401  (float64)
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np

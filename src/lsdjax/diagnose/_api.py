@@ -78,6 +78,40 @@ def baseline_sets_of(baseline: Union[ParameterSet, str, os.PathLike, dict, None]
     return {d: {k: float(getattr(p, k)) for k in IDENTIFIED} for d, p in baseline.dampers.items()}
 
 
+def _checkpointing(ck: Path, resume: bool, message):
+    """``(stage_cache, iterations)`` of :func:`._run.diagnose_loop` that save into (and, with ``resume``,
+    load from) the folder ``ck``: each finished stage as ``name.pkl``, each batched fit's last
+    iteration as ``name.iterations.pkl``, written whole (temporary file, then rename)."""
+
+    def stage_cache(name, fn):
+        path = ck / f"{name}.pkl"
+        if resume and path.exists():
+            message(f"{name}: loaded from checkpoint")
+            return pickle.loads(path.read_bytes())
+        message(f"{name}: running")
+        res = fn()
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_bytes(pickle.dumps(res))
+        os.replace(tmp, path)
+        return res
+
+    def iterations(name):
+        """(save after every iteration, the last saved state or None) of one batched fit."""
+        path = ck / f"{name}.iterations.pkl"
+
+        def save(state):
+            tmp = path.with_name(path.name + ".tmp")
+            tmp.write_bytes(pickle.dumps(state))
+            os.replace(tmp, path)
+
+        state = pickle.loads(path.read_bytes()) if (resume and path.exists()) else None
+        if state is not None and not (ck / f"{name.split('.')[0]}.pkl").exists():
+            message(f"{name}: continuing from iteration {state['iteration']}")
+        return save, state
+
+    return stage_cache, iterations
+
+
 def diagnose(dataset, *, effects: Union[str, Sequence[str]] = "all", baseline=None, config=None, progress=True,
              max_iterations: int = 10, learn: str = "auto", learn_steps: int = 150, polish: bool = True,
              checkpoint_dir=None, resume: bool = False) -> Diagnosis:
@@ -118,34 +152,7 @@ def diagnose(dataset, *, effects: Union[str, Sequence[str]] = "all", baseline=No
     ck = Path(checkpoint_dir) if checkpoint_dir is not None else None
     message = report.message if report is not None else (lambda text: None)
 
-    stage_cache = iterations = None
-    if ck is not None:
-        def stage_cache(name, fn):
-            path = ck / f"{name}.pkl"
-            if resume and path.exists():
-                message(f"{name}: loaded from checkpoint")
-                return pickle.loads(path.read_bytes())
-            message(f"{name}: running")
-            res = fn()
-            tmp = path.with_name(path.name + ".tmp")
-            tmp.write_bytes(pickle.dumps(res))
-            os.replace(tmp, path)
-            return res
-
-        def iterations(name):
-            """(save after every iteration, the last saved state or None) of one batched fit."""
-            path = ck / f"{name}.iterations.pkl"
-
-            def save(state):
-                tmp = path.with_name(path.name + ".tmp")
-                tmp.write_bytes(pickle.dumps(state))
-                os.replace(tmp, path)
-
-            state = pickle.loads(path.read_bytes()) if (resume and path.exists()) else None
-            if state is not None and not (ck / f"{name.split('.')[0]}.pkl").exists():
-                message(f"{name}: continuing from iteration {state['iteration']}")
-            return save, state
-
+    stage_cache, iterations = _checkpointing(ck, resume, message) if ck is not None else (None, None)
     diag = diagnose_loop(data, pset.parameters("mean"), chosen, progress=report, message=message, stage_cache=stage_cache,
                          max_iterations=max_iterations, given_sets=given, learn=learn, learn_steps=learn_steps,
                          iterations=iterations, polish=polish)

@@ -15,6 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..data import Dataset
 from ..fit import PAPER_START, PRIOR_WEIGHT, QS_NAMES, FitError, pack, qs_data, qs_motion, qs_residual, to_physical, unpack
 from ..optimize import levenberg_marquardt, stack
 from ..params import DamperParams, Parameters

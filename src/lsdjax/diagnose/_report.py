@@ -3,6 +3,7 @@ by :mod:`._figures`)."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 from pathlib import Path
@@ -11,6 +12,7 @@ import numpy as np
 
 from .. import __version__
 from ..catalogue import CATALOGUE
+from ..params import save_parameter_set
 from . import _locate as L
 from ._figures import overlay_figure
 
@@ -125,35 +127,18 @@ def _table6(before: dict, after: dict) -> list[str]:
     return lines
 
 
-def _write_sets(path: Path, sets: dict, pset, extra: dict):
-    from ..params import DamperParams, ParameterSet, save_parameter_set
-
-    names = list(next(iter(sets.values())))
-    mean = {k: float(np.mean([v[k] for v in sets.values()])) for k in names}
-    save_parameter_set(ParameterSet(dampers={d: DamperParams(**v) for d, v in sets.items()}, mean=DamperParams(**mean),
-                                    std_error={}, constants=pset.constants, vehicle=pset.vehicle, smoothing=pset.smoothing,
-                                    extra=extra), path)
-
-
 def write_outputs(out: Path, diag, *, dataset, data_dir, effects, pset) -> list[Path]:
     """Write figures, diagnosis.toml, report.md, baseline_params.toml (and params.toml of the
     improved model when an effect was found) into ``out``; returns the paths."""
     import tomli_w
 
     out = Path(out)
-    src = {"source": f"lsdjax.diagnose {__version__} on {data_dir}"}
-    _write_sets(out / "baseline_params.toml", diag.baseline_sets, pset, {**src, "lsdjax": {"diagnose": {"role": "baseline"}}})
+    if diag.parameter_set is None:  # a Diagnosis made by the loop itself: attach what the files need
+        diag = dataclasses.replace(diag, dataset=dataset, effects=list(effects), parameter_set=pset)
+    save_parameter_set(diag.baseline, out / "baseline_params.toml")
     written = [out / "baseline_params.toml"]
     if diag.finding != "none":
-        found: dict = {}
-        for key, v in diag.winner_values.items():  # "name.parameter" (and the Cd scale, folded into the sets)
-            name, dot, par = key.partition(".")
-            if dot:
-                found.setdefault(name, {})[par] = float(v)
-        _write_sets(out / "params.toml", diag.damper_sets, pset,
-                    {**src, "lsdjax": {"effects": found,  # what lsdjax.simulate --config params.toml simulates
-                                       "diagnose": {"role": "improved", "effect": diag.finding,
-                                                    "effect_parameters": {k: float(v) for k, v in diag.winner_values.items()}}}})
+        save_parameter_set(diag.model, out / "params.toml")  # what lsdjax.simulate --config params.toml simulates
         written.append(out / "params.toml")
     figs = [L.mismatch_map_figure(diag.located_before, out / "mismatch_map.png")]
     if diag.residuals_after:

@@ -17,7 +17,6 @@ whole stage is one ``jax.vmap`` over dampers.
 
 from __future__ import annotations
 
-import dataclasses
 
 import equinox as eqx
 import jax
