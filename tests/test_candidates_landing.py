@@ -4,9 +4,10 @@ and their concealment in synthetic campaigns."""
 import numpy as np
 import pytest
 
-from lsdjax.catalogue import CATALOGUE, build_variant, simulate_drops
+from lsdjax.catalogue import CATALOGUE, build_variant
 from lsdjax.physics import smooth
 from lsdjax.physics.transducer import TransducerDynamics
+from lsdjax.simulation import simulate_drops
 from lsdjax.synth import parse_conceal
 
 TS = np.linspace(0.0, 0.4, 2001)

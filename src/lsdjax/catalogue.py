@@ -18,9 +18,6 @@ from __future__ import annotations
 import dataclasses
 from typing import Any, Mapping, Optional, Sequence
 
-import equinox as eqx
-import jax
-import jax.numpy as jnp
 import numpy as np
 
 from . import _x64  # noqa: F401
@@ -31,8 +28,8 @@ from .physics.ground_compliance import CompliantGround
 from .physics.joint_freeplay import AuxJointFreeplay, MainJointFreeplay
 from .physics.strut_compliance import StrutCompliance
 from .physics.transducer import TransducerDynamics
-from .solver import SolverConfig, solve, succeeded
-from .systems import DamperModel, Landing
+from .simulation import ModelVariant, model_variant
+from .systems import DamperModel
 
 
 @dataclasses.dataclass(frozen=True)
@@ -252,93 +249,19 @@ def parse_effects(text: str) -> list[str]:
     return names
 
 
-class ModelVariant(eqx.Module):
-    """The paper's model plus candidate effects: a landing system, a sensor model, initial tilt."""
-
-    landing: Landing
-    sensors: Optional[TransducerDynamics] = None
-    asymmetry: Optional[AsymmetricLanding] = None
-
-
 def build_variant(values: Mapping[str, Mapping[str, Any]], base_damper: DamperModel = DamperModel(),
                   base_landing_effects: Optional[Sequence] = None) -> ModelVariant:
-    """A :class:`ModelVariant` with each named candidate at the given parameter values.
+    """The :class:`lsdjax.simulation.ModelVariant` with each named candidate at the given parameter values.
 
-    Values may be tracers (the variant is built inside jit/vmap when a diagnosis fits it).
+    ``values``: ``{name: {parameter: value}}``; each candidate's effect goes where its entry says
+    (:attr:`Candidate.where`: the damper's or the landing's effects after the base ones, the sensor
+    model, the initial tilt), assembled by :func:`lsdjax.simulation.model_variant`.  Values may be
+    tracers (the variant is built inside jit/vmap when a diagnosis fits it).
     """
-    d_eff, l_eff, sensors, asym = [], [], None, None
+    slots = {"damper": [], "landing": [], "sensors": [], "initial": []}
     for name, vals in values.items():
         cand = get(name)
-        mod = cand.make(vals)
-        if cand.where == "damper":
-            d_eff.append(mod)
-        elif cand.where == "landing":
-            l_eff.append(mod)
-        elif cand.where == "sensors":
-            sensors = mod
-        else:
-            asym = mod
-    damper = DamperModel(cavitation=base_damper.cavitation, effects=tuple(base_damper.effects) + tuple(d_eff))
-    base_l = Landing().effects if base_landing_effects is None else tuple(base_landing_effects)
-    return ModelVariant(Landing(damper=damper, effects=tuple(base_l) + tuple(l_eff)), sensors, asym)
-
-
-DROP_CONFIG = SolverConfig(max_steps=6_000)  # a landing from the free-fall start takes ~3.3k steps
-CHANNELS = ("stroke_m", "main_force_N", "aux_force_N", "accel_m_s2")
-LEAD_S = 5.0e-3  # the landing is integrated from this long before the free-fall touchdown
-
-
-def free_fall_start(drop_height_m, gravity_m_s2):
-    """Start time, height and speed of the integration: free fall (exact) up to ``LEAD_S`` before touchdown."""
-    t_td = jnp.sqrt(2.0 * drop_height_m / gravity_m_s2)
-    t0 = jnp.maximum(t_td - LEAD_S, 0.0)
-    return t0, drop_height_m - 0.5 * gravity_m_s2 * t0 * t0, gravity_m_s2 * t0
-
-
-def drop_channels(variant: ModelVariant, params, drop_height_m, leg, ts, adjoint=None, keys: Sequence[str] = CHANNELS,
-                  from_release: bool = False, config=DROP_CONFIG):
-    """One leg's recorded channels (after the sensor model) for a drop from rest at ``drop_height_m``.
-
-    The released vehicle is in free fall with no strut load until its footpad touches the ground,
-    so the integration starts ``LEAD_S`` before the free-fall touchdown from the exact free-fall
-    state (samples before that take the start's values: zero stroke and load, ``-g``).  Returns
-    ``(channels dict, solver result)``; ``keys`` are the system outputs returned (the sensor
-    model acts on the recorded channels among them); ``config`` the solver configuration
-    (default ``DROP_CONFIG``, the explicit reference).
-    """
-    h = drop_height_m
-    if variant.asymmetry is not None:
-        h = h + variant.asymmetry.height_offsets_m(leg)
-    if from_release:
-        t0, h0, v0 = jnp.zeros(()), h, jnp.zeros(())
-    else:
-        t0, h0, v0 = free_fall_start(h, params.vehicle.gravity_m_s2)
-    ts_eff = jnp.maximum(ts, t0)
-    sol = solve(variant.landing, params, variant.landing.initial_state(params, h0, v0), t0, ts_eff[-1], ts_eff, config,
-                adjoint=adjoint)
-    out = {k: sol.outputs[k] for k in keys}
-    if variant.sensors is not None:
-        out = variant.sensors.observe(ts, out)
-    return out, sol.result
-
-
-@eqx.filter_jit
-def _campaign_drops(variant, params_legs, legs, heights, ts, config):
-    def one(p, leg, h):
-        return drop_channels(variant, p, h, leg, ts, config=config)
-
-    return jax.vmap(one)(params_legs, legs, heights)
-
-
-def simulate_drops(variant: ModelVariant, params_by_leg: Mapping[int, Any], drop_height_m: float, ts, config=DROP_CONFIG) -> dict[int, dict]:
-    """Every leg's channels (numpy) for one drop condition; raises on solver failure."""
-    from .errors import SolverError
-
-    legs = sorted(params_by_leg)
-    stacked = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *[params_by_leg[k] for k in legs])
-    out, result = _campaign_drops(variant, stacked, jnp.asarray(legs, dtype=jnp.float64),
-                                  jnp.full(len(legs), drop_height_m, dtype=jnp.float64), jnp.asarray(ts), config)
-    ok = np.asarray(succeeded(result))
-    if not ok.all():
-        raise SolverError(f"drop from {drop_height_m} m: the solver failed for leg(s) {[l for l, o in zip(legs, ok) if not o]}")
-    return {leg: {k: np.asarray(v[i]) for k, v in out.items()} for i, leg in enumerate(legs)}
+        slots[cand.where].append(cand.make(vals))
+    return model_variant(slots["damper"], slots["landing"], sensors=(slots["sensors"] or [None])[-1],
+                         asymmetry=(slots["initial"] or [None])[-1], base_damper=base_damper,
+                         base_landing_effects=base_landing_effects)

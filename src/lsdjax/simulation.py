@@ -7,28 +7,160 @@
 
 Compiled functions are shared by every Simulation with the same model and
 save grid (``equinox.filter_jit``), so changing parameters never recompiles.
+
+The one drop path: :func:`drop_solution` integrates the 3-DOF landing of a
+:class:`ModelVariant` (the paper's model plus candidate effects, built by name with
+:func:`lsdjax.catalogue.build_variant`) or a bare :class:`lsdjax.systems.Landing`;
+:func:`drop_channels` adds the sensor model and returns the recorded channels
+(differentiable, jit/vmap-able), :func:`simulate_drops` is its numpy wrapper for a
+campaign's legs.  :meth:`Simulation.drop`, the catalogue's candidates, the diagnosis and
+the sweep's landing program all call them.
 """
 
 from __future__ import annotations
 
-from typing import Optional
+from typing import Any, Mapping, Optional, Sequence
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .errors import SolverError
 from .params import Parameters, validate
-from .solver import SolverConfig, check, solve
+from .physics.asymmetric_landing import AsymmetricLanding
+from .physics.transducer import TransducerDynamics
+from .solver import Solution, SolverConfig, check, solve, succeeded
 from .systems import DamperModel, Landing, LocalDamper, QuasiStatic
 from .systems.quasi_static import QS_AMPLITUDE_M, QS_CYCLES, QS_SAMPLE_RATE_HZ, QS_SPEED_M_S
 
 QS_SOLVER = SolverConfig(dt0=1e-3, max_steps=100_000)
+DROP_CONFIG = SolverConfig(max_steps=6_000)  # a landing from the free-fall start takes ~3.3k steps
+CHANNELS = ("stroke_m", "main_force_N", "aux_force_N", "accel_m_s2")  # what a drop test records per leg
+LEAD_S = 5.0e-3  # the landing is integrated from this long before the free-fall touchdown
+
+
+class ModelVariant(eqx.Module):
+    """The paper's model plus candidate effects: a landing system, a sensor model, initial tilt.
+
+    ``landing``: the 3-DOF system (its damper and landing effects); ``sensors``: an observation
+    model applied to the recorded channels (``None``: ideal sensors); ``asymmetry``: the legs'
+    drop-height offsets of a tilted vehicle (``None``: a level landing).
+    """
+
+    landing: Landing
+    sensors: Optional[TransducerDynamics] = None
+    asymmetry: Optional[AsymmetricLanding] = None
+
+
+def model_variant(damper_effects: Sequence = (), landing_effects: Sequence = (), sensors: Optional[TransducerDynamics] = None,
+                  asymmetry: Optional[AsymmetricLanding] = None, base_damper: DamperModel = DamperModel(),
+                  base_landing_effects: Optional[Sequence] = None) -> ModelVariant:
+    """A :class:`ModelVariant`: ``base_damper``'s effects then ``damper_effects`` in the damper (its
+    cavitation model kept), ``base_landing_effects`` (default: the paper's, :class:`Landing`'s) then
+    ``landing_effects`` in the landing, and the given sensor and tilt models.
+
+    Effects may hold tracers (a diagnosis builds the variant inside jit/vmap when it fits it).
+    """
+    damper = DamperModel(cavitation=base_damper.cavitation, effects=tuple(base_damper.effects) + tuple(damper_effects))
+    base_l = Landing().effects if base_landing_effects is None else tuple(base_landing_effects)
+    return ModelVariant(Landing(damper=damper, effects=tuple(base_l) + tuple(landing_effects)), sensors, asymmetry)
+
+
+def free_fall_start(drop_height_m, gravity_m_s2):
+    """Start time, height and speed of the integration: free fall (exact) up to ``LEAD_S`` before touchdown.
+
+    Addition (the paper integrates from the release): before its footpad touches the ground the
+    released vehicle falls freely with no strut load, so ``h(t) = h - g t^2 / 2`` is exact there.
+    """
+    t_td = jnp.sqrt(2.0 * drop_height_m / gravity_m_s2)
+    t0 = jnp.maximum(t_td - LEAD_S, 0.0)
+    return t0, drop_height_m - 0.5 * gravity_m_s2 * t0 * t0, gravity_m_s2 * t0
+
+
+def _as_variant(model) -> ModelVariant:
+    return model if isinstance(model, ModelVariant) else ModelVariant(model)
+
+
+def drop_solution(model, params, drop_height_m, leg, ts, *, from_release: bool = False, velocity_m_s=None,
+                  config: SolverConfig = DROP_CONFIG, adjoint=None) -> Solution:
+    """The 3-DOF landing of one leg, saved at ``ts`` (s from the release): the one drop integration.
+
+    ``model``: a :class:`ModelVariant` or a :class:`Landing`; ``leg`` (1-based, may be a tracer)
+    places the leg of a tilted variant (its drop height is ``drop_height_m`` plus the tilt's
+    offset), ``None`` for a level model.  At ``t = 0`` the footpad is ``drop_height_m`` above the
+    ground, at rest or moving down at ``velocity_m_s`` (m/s).  By default the released vehicle's
+    free fall is skipped: the integration starts ``LEAD_S`` before the free-fall touchdown from the
+    exact free-fall state (:func:`free_fall_start`; samples before that take the start's values:
+    zero stroke and load, ``-g``).  ``from_release``: integrate from ``t = 0`` instead (a force on
+    the body in free fall; a landing started at its touchdown speed, ``velocity_m_s``).  ``config``:
+    the solver configuration (default :data:`DROP_CONFIG`, the explicit reference with 6k steps);
+    ``adjoint``: :func:`lsdjax.solver.adjoint`'s (``None``: checkpointed reverse mode).  Pure: a
+    failed solve is reported in the solution's ``result``, never raised.
+    """
+    variant = _as_variant(model)
+    h = drop_height_m
+    if variant.asymmetry is not None:
+        if leg is None:
+            raise ValueError("a tilted model variant (asymmetric_landing) needs the leg's number")
+        h = h + variant.asymmetry.height_offsets_m(leg)
+    if from_release:
+        t0, h0, v0 = jnp.zeros(()), h, (jnp.zeros(()) if velocity_m_s is None else velocity_m_s)
+    elif velocity_m_s is not None:
+        raise ValueError("velocity_m_s: the free-fall start assumes a release from rest; pass from_release=True")
+    else:
+        t0, h0, v0 = free_fall_start(h, params.vehicle.gravity_m_s2)
+    ts_eff = jnp.maximum(ts, t0)  # samples before the start take its state
+    landing = variant.landing
+    return solve(landing, params, landing.initial_state(params, h0, v0), t0, ts_eff[-1], ts_eff, config, adjoint=adjoint)
+
+
+def drop_channels(model, params, drop_height_m, leg, ts, adjoint=None, keys: Optional[Sequence[str]] = CHANNELS,
+                  from_release: bool = False, config: SolverConfig = DROP_CONFIG, velocity_m_s=None):
+    """One leg's recorded channels (after the sensor model) for a drop: :func:`drop_solution`'s outputs.
+
+    Returns ``(channels dict, solver result)``: ``keys`` are the system outputs returned (``None``:
+    all of them but the state), the sensor model of a :class:`ModelVariant` acting on the recorded
+    channels among them.  The other arguments are :func:`drop_solution`'s.  Differentiable (through
+    ``adjoint``) and jit/vmap-able.
+    """
+    sol = drop_solution(model, params, drop_height_m, leg, ts, from_release=from_release, velocity_m_s=velocity_m_s,
+                        config=config, adjoint=adjoint)
+    out = {k: v for k, v in sol.outputs.items() if k != "state"} if keys is None else {k: sol.outputs[k] for k in keys}
+    sensors = _as_variant(model).sensors
+    if sensors is not None:
+        out = sensors.observe(ts, out)
+    return out, sol.result
+
+
+@eqx.filter_jit
+def _campaign_drops(variant, params_legs, legs, heights, ts, config):
+    def one(p, leg, h):
+        return drop_channels(variant, p, h, leg, ts, config=config)
+
+    return jax.vmap(one)(params_legs, legs, heights)
+
+
+def simulate_drops(variant, params_by_leg: Mapping[int, Any], drop_height_m: float, ts,
+                   config: SolverConfig = DROP_CONFIG) -> dict[int, dict]:
+    """Every leg's :data:`CHANNELS` (numpy) for one drop condition, the legs in one vmapped solve.
+
+    ``variant``: a :class:`ModelVariant` or a :class:`Landing`; ``params_by_leg``: leg number ->
+    :class:`Parameters`.  Raises :class:`lsdjax.SolverError` naming the legs whose solve failed.
+    """
+    legs = sorted(params_by_leg)
+    stacked = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *[params_by_leg[k] for k in legs])
+    out, result = _campaign_drops(_as_variant(variant), stacked, jnp.asarray(legs, dtype=jnp.float64),
+                                  jnp.full(len(legs), drop_height_m, dtype=jnp.float64), jnp.asarray(ts), config)
+    ok = np.asarray(succeeded(result))
+    if not ok.all():
+        raise SolverError(f"drop from {drop_height_m} m: the solver failed for leg(s) {[l for l, o in zip(legs, ok) if not o]}")
+    return {leg: {k: np.asarray(v[i]) for k, v in out.items()} for i, leg in enumerate(legs)}
 
 
 @eqx.filter_jit
 def _drop(system, params, drop_height_m, ts, config):
-    return solve(system, params, system.initial_state(params, drop_height_m), ts[0], ts[-1], ts, config)
+    return drop_solution(system, params, drop_height_m, None, ts, from_release=True, config=config)
 
 
 @eqx.filter_jit

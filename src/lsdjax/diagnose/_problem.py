@@ -24,10 +24,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..catalogue import CATALOGUE, CHANNELS, build_variant, drop_channels
+from ..catalogue import CATALOGUE, build_variant
 from .. import optimize as O
 from ..fit import FitError
 from ..optimize import stack
+from ..simulation import CHANNELS, drop_channels
 from ..solver import adjoint as solver_adjoint, succeeded
 from ._carry import delta_u, from_natural, qs_residual, to_natural
 from ._locate import noise_rms

@@ -77,7 +77,11 @@ class Diagnosis:
 
         if self.parameter_set is None:
             raise LsdjaxError("this Diagnosis was not made by lsdjax.diagnose (no fixed parameters attached)")
+        from .. import __version__
+
         pset = self.parameter_set
+        where = self.dataset.path if self.dataset is not None else "an in-memory dataset"
+        extra = {"source": f"lsdjax.diagnose {__version__} on {where}", **extra}
         names = list(next(iter(sets.values())))
         mean = {k: float(np.mean([v[k] for v in sets.values()])) for k in names}
         return ParameterSet(dampers={d: DamperParams(**v) for d, v in sets.items()}, mean=DamperParams(**mean), std_error={},
@@ -613,8 +617,9 @@ def learn_residual(layout, fit, records: P.DropRecords, params_by_leg: dict, loc
     import jax
     import jax.numpy as jnp
 
-    from ..catalogue import build_variant, drop_channels
+    from ..catalogue import build_variant
     from ..physics.learned_residual import LearnedForce
+    from ..simulation import drop_channels
     from ..systems import DamperModel, Landing
     from ._discover import sparse_form, train
 
