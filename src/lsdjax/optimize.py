@@ -36,11 +36,10 @@ import optax
 
 
 # Batched fits run CHUNK members per compiled call and WORKERS calls at once (threads): one compiled
-# program per problem whatever the number of members, a finished member costs nothing, and two
-# overlapping calls on two cores did 2.5x the work per second of one (benchmarks/RESULTS.md).  A width of
-# two, not one: at one XLA compiles the batch axis away, and on the diagnosis's screen (catalogue
-# starts) the chi-squares moved by 1e-6 relative and one ill-started member stopped in another local
-# minimum; at two the screen's chi-squares are the whole batch's to 1e-15 (measured).
+# program per problem whatever the number of members, a finished member costs nothing, and
+# overlapping calls keep several cores busy.  The width is two, not one, because at one XLA compiles
+# the batch axis away and the results then differ from the whole batch's by more than rounding
+# (benchmarks/RESULTS.md, "Batched fits in chunks" and "Notes moved from the code").
 CHUNK = 2
 WORKERS = max(1, min(4, os.cpu_count() or 1))
 
@@ -126,7 +125,7 @@ def map_chunks(fn, arrays, active, width: int, pool=None, shared=()):
     the members ``active`` only, ``width`` at a time: the last call is padded by repeating its last
     member, so every call has one shape and one compiled program serves any number of members.
     The calls run on ``pool`` (a ``concurrent.futures`` executor) when given: XLA's CPU executions
-    overlap, and two at once on two cores did 2.5x the work of one (benchmarks/RESULTS.md).
+    overlap, so calls at once do more work per second than one (benchmarks/RESULTS.md).
     Returns the outputs of the ``active`` members, in their order, as numpy arrays."""
     active = np.asarray(active)
     groups = [active[k:k + width] for k in range(0, len(active), width)]
@@ -164,8 +163,7 @@ def levenberg_marquardt(residual: Callable, u0, args, *, max_iterations: int = 4
     program; ``workers`` (:data:`WORKERS`) such calls run at once, in threads.  The members are
     independent problems, so neither changes a result beyond the last digits, where a call of two
     is vectorised differently from one of the whole batch, and what a stopping rule makes of them
-    (measured on the bundled diagnosis: the screen's chi-squares equal to 1e-15 relative, the
-    held-out gains to 1e-5, the fit stages' damper sets to 1e-7).
+    (benchmarks/RESULTS.md, "Notes moved from the code").
     """
     step, cost_fn = _make_step(residual, ftol, tuple(float(t) for t in trials), float(max_step), float(lam_max),
                                None if ptol is None else float(ptol))

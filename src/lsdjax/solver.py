@@ -5,8 +5,8 @@ supplies characteristic magnitudes: MPa for pressures, cm^3 for vapour volumes,
 0.1 mm for friction states), so one scalar ``rtol``/``atol`` pair is meaningful
 for every state.  States are saved at the save times and the outputs (forces, pressures, ...)
 are then computed from them by the system's own ``rates``, vectorised over the
-save times with ``jax.vmap`` (measured faster than ``SaveAt(fn=...)`` inside
-the loop), so saved forces are exactly the model's.
+save times with ``jax.vmap`` (faster than ``SaveAt(fn=...)`` inside the loop),
+so saved forces are exactly the model's.
 
 Two configurations for the 3-DOF landing:
 
@@ -16,19 +16,17 @@ Two configurations for the 3-DOF landing:
   damped) bounds the explicit step (``benchmarks/step_profile.py``).
 * :data:`LANDING_SOLVER` (ROS34PW2, a Rosenbrock-W method of :mod:`lsdjax._rosenbrock`, rtol
   1e-4, integral-only control), opt-in: about 1k steps a landing, main force and stroke within
-  6.3e-4 RRMS of a tight solution over the Table 4 dampers and 0.02-0.13 m drops.  On this
-  project's 2-core CPU its step costs about three of Tsit5's (a 14-column Jacobian and a
-  13x13 factorisation each step): one drop runs 1.4x faster, ``jax.jacfwd``/``jax.grad``
-  through it about 2x, but it compiles slower and runs 2.7x slower in vmapped batches
-  (``benchmarks/bench_landing_solver.py``, benchmarks/RESULTS.md).  With the PI gains above it
-  accepted wrong solutions (3.6-76 % RRMS) on 12 of 100 landings; its I control did not
-  (``benchmarks/landing_solver_grid.py``).
+  6.3e-4 RRMS of a tight solution over the Table 4 dampers and 0.02-0.13 m drops.  Its step
+  costs several of Tsit5's (a 14-column Jacobian and a 13x13 factorisation each step), so on a
+  CPU it pays for one drop and for ``jax.jacfwd``/``jax.grad`` through it, not in vmapped
+  batches, and it compiles slower.  Its control is integral-only because with the PI gains
+  above its error estimate accepts wrong landings (benchmarks/RESULTS.md, section "ROS34PW2").
 
 Reverse-mode gradients use ``RecursiveCheckpointAdjoint`` with one checkpoint per
 step (``checkpoints = max_steps``): the states are small, and storing every step
-avoids recomputation (gradient 4.7x the forward cost, against 10.8x with
-diffrax's default schedule).  Hence the modest default ``max_steps`` (20k; a
-drop takes about 4k); raise both for long horizons.
+avoids recomputation (about half the gradient cost of diffrax's default schedule:
+benchmarks/RESULTS.md, "Gradient cost and checkpointing").  Hence the modest default
+``max_steps`` (20k; a drop takes about 4k); raise both for long horizons.
 """
 
 from __future__ import annotations

@@ -5,10 +5,8 @@ from the quasi-static tests *without* any candidate effect.  An effect that thos
 (the catalogue's ``quasi_static`` flag: the cylinder wall's compliance) is then absorbed
 there: the wall's compliance ``c_w`` adds to the liquid's ``1 / B``, and the quasi-static fit
 returns a softer bulk modulus that reproduces the tests at their noise floor.  A drop fit of
-the wall on top of those sets counts the compliance twice; measured on a wall campaign
-(``c_w = 8.41e-10`` 1/Pa, baseline identified from the campaign itself), the plain candidate
-lowered the criterion by 14,339 but failed the held-out test (+17 % / -16 %), and the answer
-was a false "none".
+the wall on top of those sets counts the compliance twice, so a real wall can fail the held-out
+test and the diagnosis answer a false "none" (benchmarks/RESULTS.md, "Notes moved from the code").
 
 What.  :func:`profile` refits every damper's quasi-static parameters with the effect in the
 reduced quasi-static model at a path of values of its parameter (:func:`._qs_refits.qs_refits`,
@@ -22,10 +20,10 @@ change is added to the member's chi-square (:func:`qs_delta_chi2`), so the crite
 the quasi-static tests too.  The candidate's parameter count stays its own: the quasi-static
 parameters were already counted in the baseline and are profiled, not added.
 
-Measured on that wall campaign (``tests/test_carry.py`` checks the interpolation against a
-direct refit): the refitted bulk modulus follows ``1 / B(c_w) + c_w = 1.86e-9`` 1/Pa within
-0.5 % up to ``c_w = 1e-9``; above about ``1.3e-9`` the quasi-static fit can no longer absorb
-the wall (``C_B`` at its bound 40) and its chi-square per sample rises from 1.0 to 2.5 and 150.
+Up to a limit the refitted liquid absorbs the wall (``1 / B(c_w) + c_w`` stays about constant);
+beyond it ``C_B`` reaches its bound and the quasi-static chi-square rises, which the carry counts
+against the candidate (``tests/test_carry.py`` checks the interpolation against a direct refit;
+the numbers on a wall campaign are in benchmarks/RESULTS.md, "Notes moved from the code").
 """
 
 from __future__ import annotations
@@ -47,7 +45,8 @@ CARRY_KNOTS = 8  # values of the candidate's parameter along which the quasi-sta
 class CarryArrays(eqx.Module):
     """A :class:`Carry`'s numbers as arrays, which the compiled fits read as data (:class:`._problem.Data`'s
     ``carry``): a new campaign's carry then reuses the programs another campaign compiled (as
-    compile-time constants they cost about 90 s of compilation per campaign, measured).
+    compile-time constants they would cost a compilation per campaign: benchmarks/RESULTS.md,
+    "A campaign's first diagnosis").
 
     ``knots`` ``(K,)``; ``coef`` ``(4, K - 1, legs, names)``; ``qs_chi2`` ``(4, K - 1)``;
     ``qs_min``: the lowest quasi-static chi-square at the knots."""
@@ -157,7 +156,7 @@ def to_natural(q: str, x, xp=np):
     """The coordinate the path is interpolated in: ``log x`` for a parameter the fit bounds on a log
     scale, ``x`` itself for a linear one.  Not the fit's bounded coordinate: near a bound (C_B runs
     to 40 where the wall can no longer be absorbed) that one steepens without limit, and a cubic
-    through it overshoots (measured: C_B 16 % off a direct refit at 1e-9 1/Pa)."""
+    through it overshoots (benchmarks/RESULTS.md, "Notes moved from the code")."""
     return xp.log(x) if BOUNDS[q][2] == "log" else x
 
 
@@ -176,8 +175,8 @@ def knots_of(name: str, n: int = CARRY_KNOTS) -> np.ndarray:
     """The path of a quasi-static candidate's parameter: ``n`` values from its neutral value to its scan
     range's far end (:meth:`lsdjax.catalogue.Candidate.scan_range`, 80 % of the way to the bound
     farther from neutral), spaced quadratically: the refitted parameters move fastest next to
-    neutral on a stiff liquid (Table 4's: the bulk modulus 974 -> 1266 MPa and C_B 12 -> 29 by
-    2.7e-10 1/Pa of wall), where uniform knots left the interpolation 4.6 % off a direct refit."""
+    neutral on a stiff liquid, so the knots crowd there (benchmarks/RESULTS.md, "Notes moved from
+    the code")."""
     cand = CATALOGUE[name]
     if len(cand.fit) != 1:
         raise ValueError(f"{name}: carrying the quasi-static tests needs a one-parameter candidate; it fits {cand.fit}")
@@ -196,9 +195,9 @@ def profile(dataset, legs, base, sets: dict, name: str, *, n_knots: int = CARRY_
     (:func:`._locate.noise_rms`), as the drops' does.  Between the knots the path is a cubic
     Hermite segment on the refits' values *and* their exact slopes (implicit-function theorem,
     :func:`._qs_refits.qs_refits`): the quasi-static tests pin the liquid to a narrow
-    valley, and a monotone interpolant of the values alone (PCHIP) left C_B 1.4 % off a direct
-    refit half way between two knots, which raised the quasi-static chi2/N from 1.00 to 1.20
-    and pulled a fitted wall 19 % low (measured on the wall campaign of docs/diagnose.md).
+    valley, which an interpolant of the values alone (PCHIP) leaves between the knots, raising
+    the quasi-static chi-square and biasing a fitted wall (benchmarks/RESULTS.md, "Notes moved
+    from the code").
     """
     from scipy.interpolate import CubicHermiteSpline, PchipInterpolator
 
@@ -227,8 +226,8 @@ def profile(dataset, legs, base, sets: dict, name: str, *, n_knots: int = CARRY_
     t = (knots - knots[0]) / span
     c = CubicHermiteSpline(t, u - u[:1], du_dv * span, axis=0).c  # (4, knots - 1, legs, names)
     # the chi-square by its values alone (PCHIP: within its knots' range on every segment). Its slope (the
-    # optimum's partial derivative) is exact only at a converged refit, and a Hermite segment through it dipped
-    # 210 units (0.005 per sample) below both knots it joined (measured): a gain no wall gives
+    # optimum's partial derivative) is exact only at a converged refit, so a Hermite segment through it can
+    # dip below both knots it joins (benchmarks/RESULTS.md): a gain no wall gives
     c_chi = PchipInterpolator(t, chi2).c
     return Carry(name, p, tuple(float(x) for x in knots), tuple(legs), names, _tuples(c), _tuples(c_chi),
                  tuple(float(x) for x in chi2), int(sum(len(tests[d].force_N) for d in tests)),

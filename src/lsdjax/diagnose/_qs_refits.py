@@ -47,8 +47,8 @@ def qs_refits(dataset: Dataset, dampers: list[int], base: Parameters, sets: dict
     previous step's optimum: a continuation, since the optimum moves far along the path (a
     cylinder wall of 1.2e-9 1/Pa is absorbed by a bulk modulus 2.8 times the rigid wall's) and a
     cold start can stop in a worse minimum.  ``max_iterations`` 12: from the previous step the
-    refits converge in 1-10 iterations where the effect can be absorbed (measured on the
-    bundled and a wall campaign); where it cannot, the parameters run to their bounds and more
+    refits converge within that where the effect can be absorbed (benchmarks/RESULTS.md, "Notes
+    moved from the code"); where it cannot, the parameters run to their bounds and more
     iterations only refine a chi-square already far above the noise (an upper bound there).
 
     Returns one dict per step: ``{damper: (params, sse_N2, n_samples, du_dvalue)}``:

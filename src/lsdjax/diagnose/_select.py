@@ -80,10 +80,10 @@ def members_arrays(layout: P.Layout, members: Sequence[tuple], width: int, start
 
 FIT_TOL = 1.0e-5  # relative: a member is done when an iteration gains, or its linear model promises, less
 # ranking tolerance on the gain of an accepted step (the screen, held-out and pair fits): 5e-5 of a chi-square
-# of 0.6-1.3e5 (the bundled campaign's members) is 3-7, a tenth of the criterion's threshold; measured there,
-# the members' last gains under 1e-5 were 0.2-6.6 and cost the screen a tenth iteration (32 s).  The promise
-# of the linear model stays at FIT_TOL: at 5e-5 it also stopped transducer dynamics after one rejected step,
-# 330 chi-square units above the baseline (measured).  The values named come from the polishing fit (FIT_TOL).
+# of 0.6-1.3e5 (the bundled campaign's members) is 3-7, a tenth of the criterion's threshold, so the last small
+# gains it skips cannot change a ranking but would cost iterations.  The promise of the linear model stays at
+# FIT_TOL, since at 5e-5 it can stop a member after one rejected step, far above its optimum
+# (benchmarks/RESULTS.md, "Notes moved from the code").  The values named come from the polishing fit (FIT_TOL).
 RANK_TOL = 5.0e-5
 
 
@@ -162,8 +162,8 @@ def scan_starts(layout: P.Layout, effects: Sequence[str], data: P.Data, records:
     changes (a freeplay gap of 20 um against a 2 mm one), and a sharp effect's misfit is rugged:
     the aux-joint gap's chi-square has a valley about 0.2 mm wide at the true 2.1 mm, and local
     minima 0.01-0.05 mm apart on its walls (spike timing against the sample grid), where
-    Levenberg-Marquardt stops (measured: it stopped at 1.51 mm, chi2/N 25, against 1.8 at the
-    truth).  :func:`refine_scan` does the search; every candidate's points of one level are
+    Levenberg-Marquardt stops (benchmarks/RESULTS.md, "Notes moved from the code").
+    :func:`refine_scan` does the search; every candidate's points of one level are
     evaluated together, through the same compiled model as the fits' (:func:`evaluate`).
     Returns ``{name: (value, chi2 at value, chi2 at the start)}`` for each candidate whose
     best value beats its start.

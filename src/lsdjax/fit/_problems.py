@@ -125,8 +125,8 @@ def drop_data(tests: list[DropTest], dampers: list[int], model, window: int = 31
     at atmospheric pressure, and only samples from there on count.  Before touchdown the
     damper hangs at full extension; the filtered stroke noise there is not motion, but
     driven into the model it rings the orifice fluid column and cavitates the 1.8 cm^3 rod
-    chamber at 1 atm, which made the cost rough and its derivative meaningless (autodiff
-    and finite differences disagreed in sign on the bundled campaign).
+    chamber at 1 atm, which makes the cost rough and its derivative meaningless
+    (benchmarks/RESULTS.md, "Notes moved from the code").
 
     Returns ``(DropData, available)`` with ``available[d][c]`` telling which (damper, condition)
     pairs have both a stroke and a main-force channel.

@@ -294,7 +294,7 @@ def joint_stage(dataset: Dataset, dampers: list[int], base: Parameters, qs: Stag
 
     args = (d0, qdata, ddata, jnp.asarray(u0))
     # three damping levels per Jacobian: from the two stages' optimum the first Gauss-Newton steps
-    # are far too long (with one level, 6 of 15 iterations were rejected, lambda x4 each)
+    # are far too long, and with one level each rejection would cost a whole iteration (benchmarks/RESULTS.md)
     res = levenberg_marquardt(_with_prior(data_residual), u0, args, progress=progress, checkpoint=checkpoint, state=resume,
                               max_iterations=max_iterations, trials=(1.0, 30.0, 1000.0))
     n_eff = np.asarray(jnp.sum(qdata.weight, axis=1) + jnp.sum(ddata.weight, axis=(1, 2)))
