@@ -18,7 +18,7 @@ import pytest
 
 import lsdjax
 from lsdjax import sweep
-from lsdjax.errors import LsdjaxError, ParameterError
+from lsdjax.errors import ParameterError
 from lsdjax.sweep.__main__ import main
 from lsdjax.sweep._execution import finish_batches, open_batches
 from lsdjax.sweep._program import _simulate_batch
