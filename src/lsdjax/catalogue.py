@@ -1,14 +1,17 @@
-"""The catalogue of candidate missing effects, and model variants built from it.
+"""The catalogue of candidate missing effects: the registry a diagnosis and synthetic campaigns draw from.
 
 Each candidate is one physics module (``lsdjax.physics.<module>``) behind the shared
 :class:`lsdjax.physics.Effect` interface (or, for sensors and initial conditions, a small
 module of the same style), with a handful of parameters, their bounds and neutral values
 (the value at which the candidate is exactly the paper's model), a documented signature (how
-it shows in recordings), and the range from which :mod:`lsdjax.synth` draws an amplitude
-when it conceals the effect in a campaign.
+it shows in recordings), the range from which :mod:`lsdjax.synth` draws an amplitude when it
+conceals the effect in a campaign, and what a diagnosis needs to know of it: the candidate it
+extends, and a start hint (:meth:`Candidate.hint`) from what the diagnosis has located.
 
-:class:`ModelVariant` is the paper's model plus any set of candidates.  Used by
-:mod:`lsdjax.synth` (to conceal effects) and :mod:`lsdjax.diagnose` (to fit them).
+:func:`build_variant` names candidates and gets the :class:`lsdjax.simulation.ModelVariant`
+(the paper's model plus those effects) that :mod:`lsdjax.simulation`'s drop path simulates.
+Used by :mod:`lsdjax.synth` (to conceal effects), :mod:`lsdjax.diagnose` (to fit them) and
+:mod:`lsdjax.sweep` (to sweep an improved model).
 
 ``python -m lsdjax.diagnose --list`` prints this catalogue.
 """
@@ -16,20 +19,49 @@ when it conceals the effect in a campaign.
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Mapping, Optional, Sequence
+import functools
+from typing import Any, Callable, Mapping, NamedTuple, Optional, Sequence
 
 import numpy as np
 
 from . import _x64  # noqa: F401
 from .errors import ParameterError
-from .physics.asymmetric_landing import AsymmetricLanding
-from .physics.body_flexibility import BodyMode, SecondBodyMode
+from .physics.asymmetric_landing import AsymmetricLanding, tilt_from_touchdowns
+from .physics.body_flexibility import BodyMode, SecondBodyMode, spectral_start_hz
 from .physics.ground_compliance import CompliantGround
 from .physics.joint_freeplay import AuxJointFreeplay, MainJointFreeplay
 from .physics.strut_compliance import StrutCompliance
 from .physics.transducer import TransducerDynamics
 from .simulation import ModelVariant, model_variant
 from .systems import DamperModel
+
+
+class Evidence:
+    """What a diagnosis knows when it first fits a candidate, as plain data for :meth:`Candidate.hint`.
+
+    ``drops``: the dataset's drop tests (objects with ``time_s``, ``drop_height_m`` and
+    ``stroke_m``, leg -> array, as :class:`lsdjax.data.DropTest`); ``legs``: the damper numbers
+    recorded; ``gravity_m_s2``; ``accel_peaks``: a function returning the spectral peaks (Hz) of
+    the body acceleration's residuals that stand out above the noise (significant residual and
+    spectral peak), in the located order, of the model the candidate is added to (the baseline
+    when candidates are screened, the winner in the pair stage).  The peaks are computed on
+    first use (:attr:`accel_peaks_hz`) and kept, since locating a model's residuals costs.
+    """
+
+    def __init__(self, drops: Sequence, legs: Sequence[int], gravity_m_s2: float, accel_peaks: Callable[[], Sequence[float]]):
+        self.drops, self.legs, self.gravity_m_s2, self._accel_peaks = list(drops), list(legs), float(gravity_m_s2), accel_peaks
+
+    @functools.cached_property
+    def accel_peaks_hz(self) -> tuple[float, ...]:
+        return tuple(float(f) for f in self._accel_peaks())
+
+
+class Hint(NamedTuple):
+    """A candidate's start values from :class:`Evidence` (``values``: parameter -> value) and the note
+    a diagnosis reports for them."""
+
+    values: dict
+    note: str
 
 
 @dataclasses.dataclass(frozen=True)
@@ -49,7 +81,9 @@ class Candidate:
     taking the baseline's, which were identified without it.  ``extends``: the candidate this one
     refines (a second body mode extends the first): a diagnosis does not screen it alone, it
     tries it only together with that candidate, when that one wins and leaves more to explain
-    (:func:`lsdjax.diagnose._run.diagnose`'s pair stage).
+    (the pair stage of :func:`lsdjax.diagnose`).  ``start_hint(candidate, evidence) -> Hint | None``:
+    start values from what the diagnosis has located (:meth:`hint`), called when the candidate is
+    first fitted (screened, or an extension in the pair stage); ``None``: :attr:`start` only.
     """
 
     name: str
@@ -62,6 +96,7 @@ class Candidate:
     log: tuple[str, ...] = ()
     quasi_static: bool = False
     extends: str = ""
+    start_hint: Optional[Callable[["Candidate", Evidence], Optional[Hint]]] = None
 
     @property
     def signature(self) -> str:
@@ -94,6 +129,11 @@ class Candidate:
         if unknown:
             raise ParameterError(f"candidate {self.name}: unknown parameter(s) {sorted(unknown)}; it has {sorted(self.module.parameters)}")
         return self.module(**values)
+
+    def hint(self, evidence: Evidence) -> Optional[Hint]:
+        """Start values for this candidate's fit from ``evidence`` (its own :attr:`start_hint`), or ``None``
+        when it has no hint or the evidence gives none (the fit then starts from :attr:`start`)."""
+        return self.start_hint(self, evidence) if self.start_hint is not None else None
 
     def draw(self, rng: np.random.Generator) -> dict[str, float]:
         """Random concealed amplitude: each parameter uniform in its ``conceal`` range."""
@@ -137,17 +177,52 @@ def _damper_candidates() -> list[Candidate]:
     ]
 
 
+def _body_mode_hint(cand: Candidate, ev: Evidence) -> Optional[Hint]:
+    """body_flexibility's start: the acceleration residual's spectral peak, when the residual stands out
+    above the noise and the peak lies in the band a body mode can take (twice the frequency's lower
+    bound up to its upper bound)."""
+    lo, hi = cand.bounds("frequency_hz")
+    f = spectral_start_hz(ev.accel_peaks_hz, 2 * lo, hi)
+    if f is None:
+        return None
+    return Hint({"frequency_hz": f}, f"{cand.name} fitted from the acceleration residual's spectral peak, {f:.1f} Hz.")
+
+
+def _second_mode_hint(cand: Candidate, ev: Evidence) -> Optional[Hint]:
+    """second_body_mode's start (the pair stage, beside the winning first mode): the spectral peak of the
+    winner's acceleration residual, when it stands out above the noise inside the mode's frequency range."""
+    lo, hi = cand.bounds("frequency_hz")
+    f = spectral_start_hz(ev.accel_peaks_hz, lo, hi)
+    if f is None:
+        return None
+    return Hint({"frequency_hz": f}, f"{cand.name} fitted from the spectral peak of the winner's acceleration residual, {f:.1f} Hz.")
+
+
+def _tilt_hint(cand: Candidate, ev: Evidence) -> Optional[Hint]:
+    """asymmetric_landing's start: the tilt the legs' touchdown times imply (:func:`tilt_from_touchdowns`),
+    inside 95 % of the bounds; a large tilt is far from the catalogue's near-level start (measured:
+    10 iterations from there reached 1.3 of 10.3 mm)."""
+    tilt = tilt_from_touchdowns(ev.drops, ev.legs, ev.gravity_m_s2)
+    if tilt is None:
+        return None
+    lo, hi = cand.bounds("tilt_x_m")
+    values = {p: float(np.clip(v, 0.95 * lo, 0.95 * hi)) for p, v in zip(("tilt_x_m", "tilt_y_m"), tilt)}
+    return Hint(values, f"{cand.name} fitted from the tilt the legs' touchdown times imply: "
+                + ", ".join(f"{p} {1e3 * v:.2f} mm" for p, v in values.items()) + ".")
+
+
 def _build_catalogue() -> dict[str, Candidate]:
     cands = [
         Candidate("body_flexibility", "main-body flexibility (one structural mode)", BodyMode, "landing",
                   ("mass_fraction", "frequency_hz", "damping_ratio"),
                   {"mass_fraction": (0.15, 0.35), "frequency_hz": (18.0, 40.0), "damping_ratio": (0.02, 0.08)},
-                  {"mass_fraction": 0.02, "frequency_hz": 30.0, "damping_ratio": 0.05}, log=("frequency_hz", "damping_ratio")),
+                  {"mass_fraction": 0.02, "frequency_hz": 30.0, "damping_ratio": 0.05}, log=("frequency_hz", "damping_ratio"),
+                  start_hint=_body_mode_hint),
         Candidate("second_body_mode", "main-body flexibility: a second structural mode", SecondBodyMode, "landing",
                   ("mass_fraction", "frequency_hz", "damping_ratio"),
                   {"mass_fraction": (0.08, 0.15), "frequency_hz": (45.0, 75.0), "damping_ratio": (0.02, 0.05)},
                   {"mass_fraction": 0.02, "frequency_hz": 60.0, "damping_ratio": 0.05}, log=("frequency_hz", "damping_ratio"),
-                  extends="body_flexibility"),
+                  extends="body_flexibility", start_hint=_second_mode_hint),
         Candidate("strut_compliance", "leg/strut bending compliance in series with the damper", StrutCompliance, "landing",
                   ("compliance_m_N",), {"compliance_m_N": (3.0e-7, 1.0e-6)}, {"compliance_m_N": 5.0e-9}),
         Candidate("main_joint_freeplay", "freeplay in the main strut joints", MainJointFreeplay, "landing", ("gap_m",),
@@ -163,7 +238,7 @@ def _build_catalogue() -> dict[str, Candidate]:
                   {"stroke_lag_s": 1.0e-5, "force_lag_s": 1.0e-5, "accel_lag_s": 1.0e-5, "delay_s": 1.0e-5}),
         Candidate("asymmetric_landing", "asymmetric landing (tilted vehicle)", AsymmetricLanding, "initial",
                   ("tilt_x_m", "tilt_y_m"), {"tilt_x_m": (-0.012, 0.012), "tilt_y_m": (-0.012, 0.012)},
-                  {"tilt_x_m": 1.0e-4, "tilt_y_m": -1.0e-4}),
+                  {"tilt_x_m": 1.0e-4, "tilt_y_m": -1.0e-4}, start_hint=_tilt_hint),
     ]
     out = {c.name: c for c in cands}
     for c in cands:

@@ -17,7 +17,7 @@ from typing import Callable, Optional, Sequence
 
 import numpy as np
 
-from ..catalogue import CATALOGUE
+from ..catalogue import CATALOGUE, Evidence
 from ..errors import LsdjaxError
 from ..params import DamperParams
 from . import _carry as C
@@ -195,40 +195,32 @@ def quasi_static_check(dataset, legs, base, sets, improved_sets, layout, fit, ca
             "n_samples": n_samples}
 
 
-def tilt_start(dataset, legs, gravity_m_s2: float, threshold_m: float = 2.0e-4):
-    """The tilt (``asymmetric_landing.tilt_x_m``, ``tilt_y_m``) the legs' touchdown times imply, or ``None``.
+def tilt_start(dataset, legs, gravity_m_s2: float):
+    """The asymmetric_landing candidate's start hint (:meth:`lsdjax.catalogue.Candidate.hint`) as the loop
+    applies it, ``{"asymmetric_landing.tilt_x_m": ..., "asymmetric_landing.tilt_y_m": ...}``, or ``None``
+    (kept for its callers; the loop itself calls the hooks of whichever candidates it tests)."""
+    hint = CATALOGUE["asymmetric_landing"].hint(Evidence(dataset.drops(), legs, gravity_m_s2, lambda: ()))
+    return None if hint is None else {f"asymmetric_landing.{p}": v for p, v in hint.values.items()}
 
-    A leg dropped from ``h + dh_k`` touches down ``dh_k / v_td`` later (``v_td = sqrt(2 g h)``);
-    each leg's touchdown is taken as its stroke's first rise above ``threshold_m`` (4x the
-    stroke noise of the bundled campaigns; the same lag for every leg, so it cancels in the
-    differences).  With ``dh_k = t_x cos(psi_k) + t_y sin(psi_k)``, ``t_x = (dh_1 - dh_3) / 2``
-    and ``t_y = (dh_2 - dh_4) / 2``, averaged over the drops.  ``None`` without all four legs,
-    or when the implied offsets stay within 0.2 mm (nothing to start from).
-    """
-    if sorted(legs) != [1, 2, 3, 4]:
-        return None
-    tx, ty = [], []
-    for t in dataset.drops():
-        if not all(k in t.stroke_m for k in legs):
-            return None
-        v_td = float(np.sqrt(2.0 * gravity_m_s2 * t.drop_height_m))
-        times = {}
-        for k in legs:
-            above = np.flatnonzero(np.asarray(t.stroke_m[k]) > threshold_m)
-            if not len(above):
-                return None
-            times[k] = float(t.time_s[above[0]])
-        dh = {k: v_td * (times[k] - np.mean(list(times.values()))) for k in legs}
-        tx.append(0.5 * (dh[1] - dh[3]))
-        ty.append(0.5 * (dh[2] - dh[4]))
-    if not tx:
-        return None
-    x, y = float(np.mean(tx)), float(np.mean(ty))
-    if max(abs(x), abs(y)) < 2.0e-4:
-        return None
-    lo, hi = CATALOGUE["asymmetric_landing"].bounds("tilt_x_m")
-    clip = lambda v: float(np.clip(v, 0.95 * lo, 0.95 * hi))
-    return {"asymmetric_landing.tilt_x_m": clip(x), "asymmetric_landing.tilt_y_m": clip(y)}
+
+def accel_peaks(located) -> list:
+    """The spectral peaks (Hz) of ``located``'s body-acceleration residuals that stand out above the noise
+    (a significant residual with a significant spectral peak), in the located order: the evidence the
+    candidates' start hints read (:class:`lsdjax.catalogue.Evidence`)."""
+    return [c.spectrum.peak_hz for c in located.channels
+            if c.channel == "accel_m_s2" and c.significant and c.spectrum.significant]
+
+
+def apply_hints(names: Sequence[str], evidence: Evidence, notes: list) -> dict:
+    """name -> the start values (``"name.parameter"`` keys) that each candidate's own hint gives from
+    ``evidence`` (empty where it gives none); their notes appended to ``notes`` in ``names``' order."""
+    out = {}
+    for e in names:
+        hint = CATALOGUE[e].hint(evidence)
+        out[e] = {f"{e}.{k}": v for k, v in hint.values.items()} if hint else {}
+        if hint:
+            notes.append(hint.note)
+    return out
 
 
 GIVEN_QS_TOLERANCE = 0.1  # chi2 per quasi-static sample: --baseline sets this far above the campaign's own refit get a warning
@@ -276,24 +268,6 @@ def pair_partners(winner: tuple, ranking, effects: Sequence[str]) -> tuple[list,
     ext = [e for e in effects if CATALOGUE[e].extends and (CATALOGUE[e].extends,) == tuple(winner)]
     others = [s.names[0] for s in ranking[1:] if s.names != tuple(winner) and not s.failed][:PAIR_PARTNERS]
     return ext, others
-
-
-def extension_start(name: str, records, model, test_ids, phases, notes: list) -> dict:
-    """Start values of an extension candidate (never screened) paired with the winner: for a second
-    body mode, the spectral peak of the winner's acceleration residual when it stands out above
-    the noise inside the mode's frequency range (else the catalogue's start)."""
-    cand = CATALOGUE[name]
-    if "frequency_hz" not in cand.fit:
-        return {}
-    lo_f, hi_f = cand.bounds("frequency_hz")
-    located = L.locate(_residuals(records, model, test_ids), phases)
-    acc = [c for c in located.channels if c.channel == "accel_m_s2" and c.significant and c.spectrum.significant
-           and lo_f <= c.spectrum.peak_hz <= hi_f]
-    if not acc:
-        return {}
-    f = float(acc[0].spectrum.peak_hz)
-    notes.append(f"{name} fitted from the spectral peak of the winner's acceleration residual, {f:.1f} Hz.")
-    return {f"{name}.frequency_hz": f}
 
 
 def _phases(dataset) -> dict:
@@ -409,22 +383,11 @@ def diagnose_loop(dataset, base, effects: Sequence[str], *, progress: Optional[C
     if scanned:
         notes.append("one-parameter candidates start from a batched scan of their parameter: " + "; ".join(
             f"{e}.{CATALOGUE[e].fit[0]} = {x:.3g} (chi2 {c0:.0f} -> {c:.0f})" for e, (x, c, c0) in scanned.items()) + ".")
-    # a structural mode's start: the acceleration residual's spectral peak, when the residual stands out
-    # above the noise and the peak lies in the band a body mode can take (else the catalogue's start)
-    lo_f, hi_f = CATALOGUE["body_flexibility"].bounds("frequency_hz")
-    acc = [c for c in located0.channels if c.channel == "accel_m_s2" and c.significant and c.spectrum.significant
-           and 2 * lo_f <= c.spectrum.peak_hz <= hi_f]
-    if "body_flexibility" in effects and acc:
-        f = float(acc[0].spectrum.peak_hz)
-        starts[members.index(("body_flexibility",))]["body_flexibility.frequency_hz"] = f
-        notes.append(f"body_flexibility fitted from the acceleration residual's spectral peak, {f:.1f} Hz.")
-    # a tilted landing's start: the tilt that the legs' touchdown times imply (a large tilt is far
-    # from the catalogue's near-level start; measured: 10 iterations reached 1.3 of 10.3 mm)
-    tilt = tilt_start(dataset, legs, float(base.vehicle.gravity_m_s2)) if "asymmetric_landing" in effects else None
-    if tilt:
-        starts[members.index(("asymmetric_landing",))].update(tilt)
-        notes.append("asymmetric_landing fitted from the tilt the legs' touchdown times imply: "
-                     + ", ".join(f"{k.split('.')[1]} {1e3 * v:.2f} mm" for k, v in tilt.items()) + ".")
+    # the candidates' own start hints from what is located (a body mode's spectral peak, a tilt from the
+    # touchdown times), in the catalogue's order so the notes read the same whatever the order of effects
+    evidence = Evidence(dataset.drops(), legs, float(base.vehicle.gravity_m_s2), lambda: accel_peaks(located0))
+    for e, hinted in apply_hints([c for c in CATALOGUE if c in screened], evidence, notes).items():
+        starts[members.index((e,))].update(hinted)
     timings["locate"] = time.perf_counter() - t - timings["start scan"]
 
     # ------------------------------------------------ test: every candidate at once on all drops
@@ -477,10 +440,12 @@ def diagnose_loop(dataset, base, effects: Sequence[str], *, progress: Optional[C
             ws = layout.starts_of(best_fit.theta, winner.names)
             ck_pairs, state_pairs = its("pairs")
             # each pair starts from the winner's fit and the second effect's own screening fit; an
-            # extension (never screened) from its catalogue start, or its mode's spectral start
+            # extension (never screened) from its catalogue start, or its own hint from the winner's residuals
             own = {o: layout.starts_of(fits[members.index((o,))].theta, (o,), cd_scale=False) for o in others}
-            own.update({e: extension_start(e, records, models[members.index(winner.names)], test_ids, phases, notes)
-                        for e in ext})
+            winner_model = models[members.index(winner.names)]
+            own.update(apply_hints(ext, Evidence(dataset.drops(), legs, float(base.vehicle.gravity_m_s2),
+                                                 lambda: accel_peaks(L.locate(_residuals(records, winner_model, test_ids), phases))),
+                                   notes))
             pair_starts = [ws] + [{**ws, **own[o]} for o in ext + others]
             pfits = run("pairs", lambda: S.fit_members(layout, pairs, data, width=w2, starts=pair_starts,
                                                        max_iterations=max_iterations, tol=S.RANK_TOL,

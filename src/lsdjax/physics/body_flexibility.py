@@ -21,11 +21,14 @@ A second mode (:class:`SecondBodyMode`) is another modal mass on its own spring-
 parallel with the first (the modal representation of a body with two modes below the
 recordings' band): the catalogue's ``second_body_mode``, which a diagnosis tries only together
 with ``body_flexibility`` (its ``extends``).
+
+:func:`spectral_start_hz` picks a mode's start frequency from a residual's spectral peaks (the
+catalogue's start hints for both modes).
 """
 
 from __future__ import annotations
 
-from typing import ClassVar
+from typing import ClassVar, Optional, Sequence
 
 import jax.numpy as jnp
 
@@ -94,3 +97,15 @@ class SecondBodyMode(_Mode):
     }
     signature: ClassVar[str] = ("with a first body mode: a second post-touchdown oscillation above the first's "
                                 "frequency, led by the body acceleration, in phase across the legs")
+
+
+def spectral_start_hz(peaks_hz: Sequence[float], lo_hz: float, hi_hz: float) -> Optional[float]:
+    """A body mode's start frequency (Hz): the first of ``peaks_hz`` inside ``[lo_hz, hi_hz]``, else ``None``.
+
+    Addition (a diagnosis's start value): an unmodelled mode leaves an oscillation near its
+    frequency in the body acceleration's residual, so a peak of that residual's spectrum which
+    stands out above the noise (``peaks_hz``, the diagnosis's) and lies in the band the mode can
+    take starts the mode's fit next to its answer.
+    """
+    inside = [float(f) for f in peaks_hz if lo_hz <= f <= hi_hz]
+    return inside[0] if inside else None
