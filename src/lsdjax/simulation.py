@@ -115,18 +115,17 @@ def drop_solution(model, params, drop_height_m, leg, ts, *, from_release: bool =
     return solve(landing, params, landing.initial_state(params, h0, v0), t0, ts_eff[-1], ts_eff, config, adjoint=adjoint)
 
 
-def drop_channels(model, params, drop_height_m, leg, ts, adjoint=None, keys: Optional[Sequence[str]] = CHANNELS,
+def drop_channels(model, params, drop_height_m, leg, ts, adjoint=None, keys: Sequence[str] = CHANNELS,
                   from_release: bool = False, config: SolverConfig = DROP_CONFIG, velocity_m_s=None):
     """One leg's recorded channels (after the sensor model) for a drop: :func:`drop_solution`'s outputs.
 
-    Returns ``(channels dict, solver result)``: ``keys`` are the system outputs returned (``None``:
-    all of them but the state), the sensor model of a :class:`ModelVariant` acting on the recorded
-    channels among them.  The other arguments are :func:`drop_solution`'s.  Differentiable (through
+    Returns ``(channels dict, solver result)``: ``keys`` are the system outputs returned, the sensor
+    model of a :class:`ModelVariant` acting on the recorded channels among them.  The other arguments are :func:`drop_solution`'s.  Differentiable (through
     ``adjoint``) and jit/vmap-able.
     """
     sol = drop_solution(model, params, drop_height_m, leg, ts, from_release=from_release, velocity_m_s=velocity_m_s,
                         config=config, adjoint=adjoint)
-    out = {k: v for k, v in sol.outputs.items() if k != "state"} if keys is None else {k: sol.outputs[k] for k in keys}
+    out = {k: sol.outputs[k] for k in keys}
     sensors = _as_variant(model).sensors
     if sensors is not None:
         out = sensors.observe(ts, out)
