@@ -40,6 +40,47 @@ def _finite(x, default="inf"):
     return float(x) if np.isfinite(x) else default
 
 
+def word(note) -> str:
+    """The report's sentence for one of the loop's notes (:class:`._run.Note`: its kind and numbers)."""
+    v = note.values
+    k = note.kind
+    if k == "said":
+        return v["text"]
+    if k == "baseline_given":
+        return "baseline damper parameters given (--baseline), not identified from this dataset."
+    if k == "baseline_qs_replaced":
+        return (f"the --baseline sets' quasi-static parameters were replaced by this campaign's own refit of the "
+                f"paper's model, the carried quasi-static tests' reference (their chi2/N there {v['given']:.4g} -> "
+                f"{v['own']:.4g}; the discharge coefficients kept).")
+    if k == "cd_scale":
+        return f"all members start from the common discharge-coefficient scale {v['cd_scale']:.4f} (a batched scan of the baseline)."
+    if k == "scan":
+        return "one-parameter candidates start from a batched scan of their parameter: " + "; ".join(
+            f"{e}.{par} = {x:.3g} (chi2 {c0:.0f} -> {c:.0f})" for e, par, x, c0, c in v["entries"]) + "."
+    if k == "pair":
+        return (f"one effect was not enough (chi2/N {v['reduced_chi2']:.2f} with {v['single']}); {v['pair']} "
+                f"lowers the criterion by a further {-v['delta_bic']:.0f}.")
+    if k == "polished":
+        return (f"polished with each damper's discharge coefficient free relative to damper {v['damper']}'s: "
+                f"chi2/N {v['before']:.4f} -> {v['after']:.4f}; the values, errors and damper sets below are the "
+                "polished fit's.")
+    if k == "polish_no_gain":
+        return "the polishing fit (each damper's Cd free) did not lower the chi-square; the screening fit stands."
+    if k == "standard_errors":
+        return (f"standard errors scaled by the winner's reduced chi-square {v['reduced_chi2']:.3f}; statistical only, and "
+                "conditional on the baseline damper sets (whose own errors they do not carry).")
+    if k == "learned":
+        return ("unexplained structure: " if v["significant"] else "no significant unexplained structure: ") + v["text"] + "."
+    if k == "carried_exact":
+        return (f"{v['candidate']}'s quasi-static parameters refitted at its value {v['value']:.5g}: quasi-static chi2/N "
+                f"{v['chi2_per_sample']:.4f} (the interpolated path's {v['path_chi2_per_sample']:.4f}).")
+    if k == "quasi_static_check":
+        how = "which the fits counted (carried along)" if v["carried"] else "which the candidates were not fitted to"
+        return (f"the quasi-static tests, {how}: chi2/N {v['before']:.4f} (paper's model) -> {v['after']:.4f} "
+                f"(with {', '.join(v['effects'])}).")
+    raise ValueError(f"a note of unknown kind {k!r} from stage {note.stage!r}")
+
+
 def ranking_rows(diag) -> list[dict]:
     rows = []
     for s in diag.ranking:
@@ -73,7 +114,7 @@ def toml_document(diag, data_dir, effects) -> dict:
         "rrms_before": {f"c{c}": row for c, row in diag.rrms_before.items()},
         "failed": list(diag.failed),
         "timings_s": {k: float(v) for k, v in diag.timings.items()},
-        "notes": list(diag.notes),
+        "notes": [str(x) for x in diag.notes],
     }
     if diag.unexplained is not None:
         u = diag.unexplained

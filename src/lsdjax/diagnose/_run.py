@@ -290,10 +290,391 @@ def baseline_sets(dataset, legs, base, progress=None):
     return sets
 
 
+@dataclasses.dataclass(frozen=True)
+class Note:
+    """One thing the loop has to say, as data: its ``kind`` and the numbers of it (``values``).
+
+    :func:`._report.word` turns it into the report's sentence; ``str(note)`` does the same.  Notes
+    a candidate's own hook or the carry word themselves come as ``kind="said"`` with ``text``.
+    """
+
+    stage: str
+    kind: str
+    values: dict
+
+    def __str__(self) -> str:
+        from ._report import word
+
+        return word(self)
+
+
+@dataclasses.dataclass
+class Loop:
+    """What every stage reads and adds to: the campaign, the options, checkpointing, notes and timings."""
+
+    dataset: object
+    base: object
+    effects: list
+    legs: list
+    max_iterations: int
+    progress: Optional[Callable]
+    message: Callable
+    run: Callable  # stage_cache(name, fn)
+    its: Callable  # iterations(name) -> (checkpoint, resume)
+    iterations: Optional[Callable]
+    notes: list = dataclasses.field(default_factory=list)
+    timings: dict = dataclasses.field(default_factory=dict)
+
+    def note(self, stage: str, kind: str, **values):
+        self.notes.append(Note(stage, kind, values))
+
+    def said(self, stage: str, text: str):
+        self.notes.append(Note(stage, "said", {"text": text}))
+
+    def fit_progress(self, stage: str):
+        return (lambda i, c: self.progress(stage, i, c)) if self.progress else None
+
+    def params_of(self, sets: dict) -> dict:
+        return {d: self.base.replace(damper=DamperParams(**sets[d])) for d in self.legs}
+
+
+@dataclasses.dataclass
+class BaselineStage:
+    """The paper's model identified on the campaign: each damper's set (the carries' reference where
+    the quasi-static tests are carried along), the stacked drop records, the carries."""
+
+    sets: dict
+    params_by_leg: dict
+    records: object
+    carries: list
+
+
+def baseline_stage(loop: Loop, given_sets: Optional[dict]) -> BaselineStage:
+    """Each damper's set: given (``--baseline``) or identified by the stages of ``lsdjax.fit``; then the
+    quasi-static tests carried along for every candidate they see (:func:`._carry.profile`)."""
+    t0 = time.perf_counter()
+    dataset, legs, base = loop.dataset, loop.legs, loop.base
+    if given_sets is not None:
+        missing = [d for d in legs if d not in given_sets]
+        if missing:
+            from ..fit import FitError
+
+            raise FitError(f"--baseline: the parameter file has no set for damper(s) {missing}, recorded in the drops")
+        sets = {d: dict(given_sets[d]) for d in legs}
+        loop.note("baseline", "baseline_given")
+    else:
+        sets = loop.run("baseline", lambda: baseline_sets(dataset, legs, base, loop.progress))
+    loop.timings["baseline identification"] = time.perf_counter() - t0
+    records = P.drop_records(dataset, legs)
+    # the quasi-static tests carried along: a candidate they see re-identifies the quasi-static
+    # parameters along its own parameter (else the baseline's sets, fitted without it, absorb it)
+    t = time.perf_counter()
+    carries = []
+    for e in loop.effects:
+        if CATALOGUE[e].quasi_static and dataset.quasi_static():
+            cb = ((lambda k, i, c, e=e: loop.progress(f"quasi-static refit {e} {k + 1}/{C.CARRY_KNOTS}", i, c))
+                  if loop.progress else None)
+            carry = loop.run(f"carry.{e}", lambda e=e, cb=cb: C.profile(dataset, legs, base, sets, e, progress=cb))
+            if carry is not None:
+                carries.append(carry)
+    if carries:
+        loop.timings["quasi-static refits"] = time.perf_counter() - t
+        if given_sets is not None:
+            given, own = quasi_static_chi2(_qs_residuals(dataset, legs, base, sets)), carries[0].qs_chi2_knots[0] / carries[0].n_qs
+            loop.note("baseline", "baseline_qs_replaced", given=given, own=own)
+            if given - own > GIVEN_QS_TOLERANCE:
+                loop.message(f"warning: the --baseline damper sets fit this campaign's quasi-static tests at chi2/N {given:.4g}, "
+                             f"its own refit at {own:.4g}: they do not describe these dampers' quasi-static tests")
+        sets = quasi_static_reference(sets, carries)
+        for c in carries:
+            loop.said("baseline", C.describe(c, sets))
+    return BaselineStage(sets, loop.params_of(sets), records, carries)
+
+
+@dataclasses.dataclass
+class LocateStage:
+    """The baseline's mismatch located, and every member's start: the batched problem's layout and data."""
+
+    layout: object
+    screened: list
+    members: list
+    width: int
+    data: object
+    test_ids: dict
+    phases: dict
+    qs_residuals: list
+    located: object
+    starts: list
+
+
+def locate_stage(loop: Loop, b: BaselineStage) -> LocateStage:
+    """Locate the baseline's mismatch; start every member from the common discharge-coefficient scale,
+    one-parameter candidates from a batched scan of their parameter, and any candidate from its own
+    start hint (:meth:`lsdjax.catalogue.Candidate.hint`)."""
+    t = time.perf_counter()
+    dataset, legs, base, effects = loop.dataset, loop.legs, loop.base, loop.effects
+    layout = P.Layout.of(effects, carry=b.carries)
+    # a candidate that extends another (a second body mode) is not screened alone: the pair stage tries it with that one
+    screened = [e for e in effects if not CATALOGUE[e].extends]
+    width = 1 + max(len(CATALOGUE[e].fit) for e in screened)
+    members = [()] + [(e,) for e in screened]
+    data = P.make_data(b.records, b.params_by_leg, b.carries)
+    test_ids = {t_.condition: t_.id for t_ in dataset.drops()}
+    phases = _phases(dataset)
+    u_start = S.members_arrays(layout, members, width)[1]
+    start_model, _ = S.evaluate(layout, list(zip(members, u_start)), data, width)  # the fits' compiled model
+    qs_res = _qs_residuals(dataset, legs, base, b.sets)
+    located = L.locate(_residuals(b.records, start_model[0], test_ids) + qs_res, phases)
+    # the common Cd scale first (one batched evaluation, same compiled function): every member starts
+    # from it, so no candidate's fit begins by compensating a Cd offset the baseline itself removes
+    grid = np.linspace(0.97, 1.06, len(members))
+    lo, hi = P.CD_SCALE_BOUNDS
+    grid_rows = [((), np.concatenate([[P.to_unconstrained(g, lo, hi, True)], np.zeros(width - 1)])) for g in grid]
+    chi = S.chi2_total(*S.evaluate(layout, grid_rows, data, width), b.records)
+    i = int(np.clip(np.argmin(chi), 1, len(grid) - 2))
+    a, b_, _ = np.polyfit(grid[i - 1:i + 2], chi[i - 1:i + 2], 2)
+    cd0 = float(np.clip(-b_ / (2 * a) if a > 0 else grid[i], grid[0], grid[-1]))
+    starts = [{"cd_scale": cd0} for _ in members]
+    loop.note("locate", "cd_scale", cd_scale=cd0)
+    # one-parameter candidates: the best of a few values of the parameter (batched, same compiled model)
+    t_scan = time.perf_counter()
+    scanned = S.scan_starts(layout, screened, data, b.records, width, cd0)
+    loop.timings["start scan"] = time.perf_counter() - t_scan
+    for e, (x, c, c0) in scanned.items():
+        starts[members.index((e,))][f"{e}.{CATALOGUE[e].fit[0]}"] = x
+    if scanned:
+        loop.note("locate", "scan", entries=[(e, CATALOGUE[e].fit[0], x, c0, c) for e, (x, c, c0) in scanned.items()])
+    # the candidates' own start hints from what is located (a body mode's spectral peak, a tilt from the
+    # touchdown times), in the catalogue's order so the notes read the same whatever the order of effects
+    evidence = Evidence(dataset.drops(), legs, float(base.vehicle.gravity_m_s2), lambda: accel_peaks(located))
+    for e, hinted in _hints(loop, "locate", [c for c in CATALOGUE if c in screened], evidence).items():
+        starts[members.index((e,))].update(hinted)
+    loop.timings["locate"] = time.perf_counter() - t - loop.timings["start scan"]
+    return LocateStage(layout, screened, members, width, data, test_ids, phases, qs_res, located, starts)
+
+
+def _hints(loop: Loop, stage: str, names: Sequence[str], evidence: Evidence) -> dict:
+    words: list = []
+    out = apply_hints(names, evidence, words)
+    for text in words:
+        loop.said(stage, text)
+    return out
+
+
+@dataclasses.dataclass
+class ScreenStage:
+    """Every member (the baseline and each screened candidate) fitted at once, and the few best by the criterion."""
+
+    fits: list
+    models: list
+    chi2_channels: list
+    top: list
+
+
+def screen_stage(loop: Loop, b: BaselineStage, loc: LocateStage) -> ScreenStage:
+    """One batched Levenberg-Marquardt fit of every member on all drops (:func:`._select.fit_members`)."""
+    t = time.perf_counter()
+    ck, state = loop.its("screen")
+    fits = loop.run("screen", lambda: S.fit_members(loc.layout, loc.members, loc.data, width=loc.width, starts=loc.starts,
+                                                    max_iterations=loop.max_iterations, tol=S.RANK_TOL,
+                                                    progress=loop.fit_progress("screen"), checkpoint=ck, resume=state))
+    loop.timings["screening fit"] = time.perf_counter() - t
+    models, _ = S.channels(loc.layout, fits, loc.data, loc.width)
+    chi_ch = [S.chi2_of(m, b.records) for m in models]
+    prelim = S.score(fits, b.records.n_residuals, {}, chi_ch, loc.layout)
+    top = [s.names for s in prelim[1:] if np.isfinite(s.delta_bic) and s.delta_bic < -S.BIC_THRESHOLD][:TOP_HELDOUT]
+    return ScreenStage(fits, models, chi_ch, top)
+
+
+@dataclasses.dataclass
+class HeldoutStage:
+    """The best few members' held-out prediction, the ranking it completes, and the single winner (or ``None``)."""
+
+    heldout: dict
+    heldout_channels: dict
+    ranking: list
+    failed: list
+    winner: Optional[object]
+
+
+def heldout_stage(loop: Loop, b: BaselineStage, loc: LocateStage, scr: ScreenStage) -> HeldoutStage:
+    """Fit the best few on one drop condition and predict the other (:func:`._select.heldout_chi2`), then rank."""
+    t = time.perf_counter()
+    heldout, heldout_channels = {}, {}
+    if scr.top:
+        sub = [()] + scr.top
+        sub_starts = [loc.layout.starts_of(scr.fits[loc.members.index(m)].theta, m) for m in sub]
+        chi2_by_key = loop.run("heldout", lambda: S.heldout_chi2(
+            loc.layout, sub, b.records, b.params_by_leg, loc.width, progress=loop.progress, starts=sub_starts,
+            max_iterations=loop.max_iterations, iterations=loop.iterations, carries=b.carries))
+        gains, per_channel = S.heldout_gains(chi2_by_key)
+        for key, rows in per_channel.items():
+            heldout_channels[key] = {"+".join(m) or "baseline": row for m, row in zip(sub, rows)}
+        for key, g in gains.items():
+            full = np.full(len(loc.members), np.nan)
+            for j, m in enumerate(sub):
+                full[loc.members.index(m)] = g[j]
+            heldout[key] = full
+    loop.timings["held-out fits"] = time.perf_counter() - t
+    ranking = S.score(scr.fits, b.records.n_residuals, heldout, scr.chi2_channels, loc.layout)
+    failed = [s.label for s in ranking if s.failed]
+    winner = next((s for s in ranking[1:] if s.significant), None)
+    return HeldoutStage(heldout, heldout_channels, ranking, failed, winner)
+
+
+@dataclasses.dataclass
+class PairStage:
+    """The answer after the pair stage: its score, fit, compiled width and channels (``None`` without a winner)."""
+
+    winner: Optional[object]
+    best_fit: object
+    width: int
+    model: Optional[dict]
+    combination: Optional[list]
+
+
+def pair_stage(loop: Loop, b: BaselineStage, loc: LocateStage, scr: ScreenStage, held: HeldoutStage) -> PairStage:
+    """Where the winner leaves chi2/N above :data:`COMBINE_IF_REDUCED_CHI2`, fit it with each second effect
+    (its extensions and the best other screened candidates) and keep a pair the criterion prefers."""
+    n = b.records.n_residuals
+    winner = held.winner
+    if winner is None:
+        return PairStage(None, scr.fits[0], loc.width, None, None)
+    best_fit = scr.fits[loc.members.index(winner.names)]
+    model = scr.models[loc.members.index(best_fit.names)]
+    red = best_fit.chi2 / n
+    ext, others = pair_partners(winner.names, held.ranking, loop.effects)
+    if not (red > COMBINE_IF_REDUCED_CHI2 and (ext or others)):
+        return PairStage(winner, best_fit, loc.width, model, None)
+    t = time.perf_counter()
+    layout = loc.layout
+    pairs = [winner.names] + [winner.names + (o,) for o in ext + others]
+    w2 = 1 + max(sum(len(CATALOGUE[c].fit) for c in m) for m in pairs)
+    ws = layout.starts_of(best_fit.theta, winner.names)
+    ck, state = loop.its("pairs")
+    # each pair starts from the winner's fit and the second effect's own screening fit; an
+    # extension (never screened) from its catalogue start, or its own hint from the winner's residuals
+    own = {o: layout.starts_of(scr.fits[loc.members.index((o,))].theta, (o,), cd_scale=False) for o in others}
+    winner_model = scr.models[loc.members.index(winner.names)]
+    evidence = Evidence(loop.dataset.drops(), loop.legs, float(loop.base.vehicle.gravity_m_s2),
+                        lambda: accel_peaks(L.locate(_residuals(b.records, winner_model, loc.test_ids), loc.phases)))
+    own.update(_hints(loop, "pairs", ext, evidence))
+    pair_starts = [ws] + [{**ws, **own[o]} for o in ext + others]
+    pfits = loop.run("pairs", lambda: S.fit_members(layout, pairs, loc.data, width=w2, starts=pair_starts,
+                                                    max_iterations=loop.max_iterations, tol=S.RANK_TOL,
+                                                    progress=loop.fit_progress("pairs"), checkpoint=ck, resume=state))
+    pair_models, _ = S.channels(layout, pfits, loc.data, w2)
+    pscore = S.score(pfits, n, {}, [S.chi2_of(m, b.records) for m in pair_models], layout)
+    second = next((s for s in pscore[1:] if s.delta_bic < -S.BIC_THRESHOLD), None)
+    loop.timings["pair fits"] = time.perf_counter() - t
+    if second is None:
+        return PairStage(winner, best_fit, loc.width, model, pscore)
+    loop.note("pairs", "pair", reduced_chi2=red, single=winner.label, pair=second.label, delta_bic=second.delta_bic)
+    return PairStage(second, pfits[pairs.index(second.names)], w2, pair_models[pairs.index(second.names)], pscore)
+
+
+@dataclasses.dataclass
+class NameStage:
+    """The answer's fit, polished, with its values and standard errors (``"candidate.parameter"`` keys)."""
+
+    layout: object
+    width: int
+    best_fit: object
+    model: Optional[dict]
+    values: dict
+    std_error: dict
+
+
+def name_stage(loop: Loop, b: BaselineStage, loc: LocateStage, pair: PairStage, polish: bool) -> NameStage:
+    """Refit the answer with each damper's discharge coefficient free relative to the first's (``polish``),
+    then its values and Gauss-Newton standard errors."""
+    layout, width, best_fit, model = loc.layout, pair.width, pair.best_fit, pair.model
+    se, values = {}, {}
+    if pair.winner is None:
+        return NameStage(layout, width, best_fit, model, values, se)
+    n, legs = b.records.n_residuals, loop.legs
+    if polish and len(legs) > 1:
+        # the winner alone, with each leg's discharge coefficient free relative to the first's: the
+        # baseline's per-damper Cd errors otherwise pass into the effect's parameters (docs/diagnose.md)
+        t = time.perf_counter()
+        lay_w = P.Layout.of(best_fit.names, leg_cd=len(legs) - 1, carry=layout.carry)
+        w_w = lay_w.size
+        start = layout.starts_of(best_fit.theta, best_fit.names)
+        ck, state = loop.its("polish")
+        pol = loop.run("polish", lambda: S.fit_members(lay_w, [best_fit.names], loc.data, width=w_w, starts=[start],
+                                                       max_iterations=loop.max_iterations,
+                                                       progress=loop.fit_progress("polish"), checkpoint=ck, resume=state))[0]
+        loop.timings["polishing fit"] = time.perf_counter() - t
+        if not pol.failed and pol.chi2 < best_fit.chi2:
+            loop.note("name", "polished", damper=legs[0], before=best_fit.chi2 / n, after=pol.chi2 / n)
+            layout, width, best_fit = lay_w, w_w, pol
+            model = S.channels(layout, [pol], loc.data, width)[0][0]
+        else:
+            loop.note("name", "polish_no_gain")
+    se_idx, s2 = S.standard_errors(layout, best_fit, loc.data, b.records, width)
+    names = (["cd_scale"] + [f"{c}.{p}" for c, p in layout.entries]
+             + [f"cd_factor_damper_{d}" for d in legs[1:1 + layout.leg_cd]])
+    for i, e in se_idx.items():
+        if i < len(names):
+            values[names[i]] = float(best_fit.theta[i])
+            se[names[i]] = e
+    loop.note("name", "standard_errors", reduced_chi2=s2)
+    return NameStage(layout, width, best_fit, model, values, se)
+
+
+@dataclasses.dataclass
+class ModelStage:
+    """The improved model: its damper sets (the found Cd scales, the carried quasi-static parameters at the
+    found value), where it still disagrees, the learned term, the quasi-static check."""
+
+    damper_sets: dict
+    located: Optional[object]
+    unexplained: Optional[object]
+    quasi_static_check: dict
+
+
+def model_stage(loop: Loop, b: BaselineStage, loc: LocateStage, pair: PairStage, nm: NameStage, learn: str,
+                learn_steps: int) -> ModelStage:
+    """Locate the improved model's mismatch, fit a learned term where structure is left (``learn``), carry the
+    found value into the damper sets, and check a damper-side answer against the quasi-static tests."""
+    n, legs, dataset, base = b.records.n_residuals, loop.legs, loop.dataset, loop.base
+    best_fit, layout = nm.best_fit, nm.layout
+    located1 = (L.locate(_residuals(b.records, nm.model, loc.test_ids) + loc.qs_residuals, loc.phases)
+                if nm.model is not None else None)
+    unexplained = None
+    if learn == "always" or (learn == "auto" and best_fit.chi2 / n > DISCOVER_IF_REDUCED_CHI2):
+        t = time.perf_counter()
+        unexplained = loop.run("learned", lambda: learn_residual(layout, best_fit, b.records, b.params_by_leg,
+                                                                 located1 or loc.located, carries=b.carries,
+                                                                 steps=learn_steps, progress=loop.progress))
+        loop.timings["learned residual"] = time.perf_counter() - t
+        loop.note("model", "learned", significant=bool(unexplained.significant), text=unexplained.text)
+    improved_sets = {d: dict(b.sets[d]) for d in legs}
+    for d, scale in zip(legs, np.asarray(P.cd_scales(layout, best_fit.theta, len(legs), np))):
+        improved_sets[d]["discharge_coefficient"] = b.sets[d]["discharge_coefficient"] * float(scale)
+    carried_chi2 = {}
+    for c in b.carries:
+        if c.candidate in best_fit.names:  # the improved model's quasi-static parameters: refitted at the winner's value
+            v = float(best_fit.theta[layout.index(c.candidate, c.parameter)])
+            improved_sets, carried_chi2[c.candidate] = C.exact_sets(c, dataset, base, improved_sets, v)
+            loop.note("model", "carried_exact", candidate=c.candidate, value=v, chi2_per_sample=carried_chi2[c.candidate] / c.n_qs,
+                      path_chi2_per_sample=(c.qs_chi2_knots[0] + c.qs_delta_chi2(v)) / c.n_qs)
+    qs_check = {}
+    if pair.winner is not None:
+        t = time.perf_counter()
+        qs_check = quasi_static_check(dataset, legs, base, b.sets, improved_sets, layout, best_fit, carried_chi2)
+        if qs_check:
+            loop.timings["quasi-static check"] = time.perf_counter() - t
+            loop.note("model", "quasi_static_check", carried=bool(qs_check["carried"]),
+                      before=qs_check["chi2_per_sample_before"], after=qs_check["chi2_per_sample_after"],
+                      effects=list(qs_check["effects"]))
+    return ModelStage(improved_sets, located1, unexplained, qs_check)
+
+
 def diagnose_loop(dataset, base, effects: Sequence[str], *, progress: Optional[Callable] = None, message: Callable = print,
-             stage_cache: Optional[Callable] = None, max_iterations: int = 10, given_sets: Optional[dict] = None,
-             learn: str = "auto", learn_steps: int = 150, iterations: Optional[Callable] = None, polish: bool = True) -> Diagnosis:
-    """Run the whole loop on ``dataset`` for the catalogue ``effects``.
+                  stage_cache: Optional[Callable] = None, max_iterations: int = 10, given_sets: Optional[dict] = None,
+                  learn: str = "auto", learn_steps: int = 150, iterations: Optional[Callable] = None, polish: bool = True) -> Diagnosis:
+    """Run the whole loop on ``dataset`` for the catalogue ``effects``: the stages above, in order.
 
     ``stage_cache(name, fn)`` (optional) runs ``fn()`` or returns its checkpointed result;
     ``iterations(name) -> (checkpoint, resume)`` (optional) checkpoints the batched fits between
@@ -305,245 +686,29 @@ def diagnose_loop(dataset, base, effects: Sequence[str], *, progress: Optional[C
     replaces the baseline identification; ``learn``: ``"auto"`` fits a learned residual term
     when the best model still leaves ``chi2/N > DISCOVER_IF_REDUCED_CHI2``, ``"always"``, ``"never"``.
     """
-    run = stage_cache or (lambda name, fn: fn())
-    its = iterations or (lambda name: (None, None))
-    timings, notes = {}, []
     t0 = time.perf_counter()
-    legs = sorted({d for t in dataset.drops() for d in t.stroke_m})
-    if given_sets is not None:
-        missing = [d for d in legs if d not in given_sets]
-        if missing:
-            from ..fit import FitError
-
-            raise FitError(f"--baseline: the parameter file has no set for damper(s) {missing}, recorded in the drops")
-        sets = {d: dict(given_sets[d]) for d in legs}
-        notes.append("baseline damper parameters given (--baseline), not identified from this dataset.")
-    else:
-        sets = run("baseline", lambda: baseline_sets(dataset, legs, base, progress))
-    timings["baseline identification"] = time.perf_counter() - t0
-    params_by_leg = {d: base.replace(damper=DamperParams(**sets[d])) for d in legs}
-    records = P.drop_records(dataset, legs)
-    n = records.n_residuals
-    # the quasi-static tests carried along: a candidate they see re-identifies the quasi-static
-    # parameters along its own parameter (else the baseline's sets, fitted without it, absorb it)
-    t = time.perf_counter()
-    carries = []
-    for e in effects:
-        if CATALOGUE[e].quasi_static and dataset.quasi_static():
-            cb = (lambda k, i, c, e=e: progress(f"quasi-static refit {e} {k + 1}/{C.CARRY_KNOTS}", i, c)) if progress else None
-            carry = run(f"carry.{e}", lambda e=e, cb=cb: C.profile(dataset, legs, base, sets, e, progress=cb))
-            if carry is not None:
-                carries.append(carry)
-    if carries:
-        timings["quasi-static refits"] = time.perf_counter() - t
-        if given_sets is not None:
-            given, own = quasi_static_chi2(_qs_residuals(dataset, legs, base, sets)), carries[0].qs_chi2_knots[0] / carries[0].n_qs
-            notes.append(f"the --baseline sets' quasi-static parameters were replaced by this campaign's own refit of the "
-                         f"paper's model, the carried quasi-static tests' reference (their chi2/N there {given:.4g} -> "
-                         f"{own:.4g}; the discharge coefficients kept).")
-            if given - own > GIVEN_QS_TOLERANCE:
-                message(f"warning: the --baseline damper sets fit this campaign's quasi-static tests at chi2/N {given:.4g}, "
-                        f"its own refit at {own:.4g}: they do not describe these dampers' quasi-static tests")
-        sets = quasi_static_reference(sets, carries)
-        params_by_leg = {d: base.replace(damper=DamperParams(**sets[d])) for d in legs}
-        notes.extend(C.describe(c, sets) for c in carries)
-    layout = P.Layout.of(effects, carry=carries)
-    # a candidate that extends another (a second body mode) is not screened alone: the pair stage tries it with that one
-    screened = [e for e in effects if not CATALOGUE[e].extends]
-    width = 1 + max(len(CATALOGUE[e].fit) for e in screened)
-    members = [()] + [(e,) for e in screened]
-    data = P.make_data(records, params_by_leg, carries)
-    test_ids = {t.condition: t.id for t in dataset.drops()}
-    phases = _phases(dataset)
-
-    # ------------------------------------------------ locate: the baseline at its start, then fitted
-    t = time.perf_counter()
-    starts = [None] * len(members)
-    u_start = S.members_arrays(layout, members, width)[1]
-    start_model, _ = S.evaluate(layout, list(zip(members, u_start)), data, width)  # the fits' compiled model
-    qs_res = _qs_residuals(dataset, legs, base, sets)
-    located0 = L.locate(_residuals(records, start_model[0], test_ids) + qs_res, phases)
-    # the common Cd scale first (one batched evaluation, same compiled function): every member starts
-    # from it, so no candidate's fit begins by compensating a Cd offset the baseline itself removes
-    grid = np.linspace(0.97, 1.06, len(members))
-    lo, hi = P.CD_SCALE_BOUNDS
-    grid_rows = [((), np.concatenate([[P.to_unconstrained(g, lo, hi, True)], np.zeros(width - 1)])) for g in grid]
-    chi = S.chi2_total(*S.evaluate(layout, grid_rows, data, width), records)
-    i = int(np.clip(np.argmin(chi), 1, len(grid) - 2))
-    a, b_, c_ = np.polyfit(grid[i - 1:i + 2], chi[i - 1:i + 2], 2)
-    cd0 = float(np.clip(-b_ / (2 * a) if a > 0 else grid[i], grid[0], grid[-1]))
-    starts = [dict(s or {}, cd_scale=cd0) for s in starts]
-    notes.append(f"all members start from the common discharge-coefficient scale {cd0:.4f} (a batched scan of the baseline).")
-    # one-parameter candidates: the best of a few values of the parameter (batched, same compiled model)
-    t_scan = time.perf_counter()
-    scanned = S.scan_starts(layout, screened, data, records, width, cd0)
-    timings["start scan"] = time.perf_counter() - t_scan
-    for e, (x, c, c0) in scanned.items():
-        starts[members.index((e,))][f"{e}.{CATALOGUE[e].fit[0]}"] = x
-    if scanned:
-        notes.append("one-parameter candidates start from a batched scan of their parameter: " + "; ".join(
-            f"{e}.{CATALOGUE[e].fit[0]} = {x:.3g} (chi2 {c0:.0f} -> {c:.0f})" for e, (x, c, c0) in scanned.items()) + ".")
-    # the candidates' own start hints from what is located (a body mode's spectral peak, a tilt from the
-    # touchdown times), in the catalogue's order so the notes read the same whatever the order of effects
-    evidence = Evidence(dataset.drops(), legs, float(base.vehicle.gravity_m_s2), lambda: accel_peaks(located0))
-    for e, hinted in apply_hints([c for c in CATALOGUE if c in screened], evidence, notes).items():
-        starts[members.index((e,))].update(hinted)
-    timings["locate"] = time.perf_counter() - t - timings["start scan"]
-
-    # ------------------------------------------------ test: every candidate at once on all drops
-    t = time.perf_counter()
-    ck_screen, state_screen = its("screen")
-    fits = run("screen", lambda: S.fit_members(layout, members, data, width=width, starts=starts, max_iterations=max_iterations,
-                                               tol=S.RANK_TOL,
-                                               progress=(lambda i, c: progress("screen", i, c)) if progress else None,
-                                               checkpoint=ck_screen, resume=state_screen))
-    timings["screening fit"] = time.perf_counter() - t
-    models, ok = S.channels(layout, fits, data, width)
-    chi_ch = [S.chi2_of(m, records) for m in models]
-    prelim = S.score(fits, n, {}, chi_ch, layout)
-    top = [s.names for s in prelim[1:] if np.isfinite(s.delta_bic) and s.delta_bic < -S.BIC_THRESHOLD][:TOP_HELDOUT]
-
-    # ------------------------------------------------ held-out prediction of the best few
-    t = time.perf_counter()
-    heldout, heldout_channels = {}, {}
-    if top:
-        sub = [()] + top
-        sub_starts = [layout.starts_of(fits[members.index(m)].theta, m) for m in sub]
-        chi2_by_key = run("heldout", lambda: S.heldout_chi2(layout, sub, records, params_by_leg, width, progress=progress,
-                                                            starts=sub_starts, max_iterations=max_iterations, iterations=iterations,
-                                                            carries=carries))
-        gains, per_channel = S.heldout_gains(chi2_by_key)
-        for key, rows in per_channel.items():
-            heldout_channels[key] = {"+".join(m) or "baseline": row for m, row in zip(sub, rows)}
-        for key, g in gains.items():
-            full = np.full(len(members), np.nan)
-            for j, m in enumerate(sub):
-                full[members.index(m)] = g[j]
-            heldout[key] = full
-    timings["held-out fits"] = time.perf_counter() - t
-    ranking = S.score(fits, n, heldout, chi_ch, layout)
-    failed = [s.label for s in ranking if s.failed]
-    winner = next((s for s in ranking[1:] if s.significant), None)
-
-    # ------------------------------------------------ one effect not enough? try pairs with the winner
-    combination = None
-    best_fit = fits[0]
-    after_model = None
-    if winner is not None:
-        best_fit = fits[members.index(winner.names)]
-        red = best_fit.chi2 / n
-        ext, others = pair_partners(winner.names, ranking, effects)
-        if red > COMBINE_IF_REDUCED_CHI2 and (ext or others):
-            t = time.perf_counter()
-            pairs = [winner.names] + [winner.names + (o,) for o in ext + others]
-            w2 = 1 + max(sum(len(CATALOGUE[c].fit) for c in m) for m in pairs)
-            ws = layout.starts_of(best_fit.theta, winner.names)
-            ck_pairs, state_pairs = its("pairs")
-            # each pair starts from the winner's fit and the second effect's own screening fit; an
-            # extension (never screened) from its catalogue start, or its own hint from the winner's residuals
-            own = {o: layout.starts_of(fits[members.index((o,))].theta, (o,), cd_scale=False) for o in others}
-            winner_model = models[members.index(winner.names)]
-            own.update(apply_hints(ext, Evidence(dataset.drops(), legs, float(base.vehicle.gravity_m_s2),
-                                                 lambda: accel_peaks(L.locate(_residuals(records, winner_model, test_ids), phases))),
-                                   notes))
-            pair_starts = [ws] + [{**ws, **own[o]} for o in ext + others]
-            pfits = run("pairs", lambda: S.fit_members(layout, pairs, data, width=w2, starts=pair_starts,
-                                                       max_iterations=max_iterations, tol=S.RANK_TOL,
-                                                       progress=(lambda i, c: progress("pairs", i, c)) if progress else None,
-                                                       checkpoint=ck_pairs, resume=state_pairs))
-            pm, _ = S.channels(layout, pfits, data, w2)
-            pair_models = pm
-            pscore = S.score(pfits, n, {}, [S.chi2_of(m, records) for m in pm], layout)
-            combination = pscore
-            second = next((s for s in pscore[1:] if s.delta_bic < -S.BIC_THRESHOLD), None)
-            timings["pair fits"] = time.perf_counter() - t
-            if second is not None:
-                notes.append(f"one effect was not enough (chi2/N {red:.2f} with {winner.label}); {second.label} "
-                             f"lowers the criterion by a further {-second.delta_bic:.0f}.")
-                winner = second
-                best_fit = pfits[pairs.index(second.names)]
-                width = w2  # the winner's compiled program: its width
-                after_model = pair_models[pairs.index(second.names)]
-    finding = winner.label if winner is not None else "none"
-
-    # ------------------------------------------------ name and model: polish, values, errors, before/after
-    se, values = {}, {}
-    if winner is not None:
-        if after_model is None:
-            after_model = models[members.index(best_fit.names)]
-        if polish and len(legs) > 1:
-            # the winner alone, with each leg's discharge coefficient free relative to the first's: the
-            # baseline's per-damper Cd errors (the local damper stage's, 0.1-0.2 % apart after the common
-            # scale) otherwise pass into the effect's parameters (measured: docs/diagnose.md)
-            t = time.perf_counter()
-            lay_w = P.Layout.of(best_fit.names, leg_cd=len(legs) - 1, carry=layout.carry)
-            w_w = lay_w.size
-            start = layout.starts_of(best_fit.theta, best_fit.names)
-            ck_pol, state_pol = its("polish")
-            pol = run("polish", lambda: S.fit_members(lay_w, [best_fit.names], data, width=w_w, starts=[start],
-                                                      max_iterations=max_iterations,
-                                                      progress=(lambda i, c: progress("polish", i, c)) if progress else None,
-                                                      checkpoint=ck_pol, resume=state_pol))[0]
-            timings["polishing fit"] = time.perf_counter() - t
-            if not pol.failed and pol.chi2 < best_fit.chi2:
-                notes.append(f"polished with each damper's discharge coefficient free relative to damper {legs[0]}'s: "
-                             f"chi2/N {best_fit.chi2 / n:.4f} -> {pol.chi2 / n:.4f}; the values, errors and damper sets below are the "
-                             "polished fit's.")
-                layout, width, best_fit = lay_w, w_w, pol
-                after_model = S.channels(layout, [pol], data, width)[0][0]
-            else:
-                notes.append("the polishing fit (each damper's Cd free) did not lower the chi-square; the screening fit stands.")
-        se_idx, s2 = S.standard_errors(layout, best_fit, data, records, width)
-        names = (["cd_scale"] + [f"{c}.{p}" for c, p in layout.entries]
-                 + [f"cd_factor_damper_{d}" for d in legs[1:1 + layout.leg_cd]])
-        for i, e in se_idx.items():
-            if i < len(names):
-                values[names[i]] = float(best_fit.theta[i])
-                se[names[i]] = e
-        notes.append(f"standard errors scaled by the winner's reduced chi-square {s2:.3f}; statistical only, and "
-                     "conditional on the baseline damper sets (whose own errors they do not carry).")
-    located1 = L.locate(_residuals(records, after_model, test_ids) + qs_res, phases) if after_model is not None else None
-    unexplained = None
-    if learn == "always" or (learn == "auto" and best_fit.chi2 / n > DISCOVER_IF_REDUCED_CHI2):
-        t = time.perf_counter()
-        unexplained = run("learned", lambda: learn_residual(layout, best_fit, records, params_by_leg, located1 or located0, carries=carries,
-                                                            steps=learn_steps, progress=progress))
-        timings["learned residual"] = time.perf_counter() - t
-        notes.append(("unexplained structure: " if unexplained.significant else "no significant unexplained structure: ")
-                     + unexplained.text + ".")
-    base_model = models[0]
-    improved_sets = {d: dict(sets[d]) for d in legs}
-    for d, scale in zip(legs, np.asarray(P.cd_scales(layout, best_fit.theta, len(legs), np))):
-        improved_sets[d]["discharge_coefficient"] = sets[d]["discharge_coefficient"] * float(scale)
-    carried_chi2 = {}
-    for c in carries:
-        if c.candidate in best_fit.names:  # the improved model's quasi-static parameters: refitted at the winner's value
-            v = float(best_fit.theta[layout.index(c.candidate, c.parameter)])
-            improved_sets, carried_chi2[c.candidate] = C.exact_sets(c, dataset, base, improved_sets, v)
-            notes.append(f"{c.candidate}'s quasi-static parameters refitted at its value {v:.5g}: quasi-static chi2/N "
-                         f"{carried_chi2[c.candidate] / c.n_qs:.4f} (the interpolated path's "
-                         f"{(c.qs_chi2_knots[0] + c.qs_delta_chi2(v)) / c.n_qs:.4f}).")
-    qs_check = {}
-    if winner is not None:
-        t = time.perf_counter()
-        qs_check = quasi_static_check(dataset, legs, base, sets, improved_sets, layout, best_fit, carried_chi2)
-        if qs_check:
-            timings["quasi-static check"] = time.perf_counter() - t
-            how = ("which the fits counted (carried along)" if qs_check["carried"]
-                   else "which the candidates were not fitted to")
-            notes.append(f"the quasi-static tests, {how}: chi2/N "
-                         f"{qs_check['chi2_per_sample_before']:.4f} (paper's model) -> {qs_check['chi2_per_sample_after']:.4f} "
-                         f"(with {', '.join(qs_check['effects'])}).")
-    timings["total"] = time.perf_counter() - t0
+    loop = Loop(dataset, base, list(effects), sorted({d for t in dataset.drops() for d in t.stroke_m}), max_iterations,
+                progress, message, stage_cache or (lambda name, fn: fn()), iterations or (lambda name: (None, None)), iterations)
+    b = baseline_stage(loop, given_sets)
+    loc = locate_stage(loop, b)
+    scr = screen_stage(loop, b, loc)
+    held = heldout_stage(loop, b, loc, scr)
+    pair = pair_stage(loop, b, loc, scr, held)
+    nm = name_stage(loop, b, loc, pair, polish)
+    mod = model_stage(loop, b, loc, pair, nm, learn, learn_steps)
+    loop.timings["total"] = time.perf_counter() - t0
+    records, n = b.records, b.records.n_residuals
+    base_model = scr.models[0]
     return Diagnosis(
-        finding=finding, ranking=ranking, located_before=located0, located_after=located1,
-        rrms_before=S.rrms_table(base_model, records),
-        rrms_after=S.rrms_table(after_model, records) if after_model is not None else {},
-        winner_values=values, winner_std_error=se, reduced_chi2={s.label: s.chi2 / n for s in ranking}, n_residuals=n,
-        damper_sets=improved_sets, combination=combination, notes=notes, timings=timings, baseline_sets=sets,
-        residuals_before=_residuals(records, base_model, test_ids),
-        residuals_after=_residuals(records, after_model, test_ids) if after_model is not None else [],
-        failed=failed, unexplained=unexplained, heldout_by_channel=heldout_channels, quasi_static_check=qs_check,
+        finding=pair.winner.label if pair.winner is not None else "none", ranking=held.ranking, located_before=loc.located,
+        located_after=mod.located, rrms_before=S.rrms_table(base_model, records),
+        rrms_after=S.rrms_table(nm.model, records) if nm.model is not None else {},
+        winner_values=nm.values, winner_std_error=nm.std_error, reduced_chi2={s.label: s.chi2 / n for s in held.ranking},
+        n_residuals=n, damper_sets=mod.damper_sets, combination=pair.combination, notes=loop.notes, timings=loop.timings,
+        baseline_sets=b.sets, residuals_before=_residuals(records, base_model, loc.test_ids),
+        residuals_after=_residuals(records, nm.model, loc.test_ids) if nm.model is not None else [],
+        failed=held.failed, unexplained=mod.unexplained, heldout_by_channel=held.heldout_channels,
+        quasi_static_check=mod.quasi_static_check,
         n_channel={ch: int(np.sum(records.weight[ch] > 0)) * len(records.time_s) for ch in records.weight},
     )
 
