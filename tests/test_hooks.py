@@ -1,8 +1,8 @@
 """The candidates' start hooks and the one drop path (fast: nothing is compiled or integrated).
 
-The hooks (:meth:`lsdjax.catalogue.Candidate.hint`) must give the diagnosis loop exactly the
-starts and notes its candidate-specific code gave before they existed; the reference functions
-below are that code, kept here as the oracle.  The drop path: :meth:`Simulation.drop`, the
+The hooks (:meth:`lsdjax.catalogue.Candidate.hint`) give the diagnosis loop each candidate's
+start from what is located: a body mode's spectral peak in its band, a tilt from the legs'
+touchdown times (checked on small synthetic inputs with known answers).  The drop path: :meth:`Simulation.drop`, the
 catalogue's variants, the campaign wrapper and the sweep's landing program all reach
 :func:`lsdjax.simulation.drop_solution`, the one landing integration.
 """
@@ -17,67 +17,6 @@ from lsdjax.catalogue import CATALOGUE, Evidence, build_variant
 from lsdjax.diagnose._run import accel_peaks, apply_hints, tilt_start
 
 G = 9.81
-
-
-# ----------------------------------------------------------------------------- the old code (the oracle)
-def _old_screen_starts(located0, effects, dataset, legs, g):
-    """diagnose_loop's body_flexibility and asymmetric_landing starts before the hooks (from git history)."""
-    starts, notes = {e: {} for e in effects}, []
-    lo_f, hi_f = CATALOGUE["body_flexibility"].bounds("frequency_hz")
-    acc = [c for c in located0.channels if c.channel == "accel_m_s2" and c.significant and c.spectrum.significant
-           and 2 * lo_f <= c.spectrum.peak_hz <= hi_f]
-    if "body_flexibility" in effects and acc:
-        f = float(acc[0].spectrum.peak_hz)
-        starts["body_flexibility"]["body_flexibility.frequency_hz"] = f
-        notes.append(f"body_flexibility fitted from the acceleration residual's spectral peak, {f:.1f} Hz.")
-    tilt = _old_tilt_start(dataset, legs, g) if "asymmetric_landing" in effects else None
-    if tilt:
-        starts["asymmetric_landing"].update(tilt)
-        notes.append("asymmetric_landing fitted from the tilt the legs' touchdown times imply: "
-                     + ", ".join(f"{k.split('.')[1]} {1e3 * v:.2f} mm" for k, v in tilt.items()) + ".")
-    return starts, notes
-
-
-def _old_tilt_start(dataset, legs, gravity_m_s2, threshold_m=2.0e-4):
-    if sorted(legs) != [1, 2, 3, 4]:
-        return None
-    tx, ty = [], []
-    for t in dataset.drops():
-        if not all(k in t.stroke_m for k in legs):
-            return None
-        v_td = float(np.sqrt(2.0 * gravity_m_s2 * t.drop_height_m))
-        times = {}
-        for k in legs:
-            above = np.flatnonzero(np.asarray(t.stroke_m[k]) > threshold_m)
-            if not len(above):
-                return None
-            times[k] = float(t.time_s[above[0]])
-        dh = {k: v_td * (times[k] - np.mean(list(times.values()))) for k in legs}
-        tx.append(0.5 * (dh[1] - dh[3]))
-        ty.append(0.5 * (dh[2] - dh[4]))
-    if not tx:
-        return None
-    x, y = float(np.mean(tx)), float(np.mean(ty))
-    if max(abs(x), abs(y)) < 2.0e-4:
-        return None
-    lo, hi = CATALOGUE["asymmetric_landing"].bounds("tilt_x_m")
-    clip = lambda v: float(np.clip(v, 0.95 * lo, 0.95 * hi))
-    return {"asymmetric_landing.tilt_x_m": clip(x), "asymmetric_landing.tilt_y_m": clip(y)}
-
-
-def _old_extension_start(name, located, notes):
-    """extension_start before the hooks, given the winner's located residuals."""
-    cand = CATALOGUE[name]
-    if "frequency_hz" not in cand.fit:
-        return {}
-    lo_f, hi_f = cand.bounds("frequency_hz")
-    acc = [c for c in located.channels if c.channel == "accel_m_s2" and c.significant and c.spectrum.significant
-           and lo_f <= c.spectrum.peak_hz <= hi_f]
-    if not acc:
-        return {}
-    f = float(acc[0].spectrum.peak_hz)
-    notes.append(f"{name} fitted from the spectral peak of the winner's acceleration residual, {f:.1f} Hz.")
-    return {f"{name}.frequency_hz": f}
 
 
 # ----------------------------------------------------------------------------- small synthetic inputs
@@ -118,44 +57,58 @@ DATASETS = {
 }
 
 
-@pytest.mark.parametrize("located", sorted(LOCATED))
-@pytest.mark.parametrize("drops", sorted(DATASETS))
+BOUND_X = CATALOGUE["asymmetric_landing"].bounds("tilt_x_m")
+
+
+def _evidence(drops, located="nothing"):
+    legs = sorted({k for t in DATASETS[drops] for k in t.stroke_m})
+    return Evidence(DATASETS[drops], legs, G, lambda: accel_peaks(LOCATED[located]))
+
+
+def test_tilt_hint_recovers_the_tilt_the_touchdowns_imply():
+    """A leg dropped from h + dh touches down dh / v_td later: the hook reads the tilt back from the times."""
+    hint = CATALOGUE["asymmetric_landing"].hint(_evidence("tilted"))
+    assert hint.values["tilt_x_m"] == pytest.approx(-2.5e-3, abs=3e-4)
+    assert hint.values["tilt_y_m"] == pytest.approx(8.0e-3, abs=3e-4)
+    assert "tilt_y_m 8.0" in hint.note and "mm" in hint.note
+    clipped = CATALOGUE["asymmetric_landing"].hint(_evidence("clipped")).values
+    assert clipped["tilt_x_m"] == pytest.approx(0.95 * BOUND_X[1])  # beyond the bound: 95 % of it
+    assert CATALOGUE["asymmetric_landing"].hint(_evidence("level")) is None  # nothing to start from
+    assert CATALOGUE["asymmetric_landing"].hint(_evidence("three_legs")) is None  # the tilt needs all four legs
+
+
+@pytest.mark.parametrize("located, want_hz", [("in_band", 27.46), ("second_only", 57.25), ("nothing", None)])
+def test_body_mode_hint_is_the_first_located_peak_in_its_band(located, want_hz):
+    """The first significant acceleration peak between twice the mode's lowest frequency and its highest."""
+    hint = CATALOGUE["body_flexibility"].hint(_evidence("level", located))
+    if want_hz is None:
+        assert hint is None
+    else:
+        assert hint.values == {"frequency_hz": want_hz} and f"{want_hz:.1f} Hz" in hint.note
+
+
 @pytest.mark.parametrize("effects", [
     ["body_flexibility", "asymmetric_landing", "strut_compliance"],
-    ["asymmetric_landing", "compliant_ground", "body_flexibility"],  # another order: the notes keep the old order
-    ["strut_compliance"],
+    ["asymmetric_landing", "compliant_ground", "body_flexibility"],
 ])
-def test_screen_hints_give_the_old_starts_and_notes(located, drops, effects):
-    ds = SimpleNamespace(drops=lambda: DATASETS[drops])
-    legs = sorted({k for t in DATASETS[drops] for k in t.stroke_m})
-    want_starts, want_notes = _old_screen_starts(LOCATED[located], effects, ds, legs, G)
+def test_hints_apply_in_catalogue_order_whatever_the_order_of_effects(effects):
     notes = []
-    ev = Evidence(ds.drops(), legs, G, lambda: accel_peaks(LOCATED[located]))
-    got = apply_hints([c for c in CATALOGUE if c in effects], ev, notes)  # as diagnose_loop calls it
-    assert {e: got.get(e, {}) for e in effects} == want_starts
-    assert notes == want_notes
+    got = apply_hints([c for c in CATALOGUE if c in effects], _evidence("tilted", "in_band"), notes)  # as the loop calls it
+    assert got["body_flexibility"] == {"body_flexibility.frequency_hz": 27.46}
+    assert set(got["asymmetric_landing"]) == {"asymmetric_landing.tilt_x_m", "asymmetric_landing.tilt_y_m"}
+    assert got.get("strut_compliance", {}) == {} and got.get("compliant_ground", {}) == {}  # no hook: the catalogue's start
+    assert [n.split(" ")[0] for n in notes] == ["body_flexibility", "asymmetric_landing"]
 
 
-def test_the_synthetic_cases_exercise_every_branch():
-    """The oracle's answers differ between the cases, so the comparison above tests something."""
-    ds = lambda k: SimpleNamespace(drops=lambda: DATASETS[k])
-    assert _old_tilt_start(ds("tilted"), [1, 2, 3, 4], G)["asymmetric_landing.tilt_y_m"] == pytest.approx(8.0e-3, abs=3e-4)
-    assert _old_tilt_start(ds("clipped"), [1, 2, 3, 4], G)["asymmetric_landing.tilt_x_m"] == pytest.approx(0.95 * 0.02)
-    assert _old_tilt_start(ds("level"), [1, 2, 3, 4], G) is None
-    assert _old_tilt_start(ds("three_legs"), [1, 2, 3], G) is None
-    starts, notes = _old_screen_starts(LOCATED["in_band"], ["body_flexibility"], ds("level"), [1, 2, 3, 4], G)
-    assert starts["body_flexibility"] == {"body_flexibility.frequency_hz": 27.46} and len(notes) == 1
-    assert _old_screen_starts(LOCATED["nothing"], ["body_flexibility"], ds("level"), [1, 2, 3, 4], G) == ({"body_flexibility": {}}, [])
-
-
-@pytest.mark.parametrize("located", sorted(LOCATED))
-def test_the_extensions_hint_gives_the_old_pair_start(located):
-    want_notes, notes = [], []
-    want = {e: _old_extension_start(e, LOCATED[located], want_notes) for e in ["second_body_mode"]}
-    calls = []
+@pytest.mark.parametrize("located, want_hz", [("in_band", 61.7), ("second_only", 57.25), ("nothing", None)])
+def test_the_extensions_hint_reads_the_winners_residual_in_its_own_range(located, want_hz):
+    """second_body_mode's start: the first located peak in its own range (40-200 Hz), located once, then kept."""
+    notes, calls = [], []
     ev = Evidence([], [1, 2, 3, 4], G, lambda: calls.append(1) or accel_peaks(LOCATED[located]))
-    assert apply_hints(["second_body_mode"], ev, notes) == want and notes == want_notes
-    assert ev.accel_peaks_hz == tuple(accel_peaks(LOCATED[located])) and len(calls) == 1  # located once, then kept
+    got = apply_hints(["second_body_mode"], ev, notes)
+    assert got == {"second_body_mode": {} if want_hz is None else {"second_body_mode.frequency_hz": want_hz}}
+    assert len(notes) == (0 if want_hz is None else 1)
+    assert ev.accel_peaks_hz == tuple(accel_peaks(LOCATED[located])) and len(calls) == 1
 
 
 def test_second_mode_hint_reads_its_own_band():
@@ -168,7 +121,8 @@ def test_second_mode_hint_reads_its_own_band():
 
 def test_tilt_start_is_the_hook_applied():
     ds = SimpleNamespace(drops=lambda: DATASETS["tilted"])
-    assert tilt_start(ds, [1, 2, 3, 4], G) == _old_tilt_start(ds, [1, 2, 3, 4], G)
+    hint = CATALOGUE["asymmetric_landing"].hint(_evidence("tilted"))
+    assert tilt_start(ds, [1, 2, 3, 4], G) == {f"asymmetric_landing.{k}": v for k, v in hint.values.items()}
 
 
 def test_the_loop_names_no_candidate():
