@@ -83,9 +83,32 @@ def run_fit(*args, timeout=900):
 
 
 @pytest.fixture(scope="session")
-def fitted(tmp_path_factory):
-    """One fit of the bundled campaign (all dampers), shared by the fit and diagnosis tests."""
-    out = tmp_path_factory.mktemp("fit") / "out"
-    r = run_fit("--dampers", "all", "--out", out)
+def fitted(tmp_path_factory, worker_id):
+    """One fit of the bundled campaign (all dampers), shared by the fit and diagnosis tests.
+
+    Under pytest-xdist the workers of one run share it: the first to ask runs the fit in the run's
+    common temporary folder while the others wait on a lock, then read its outputs (the fit takes
+    minutes; each worker would otherwise repeat it)."""
+    from types import SimpleNamespace
+
+    if worker_id == "master":  # no xdist: this process's own folder
+        out = tmp_path_factory.mktemp("fit") / "out"
+        r = run_fit("--dampers", "all", "--out", out)
+        assert r.returncode == 0, r.stderr[-3000:]
+        return out, r
+    shared = tmp_path_factory.getbasetemp().parent / "shared_fit"  # one folder per test run, common to its workers
+    shared.mkdir(exist_ok=True)
+    out = shared / "out"
+    with open(shared / "lock", "w") as lock:
+        import fcntl
+
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not (shared / "returncode").exists():
+            r = run_fit("--dampers", "all", "--out", out)
+            (shared / "stderr").write_text(r.stderr)
+            (shared / "stdout").write_text(r.stdout)
+            (shared / "returncode").write_text(str(r.returncode))
+        r = SimpleNamespace(returncode=int((shared / "returncode").read_text()), stderr=(shared / "stderr").read_text(),
+                            stdout=(shared / "stdout").read_text())
     assert r.returncode == 0, r.stderr[-3000:]
     return out, r

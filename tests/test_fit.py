@@ -200,14 +200,16 @@ def test_lm_in_chunks_steps_only_the_unfinished_members_to_the_same_bits(monkeyp
 
 
 def test_python_api_matches_the_command_line(fitted, tmp_path):
-    """``lsdjax.identify`` is what the command line runs: damper 1's quasi-static parameters agree with the
-    CLI's fit of all four (independent members of one batched problem), and ``.save`` writes a loadable set."""
+    """``lsdjax.identify`` is what the command line runs: the same quasi-static stage on the same dampers gives
+    the command line's parameters (the same compiled problem on the same data), and ``.save`` writes a
+    loadable set."""
     out, _ = fitted
-    ident = L.identify(BUNDLED, dampers=[1], stages=["qs"], progress=False)
+    ident = L.identify(BUNDLED, dampers="all", stages=["qs"], progress=False)
     cli = L.load_parameter_set(out / "params.toml")
-    for n in L.fit.QS_NAMES:
-        assert ident.sets[1][n] == pytest.approx(float(getattr(cli.dampers[1], n)), rel=1e-5), n
-        assert ident.std_errors[1][n] > 0
+    for d in ident.dampers:
+        for n in L.fit.QS_NAMES:
+            assert ident.sets[d][n] == pytest.approx(float(getattr(cli.dampers[d], n)), rel=1e-9), (d, n)
+            assert ident.std_errors[d][n] > 0
     assert ident.validation == {} and "qs" in ident.stages and "drop" not in ident.stages
     files = ident.save(tmp_path / "api")
     assert [f.name for f in files[:2]] == ["params.toml", "report.md"] and all(f.exists() for f in files)
