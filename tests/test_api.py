@@ -176,3 +176,20 @@ def test_api_page_is_generated_from_the_current_docstrings():
     text = (ROOT / "docs" / "api.md").read_text()
     for name in ("L.identify(", "L.diagnose(", "L.sweep(", ".save("):
         assert name in text
+
+
+def test_identification_plots_return_figures_without_a_path(tmp_path, paper_set):
+    """A notebook gets a Figure; with a path the same figure is written and the path returned."""
+    from lsdjax.fit import StageResult
+
+    hist = np.array([[1e-3, 2e-3], [5e-4, 1e-3], [4e-4, 9e-4]])
+    qs = StageResult("qs", L.fit.QS_NAMES, [1, 2], {1: {}, 2: {}}, {}, {}, {}, {}, 2, {}, 1, hist, {})
+    ident = L.Identification(parameters=paper_set, std_errors={}, rrms={}, validation={}, stages={"qs": qs}, notes=[],
+                             timings={}, dampers=[1, 2], dataset=L.load_dataset(DATA), options={"window": 31})
+    fig = ident.plot_loss()
+    ax = fig.axes[0]
+    assert ax.get_xlabel() and ax.get_ylabel() and len(ax.get_lines()) == 2
+    path = ident.plot_loss(tmp_path / "loss.png")
+    assert path == tmp_path / "loss.png" and path.stat().st_size > 0
+    with pytest.raises(L.LsdjaxError, match="validation stage was not run"):
+        ident.plot_validation()

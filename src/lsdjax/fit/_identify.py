@@ -158,27 +158,30 @@ class Identification:
     def _base(self):
         return self.parameters.parameters("mean")
 
-    def plot_quasi_static(self, path) -> Path:
-        """Fig. 7: each quasi-static test against the fitted model, with residuals; written to ``path``."""
+    def plot_quasi_static(self, path=None):
+        """Fig. 7: each quasi-static test against the fitted model, with residuals: written to ``path`` (returns
+        the path), or, without one, returned as a matplotlib Figure (for a notebook)."""
         from .. import plots
 
         qs = self.stages.get("qs")
         curves = qs_curves(self.dataset, [d for d in self.dampers if qs is not None and d in qs.params], self._base(), self.sets)
         if not curves:
             raise LsdjaxError("plot_quasi_static: no damper was identified from a quasi-static test")
-        return plots.qs_overlays(curves, Path(path))
+        return plots.build_qs_overlays(curves) if path is None else plots.qs_overlays(curves, Path(path))
 
-    def plot_local(self, path) -> Path:
-        """Fig. 10: the local damper model's force at each damper's set against every drop; written to ``path``."""
+    def plot_local(self, path=None):
+        """Fig. 10: the local damper model's force at each damper's set against every drop, with residuals:
+        written to ``path`` (returns the path), or returned as a Figure."""
         from .. import plots
 
         if "drop" not in self.stages or not self.stages["drop"].params:
             raise LsdjaxError("plot_local: the drop stage identified no damper")
-        return plots.local_overlays(local_curves(self.dataset, self.dampers, self._base(), self.sets, self.options["window"]),
-                                    Path(path))
+        curves = local_curves(self.dataset, self.dampers, self._base(), self.sets, self.options["window"])
+        return plots.build_local_overlays(curves) if path is None else plots.local_overlays(curves, Path(path))
 
-    def plot_validation(self, path_prefix) -> list[Path]:
-        """Figs. 11-14: the 3-DOF model with the mean set against every drop; one file per figure."""
+    def plot_validation(self, path_prefix=None):
+        """Figs. 11-14: the 3-DOF model with the mean set against every drop, with residuals: one file per
+        figure named from ``path_prefix`` (returns the paths), or ``{name: Figure}`` without one."""
         from .. import plots
 
         if not self.simulations:
@@ -191,17 +194,18 @@ class Identification:
                                                            ("stroke_m", "main_force_N", "aux_force_N", "accel_m_s2")},
                                  "measured": {"stroke_m": mean_of(t.stroke_m), "main_force_N": mean_of(t.main_force_N),
                                               "aux_force_N": mean_of(t.aux_force_N), "accel_m_s2": t.accel_m_s2}}
-        return plots.validation_overlays(rows, Path(path_prefix))
+        return plots.build_validation_overlays(rows) if path_prefix is None else plots.validation_overlays(rows, Path(path_prefix))
 
-    def plot_loss(self, path) -> Path:
-        """The loss (best RRMS^2 per damper) against the iteration of every stage; written to ``path``."""
+    def plot_loss(self, path=None):
+        """The loss (best RRMS^2 per damper) against the iteration of every stage: written to ``path`` (returns
+        the path), or returned as a Figure."""
         from .. import plots
 
         hist = {s.stage: (s.dampers if s.stage == "drop" else [d for d in self.dampers if d in s.params], s.history)
                 for s in self.stages.values() if s.history.size}
         if not hist:
             raise LsdjaxError("plot_loss: no stage ran an optimisation")
-        return plots.loss_curves(hist, Path(path))
+        return plots.build_loss_curves(hist) if path is None else plots.loss_curves(hist, Path(path))
 
     def figures(self, out_dir) -> list[Path]:
         """Every figure that applies, written into ``out_dir``."""
