@@ -11,6 +11,7 @@ import jax  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 _CACHE = os.environ.get("LSDJAX_JAX_CACHE", str(ROOT / ".jax_cache"))
+os.environ["LSDJAX_JAX_CACHE"] = _CACHE  # the notebooks' kernels and the CLI subprocesses share it
 jax.config.update("jax_compilation_cache_dir", _CACHE)
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)

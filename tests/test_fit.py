@@ -137,15 +137,22 @@ def test_bad_data_is_a_clear_error(tmp_path):
     assert not (tmp_path / "out" / "params.toml").exists()
 
 
-def test_joint_refit_lowers_the_combined_cost(tmp_path):
-    """--joint refits all 8 parameters on every test; the combined RRMS falls below the two-stage result."""
-    r = run_fit("--dampers", "1", "--joint", "--joint-iterations", "3", "--out", tmp_path / "j")
-    assert r.returncode == 0, r.stderr[-3000:]
-    report = (tmp_path / "j" / "report.md").read_text()
-    line = [x for x in report.splitlines() if "joint refit of all 8 parameters" in x][0]
+def test_joint_refit_lowers_the_combined_cost(fitted, tmp_path):
+    """``joint=True`` refits all 8 parameters of a damper on its quasi-static test and every drop at once, from
+    the two stages' results (here the shared fit's saved stages, loaded as ``resume`` loads them): the combined
+    RRMS falls below the two stages' and the joint stage is checkpointed."""
+    out, _ = fitted
+    ck = tmp_path / "ck"
+    ck.mkdir()
+    for name in ("qs.pkl", "drop.pkl"):
+        shutil.copy(out / ".checkpoints" / name, ck / name)
+    ident = L.identify(BUNDLED, dampers=[1], joint=True, joint_iterations=3, stages=["qs", "drop"], progress=False,
+                       checkpoint_dir=ck, resume=True)
+    line = [x for x in ident.notes if "joint refit of all 8 parameters" in x][0]
     after, before = (float(v.split("%")[0]) for v in line.split("combined RRMS ")[1].split("(from "))
     assert after < before
-    assert float(L.load_parameter_set(tmp_path / "j" / "params.toml").dampers[1].stick_damping_N_s_m) > 0
+    assert ident.sets[1]["stick_damping_N_s_m"] > 0 and (ck / "joint.pkl").exists()
+    assert ident.rrms[1]["joint"] == pytest.approx(after / 100, rel=1e-3)
 
 
 def test_lm_resumes_between_iterations_to_the_same_bits():
