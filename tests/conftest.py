@@ -90,19 +90,15 @@ def fitted(tmp_path_factory, worker_id):
     Under pytest-xdist the workers of one run share it: the first to ask runs the fit in the run's
     common temporary folder while the others wait on a lock, then read its outputs (the fit takes
     minutes; each worker would otherwise repeat it)."""
+    import fcntl
     from types import SimpleNamespace
 
-    if worker_id == "master":  # no xdist: this process's own folder
-        out = tmp_path_factory.mktemp("fit") / "out"
-        r = run_fit("--dampers", "all", "--out", out)
-        assert r.returncode == 0, r.stderr[-3000:]
-        return out, r
-    shared = tmp_path_factory.getbasetemp().parent / "shared_fit"  # one folder per test run, common to its workers
+    # no xdist: this process's own folder; under xdist one folder per test run, common to its workers
+    shared = (tmp_path_factory.mktemp("fit") if worker_id == "master"
+              else tmp_path_factory.getbasetemp().parent / "shared_fit")
     shared.mkdir(exist_ok=True)
     out = shared / "out"
     with open(shared / "lock", "w") as lock:
-        import fcntl
-
         fcntl.flock(lock, fcntl.LOCK_EX)
         if not (shared / "returncode").exists():
             r = run_fit("--dampers", "all", "--out", out)

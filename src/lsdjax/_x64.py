@@ -29,7 +29,3 @@ import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 
-
-def enable_x64() -> None:
-    """Switch JAX to float64 (idempotent; done on import of this module)."""
-    jax.config.update("jax_enable_x64", True)

@@ -48,10 +48,9 @@ class Progress:
         self.stream.flush()
 
 
-def _effects(effects: Union[str, Sequence[str]], flag: str) -> list[str]:
-    if isinstance(effects, str):
-        return parse_effects(effects)
-    return parse_effects(",".join(effects)) if effects else parse_effects("")
+def _effects(effects: Union[str, Sequence[str]]) -> list[str]:
+    """``"all"``, ``"a,b"`` or a list of catalogue names, validated by :func:`lsdjax.catalogue.parse_effects`."""
+    return parse_effects(effects if isinstance(effects, str) else ",".join(effects))
 
 
 def check_options(*, max_iterations, learn, learn_steps, cli: bool = False):
@@ -136,7 +135,7 @@ def diagnose(dataset, *, effects: Union[str, Sequence[str]] = "all", baseline=No
     ``.save(out_dir)``.  Every option is checked before any work.
     """
     check_options(max_iterations=max_iterations, learn=learn, learn_steps=learn_steps)
-    chosen = _effects(effects, "effects")
+    chosen = _effects(effects)
     from ..fit import as_dataset, as_parameter_set
 
     report = progress

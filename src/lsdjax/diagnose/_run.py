@@ -320,8 +320,7 @@ class Loop:
     progress: Optional[Callable]
     message: Callable
     run: Callable  # stage_cache(name, fn)
-    its: Callable  # iterations(name) -> (checkpoint, resume)
-    iterations: Optional[Callable]
+    iterations: Optional[Callable]  # iterations(name) -> (checkpoint, resume), or None
     notes: list = dataclasses.field(default_factory=list)
     timings: dict = dataclasses.field(default_factory=dict)
 
@@ -330,6 +329,10 @@ class Loop:
 
     def said(self, stage: str, text: str):
         self.notes.append(Note(stage, "said", {"text": text}))
+
+    def its(self, name: str):
+        """(save after every iteration, the last saved state) of the batched fit ``name``; ``(None, None)`` unchecked."""
+        return self.iterations(name) if self.iterations else (None, None)
 
     def fit_progress(self, stage: str):
         return (lambda i, c: self.progress(stage, i, c)) if self.progress else None
@@ -688,7 +691,7 @@ def diagnose_loop(dataset, base, effects: Sequence[str], *, progress: Optional[C
     """
     t0 = time.perf_counter()
     loop = Loop(dataset, base, list(effects), sorted({d for t in dataset.drops() for d in t.stroke_m}), max_iterations,
-                progress, message, stage_cache or (lambda name, fn: fn()), iterations or (lambda name: (None, None)), iterations)
+                progress, message, stage_cache or (lambda name, fn: fn()), iterations)
     b = baseline_stage(loop, given_sets)
     loc = locate_stage(loop, b)
     scr = screen_stage(loop, b, loc)
