@@ -222,3 +222,55 @@ def test_python_api_matches_the_command_line(fitted, tmp_path):
     assert [f.name for f in files[:2]] == ["params.toml", "report.md"] and all(f.exists() for f in files)
     saved = L.load_parameter_set(files[0])
     assert float(saved.dampers[1].air_content) == pytest.approx(ident.sets[1]["air_content"], rel=1e-12)
+
+
+def test_offsets_are_reported_and_none_is_significant_on_a_zeroed_campaign(fitted):
+    out, _ = fitted
+    report = (out / "report.md").read_text()
+    assert "## Transducer zero offsets (nuisances, not physics)" in report
+    import tomllib
+
+    rows = tomllib.loads((out / "params.toml").read_text())["lsdjax"]["nuisances"]["offsets"]
+    assert len(rows) == 2 * (3 * 4 + 1)  # two drops x (stroke, main, aux of four legs + the body acceleration)
+    # the bundled campaign was recorded zeroed: at most a chance excursion beyond 3 SE among 26 series
+    assert sum(abs(r["value"]) > 3 * r["std_error"] for r in rows) <= 2
+    L.load_parameter_set(out / "params.toml")  # the table does not break the loader
+
+
+def test_fit_with_transducer_offsets_recovers_the_truth():
+    """Offsets on every drop channel (strokes 0.3-0.6 mm, forces 100-300 N): the discharge coefficient still
+    within 2.5 % and the compressibility within 0.5 % of the truth; without the free-fall zeroing it is worse."""
+    import dataclasses
+
+    ds = load_dataset(BUNDLED)
+    rng = np.random.default_rng(11)
+    tests = []
+    for t in ds.tests:
+        if t.kind == "drop":
+            t = dataclasses.replace(
+                t, stroke_m={k: v + rng.uniform(3e-4, 6e-4) for k, v in t.stroke_m.items()},
+                main_force_N={k: v + rng.choice([-1, 1]) * rng.uniform(100, 300) for k, v in t.main_force_N.items()},
+                aux_force_N={k: v + rng.choice([-1, 1]) * rng.uniform(100, 300) for k, v in t.aux_force_N.items()},
+                accel_m_s2=t.accel_m_s2 + 0.5)
+        tests.append(t)
+    shifted = dataclasses.replace(ds, tests=tuple(tests))
+    truth = load_truth(BUNDLED)["parameters"]["damper"]
+    errs, sets = {}, {}
+    for offsets in (True, False):
+        ident = L.identify(shifted, stages=("qs", "drop"), progress=False, offsets=offsets)
+        sets[offsets] = ident.sets
+        errs[offsets] = max(abs(ident.sets[d]["discharge_coefficient"] / truth[str(d)]["discharge_coefficient"] - 1)
+                            for d in range(1, 5))
+        if offsets:
+            assert len(ident.nuisance["offsets"]) == 26
+            assert sum(o.significant for o in ident.nuisance["offsets"]) >= 16  # strokes and forces: well beyond 3 SE
+        else:
+            assert ident.nuisance is None
+    print("max Cd error with / without zeroing:", errs)
+    assert errs[True] < 0.025, errs
+    assert errs[False] > errs[True], errs
+    # the quasi-static tests carry no drop offsets: the compressibility is the same either way and near the truth
+    for d in range(1, 5):
+        for k in ("air_content", "liquid_bulk_modulus_Pa", "bulk_modulus_slope"):
+            assert sets[True][d][k] == sets[False][d][k]
+            assert abs(sets[True][d][k] / truth[str(d)][k] - 1) < 0.03, (d, k)

@@ -11,6 +11,9 @@ Records
     :class:`Dataset`, :class:`QuasiStaticTest`, :class:`DropTest`
 Errors
     :class:`RecordingError` (every fault of a dataset), :class:`PrepError`
+Noise model
+    :func:`estimate_noise`, :class:`ChannelNoise`, :func:`free_fall_end_s`, :func:`noise_rms`;
+    transducer zeros :func:`free_fall_offsets`, :func:`remove_offsets`, :class:`Offset`
 Signal preparation
     :func:`savgol_stroke_velocity`, :func:`rrms`, :func:`residual_table`,
     :func:`format_residual_table`, :class:`ResidualRow`
@@ -19,6 +22,8 @@ Command line
 """
 
 from ._errors import PrepError, RecordingError
+from ._offsets import Offset, free_fall_offsets, remove_offsets
+from ._noise import MAX_ORDER, ChannelNoise, estimate_noise, free_fall_end_s, noise_rms
 from ._prep import (
     ResidualRow,
     format_residual_table,
@@ -33,6 +38,14 @@ from ._writer import check_target, write_dataset
 
 __all__ = [
     "FORMAT",
+    "ChannelNoise",
+    "Offset",
+    "free_fall_offsets",
+    "remove_offsets",
+    "MAX_ORDER",
+    "estimate_noise",
+    "free_fall_end_s",
+    "noise_rms",
     "Dataset",
     "DropTest",
     "PrepError",

@@ -43,6 +43,12 @@ def main(argv=None) -> int:
     ap.add_argument("--learn-steps", type=int, default=150, help="Adam steps for the learned residual term")
     ap.add_argument("--no-polish", action="store_true", help="name the winner's values from the screening fit, without "
                     "refitting it with each damper's discharge coefficient free")
+    ap.add_argument("--no-offsets", action="store_true", help="take every recorded series as zeroed (default: a zero offset per "
+                    "series is estimated with the physics)")
+    ap.add_argument("--no-gains", action="store_true", help="take the force transducers as calibrated (default: a gain per force "
+                    "transducer is estimated with the physics)")
+    ap.add_argument("--noise-model", default="free fall", choices=("free fall", "white"),
+                    help="each channel's noise: modelled from the drops' free fall, colour included (default), or white")
     args = ap.parse_args(argv)
     from ._api import Progress
 
@@ -75,11 +81,13 @@ def _run(args, progress) -> int:
     out = check_out_dir(Path(args.out), "--out")
     enable_compilation_cache()
     ck = open_checkpoints(out, [str(data_dir.resolve()), effects, str(cfg), args.max_iterations, str(args.baseline),
-                                args.learn, args.learn_steps, args.no_polish, __version__, CHECKPOINT_LAYOUT], args.resume,
+                                args.learn, args.learn_steps, args.no_polish, __version__, CHECKPOINT_LAYOUT,
+                                args.no_offsets, args.no_gains, args.noise_model], args.resume,
                           progress.message, fresh=args.fresh)
     diag = diagnose(dataset, effects=effects, baseline=baseline, config=pset, progress=progress,
                     max_iterations=args.max_iterations, learn=args.learn, learn_steps=args.learn_steps,
-                    polish=not args.no_polish, checkpoint_dir=ck, resume=args.resume)
+                    polish=not args.no_polish, checkpoint_dir=ck, resume=args.resume, offsets=not args.no_offsets,
+                    gains=not args.no_gains, noise_model=args.noise_model)
     files = diag.save(out)
     finish_checkpoints(ck)
     progress.message(f"finding: {diag.finding}")

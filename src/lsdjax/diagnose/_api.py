@@ -113,7 +113,8 @@ def _checkpointing(ck: Path, resume: bool, message):
 
 def diagnose(dataset, *, effects: Union[str, Sequence[str]] = "all", baseline=None, config=None, progress=True,
              max_iterations: int = 10, learn: str = "auto", learn_steps: int = 150, polish: bool = True,
-             checkpoint_dir=None, resume: bool = False) -> Diagnosis:
+             checkpoint_dir=None, resume: bool = False, offsets: bool = True, gains: bool = True,
+             noise_model: str = "free fall") -> Diagnosis:
     """Locate where the paper's model and the recordings disagree, name the missing effect, model it.
 
     ``dataset``: a :class:`lsdjax.data.Dataset` or its folder; ``truth.toml`` is never read.
@@ -129,12 +130,26 @@ def diagnose(dataset, *, effects: Union[str, Sequence[str]] = "all", baseline=No
     ``checkpoint_dir``: a folder where each finished stage and the batched fits' iterations are
     saved; with ``resume=True`` they are loaded instead of rerun (the caller makes sure they
     belong to this run: ``python -m lsdjax.diagnose`` fingerprints its options).
+    ``offsets``: profile a zero offset of every recorded drop series with the physics (and zero
+    the drops from their free fall for the baseline identification); ``gains``: profile a gain of
+    every force transducer (shared by the drops it recorded); both are reported with standard
+    errors and never named as a finding (:mod:`lsdjax.nuisance`).  ``noise_model``: ``"free
+    fall"`` models each transducer's noise (colour included) from the drops' free fall and whitens
+    the residuals with it; ``"white"`` takes each record's white level (docs/noise.md).
 
     Returns a :class:`Diagnosis`: ``.finding`` (``"none"`` or the effect, ``"a+b"`` for a pair),
     ``.ranking``, ``.located``, ``.model`` (a ParameterSet of the improved model) and
     ``.save(out_dir)``.  Every option is checked before any work.
     """
     check_options(max_iterations=max_iterations, learn=learn, learn_steps=learn_steps)
+    for key, value in (("offsets", offsets), ("gains", gains)):
+        if not isinstance(value, bool):
+            raise LsdjaxError(f"{key} {value!r}: expected True or False")
+    if noise_model not in ("free fall", "white"):
+        raise LsdjaxError(f"noise_model {noise_model!r}: expected 'free fall' or 'white'")
+    from ..nuisance import Nuisances
+
+    nuisances = Nuisances(offsets=offsets, gains=Nuisances().gains if gains else ())
     chosen = _effects(effects)
     from ..fit import as_dataset, as_parameter_set
 
@@ -154,7 +169,7 @@ def diagnose(dataset, *, effects: Union[str, Sequence[str]] = "all", baseline=No
     stage_cache, iterations = _checkpointing(ck, resume, message) if ck is not None else (None, None)
     diag = diagnose_loop(data, pset.parameters("mean"), chosen, progress=report, message=message, stage_cache=stage_cache,
                          max_iterations=max_iterations, given_sets=given, learn=learn, learn_steps=learn_steps,
-                         iterations=iterations, polish=polish)
+                         iterations=iterations, polish=polish, nuisances=nuisances, noise_model=noise_model)
     import dataclasses
 
     return dataclasses.replace(diag, dataset=data, effects=chosen, parameter_set=pset)

@@ -115,8 +115,9 @@ def build_spectra(
 ):
     """Residual amplitude spectral densities before/after (e.g. two models), one panel per
     channel kind (channel name), power-averaged over the channels of that kind, with the
-    noise-floor level ``sqrt(2 sigma^2 / fs)`` (sigma: :func:`noise_rms` of the measured
-    signals) as a dashed line.  Spectra of channels of one kind are interpolated onto the
+    noise floor as a dashed line: the channels' modelled noise spectrum (:class:`lsdjax.data.ChannelNoise`)
+    where they carry one, else the white level ``sqrt(2 sigma^2 / fs)`` (sigma: :func:`noise_rms` of
+    the measured signals).  Spectra of channels of one kind are interpolated onto the
     frequency grid of the first one.  Each panel is in its channel's plotted unit per
     sqrt(Hz) (:func:`lsdjax.plots.quantity`: stroke in mm/sqrt(Hz), forces in N/sqrt(Hz))."""
     kinds: list[str] = []
@@ -139,11 +140,14 @@ def build_spectra(
             if grid is None:
                 grid = f
             acc.append(np.interp(grid, f, p))
-            sig = noise_rms(r.measured)
-            floors.append(2.0 * sig * sig / fs)
+            if r.noise is not None:  # the modelled noise spectrum (lsdjax.data.ChannelNoise)
+                floors.append(r.noise.psd(grid, fs))
+            else:
+                sig = noise_rms(r.measured)
+                floors.append(np.full(grid.shape, 2.0 * sig * sig / fs))
         if grid is None:
             return None
-        return grid, np.sqrt(np.mean(acc, axis=0)), math.sqrt(float(np.mean(floors)))
+        return grid, np.sqrt(np.mean(acc, axis=0)), np.sqrt(np.mean(floors, axis=0))
 
     for ax, k in zip(axes, kinds):
         what, unit, scale = quantity(k)
@@ -156,10 +160,11 @@ def build_spectra(
             a, fl = scale * a, scale * fl
             m = f > 0
             ax.loglog(f[m], a[m], "-", color=col, lw=1.1, label=f"{lab} ({sum(r.channel == k for r in rs)} ch)")
-            floor = fl if floor is None else floor
+            if floor is None:
+                floor = (f[m], fl[m])
         if floor is not None:
-            ax.axhline(floor, color="0.3", ls="--", lw=1, label="noise floor")
-            ax.axhline(BAND_FACTOR * floor, color="0.6", ls=":", lw=1, label=f"{BAND_FACTOR:.0f}x floor")
+            ax.loglog(floor[0], floor[1], color="0.3", ls="--", lw=1, label="noise floor")
+            ax.loglog(floor[0], BAND_FACTOR * floor[1], color="0.6", ls=":", lw=1, label=f"{BAND_FACTOR:.0f}x floor")
         ax.set_title(f"{what} ({k})")
         ax.set_xlabel("frequency [Hz]")
         asd_unit = (f"({unit})" if "/" in unit else unit) + r"/$\sqrt{\mathrm{Hz}}$"  # a compound unit in parentheses

@@ -97,7 +97,9 @@ class ChannelResidual:
     of one length; ``states``: name -> array of that length (model or
     measured states along the record, e.g. "stroke_m", "velocity_m_s",
     "main_force_N", "penetration_m") against which the residual is binned;
-    may be empty.  The residual is ``measured - model``.
+    may be empty.  The residual is ``measured - model``.  ``noise``: the channel's
+    :class:`lsdjax.data.ChannelNoise` when one was modelled (its total rms is the noise level the
+    residual is compared with, its spectrum the floor); else the white level of ``measured``.
     """
 
     test: str
@@ -109,6 +111,7 @@ class ChannelResidual:
     measured: Any
     model: Any
     states: Mapping[str, Any] = field(default_factory=dict)
+    noise: Any = None
 
     def __post_init__(self) -> None:
         self.time_s = np.asarray(self.time_s, dtype=np.float64).ravel()
@@ -251,7 +254,7 @@ def _channel_finding(
     r = res.residual
     n = r.size
     fs = 1.0 / float(np.median(np.diff(t)))
-    sigma = noise_rms(m)
+    sigma = res.noise.total_rms if res.noise is not None else noise_rms(m)
     den = float(np.dot(m, m))
     rr = math.sqrt(float(np.dot(r, r)) / den) if den > 0 else math.inf
     rms = math.sqrt(float(np.dot(r, r)) / n)
@@ -279,7 +282,7 @@ def _channel_finding(
         significant=bool(excess > threshold),
         phases=pst,
         dominant_phase=dom,
-        spectrum=_spectrum_stat(r, m, fs, sigma, smooth_bins),
+        spectrum=_spectrum_stat(r, m, fs, sigma, smooth_bins, res.noise),
         states=states,
     )
 

@@ -7,8 +7,10 @@ the parameters of a set of catalogue candidates in one vector; a *member* of a b
 one candidate (or the baseline, or a pair) and frees only its own entries of that vector, so
 every candidate is fitted by the same compiled program (``jax.vmap`` over members).
 
-Residuals are ``(model - measured) / sigma`` per sample, so the cost is a chi-square under
-the estimated white-noise model.  Every member also frees one scale factor on all legs'
+Residuals are the whitened ``(gain * model + offset - measured)`` per sample, the transducer
+nuisances profiled out (:mod:`lsdjax.nuisance`) and the noise of each channel modelled from its
+free fall (:func:`lsdjax.data.estimate_noise`), so the cost is a chi-square under that noise
+model.  Every member also frees one scale factor on all legs'
 discharge coefficients (the drops' most sensitive damper parameter, whose estimate from the
 local damper stage carries a filter bias of ~2 %): without it, a candidate could win by
 absorbing that bias.
@@ -25,13 +27,14 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..catalogue import CATALOGUE, build_variant
+from ..data import MAX_ORDER, ChannelNoise, estimate_noise, free_fall_end_s, noise_rms
 from .. import optimize as O
+from ..nuisance import Nuisances, profile
 from ..fit import FitError
 from ..optimize import stack
 from ..simulation import CHANNELS, drop_channels
 from ..solver import adjoint as solver_adjoint, succeeded
 from ._carry import delta_u, from_natural, qs_residual, to_natural
-from ._locate import noise_rms
 
 LEG_CHANNELS = ("stroke_m", "main_force_N", "aux_force_N")
 CD_SCALE_BOUNDS = (0.8, 1.25)
@@ -41,7 +44,10 @@ LEG_CD_BOUNDS = (0.9, 1.1)  # a leg's Cd relative to the first leg's, after the 
 @dataclasses.dataclass
 class DropRecords:
     """Drops stacked as arrays: ``measured[ch]`` is ``(conditions, legs, n)`` for the leg channels and
-    ``(conditions, n)`` for the body acceleration; ``sigma`` the matching noise rms; ``weight`` 0 where missing."""
+    ``(conditions, n)`` for the body acceleration; ``sigma`` the matching noise rms (the noise
+    model's innovation rms); ``filters`` the matching whitening filters ``(..., taps)`` divided by
+    ``sigma``; ``noise`` the :class:`lsdjax.data.ChannelNoise` of each ``(channel, leg)`` (leg None
+    for the body acceleration); ``weight`` 0 where missing; ``nuisances`` what is profiled."""
 
     conditions: list
     heights_m: np.ndarray
@@ -50,20 +56,31 @@ class DropRecords:
     measured: dict
     sigma: dict
     weight: dict
+    filters: dict
+    noise: dict
+    nuisances: Nuisances
 
     def subset(self, conditions: Sequence[int]) -> "DropRecords":
         idx = [self.conditions.index(c) for c in conditions]
+        pick = lambda d: {k: v[idx] for k, v in d.items()}  # noqa: E731
         return DropRecords([self.conditions[i] for i in idx], self.heights_m[idx], self.legs, self.time_s,
-                           {k: v[idx] for k, v in self.measured.items()}, {k: v[idx] for k, v in self.sigma.items()},
-                           {k: v[idx] for k, v in self.weight.items()})
+                           pick(self.measured), pick(self.sigma), pick(self.weight), pick(self.filters), self.noise,
+                           self.nuisances)
 
     @property
     def n_residuals(self) -> int:
         return int(sum(np.sum(w > 0) * len(self.time_s) for w in self.weight.values()))
 
 
-def drop_records(dataset, legs: Sequence[int]) -> DropRecords:
-    """Stack the dataset's drops; every drop must share one time base (as the bundled campaigns do)."""
+def drop_records(dataset, legs: Sequence[int], nuisances: Nuisances = Nuisances(), noise_model: str = "free fall") -> DropRecords:
+    """Stack the dataset's drops; every drop must share one time base (as the bundled campaigns do).
+
+    ``noise_model``: ``"free fall"`` (default) models each channel's noise from the free fall of
+    every drop (:func:`lsdjax.data.estimate_noise`; one model per transducer, pooled over the
+    drops); ``"white"`` takes the white level of each record (second difference, the earlier
+    behaviour).  ``nuisances``: the transducer offsets and gains the residuals profile out."""
+    if noise_model not in ("free fall", "white"):
+        raise ValueError(f"noise_model {noise_model!r}: expected 'free fall' or 'white'")
     drops = sorted(dataset.drops(), key=lambda t: t.condition)
     if not drops:
         raise FitError("diagnosis: the dataset has no drop tests; the 3-DOF model has nothing to be compared with")
@@ -72,27 +89,51 @@ def drop_records(dataset, legs: Sequence[int]) -> DropRecords:
         if len(t.time_s) != len(t0) or not np.allclose(t.time_s, t0, atol=1e-9):
             raise FitError(f"diagnosis: drop {t.id} has another time base than {drops[0].test_id}; resample them to one")
     n, c, l = len(t0), len(drops), len(legs)
-    meas, sig, w = {}, {}, {}
+    # the free fall of each drop: until just before the first leg touches down
+    ends = []
+    for t in drops:
+        e = [free_fall_end_s(t.time_s, t.stroke_m[leg]) for leg in legs if leg in t.stroke_m]
+        ends.append(min(e) if e else float(t.time_s[0]))
+    quiet = [np.asarray(t.time_s) < e for t, e in zip(drops, ends)]
+
+    def model_of(series):
+        """Noise model of one transducer from its records ``series`` (one per drop, None where absent)."""
+        present = [(x, q) for x, q in zip(series, quiet) if x is not None]
+        if noise_model == "white":
+            sig = max(noise_rms(np.concatenate([x for x, _ in present])), 1e-12)
+            return ChannelNoise(sigma=sig, ar=(1.0,), total_rms=sig, n_quiet=0, source="second difference")
+        return estimate_noise([x[q] for x, q in present], fallback=np.concatenate([x for x, _ in present]))
+
+    meas, sig, w, filt, noise = {}, {}, {}, {}, {}
     for ch in LEG_CHANNELS:
         m = np.zeros((c, l, n))
         s = np.ones((c, l))
         ww = np.zeros((c, l))
-        for i, t in enumerate(drops):
-            rec = getattr(t, ch)
-            for j, leg in enumerate(legs):
-                if leg in rec:
-                    m[i, j] = rec[leg]
-                    s[i, j] = max(noise_rms(rec[leg]), 1e-12)
-                    ww[i, j] = 1.0
-        meas[ch], sig[ch], w[ch] = m, s, ww
+        f = np.zeros((c, l, MAX_ORDER + 1))
+        f[..., 0] = 1.0
+        for j, leg in enumerate(legs):
+            series = [getattr(t, ch).get(leg) for t in drops]
+            if all(x is None for x in series):
+                continue
+            nm = noise[(ch, leg)] = model_of(series)
+            for i, x in enumerate(series):
+                if x is not None:
+                    m[i, j], s[i, j], ww[i, j], f[i, j] = x, max(nm.sigma, 1e-12), 1.0, nm.filter()
+        meas[ch], sig[ch], w[ch], filt[ch] = m, s, ww, f
     m = np.zeros((c, n))
     s = np.ones(c)
     ww = np.zeros(c)
-    for i, t in enumerate(drops):
-        if t.accel_m_s2 is not None:
-            m[i], s[i], ww[i] = t.accel_m_s2, max(noise_rms(t.accel_m_s2), 1e-12), 1.0
-    meas["accel_m_s2"], sig["accel_m_s2"], w["accel_m_s2"] = m, s, ww
-    return DropRecords([t.condition for t in drops], np.asarray([t.drop_height_m for t in drops]), list(legs), t0, meas, sig, w)
+    f = np.zeros((c, MAX_ORDER + 1))
+    f[:, 0] = 1.0
+    series = [t.accel_m_s2 for t in drops]
+    if any(x is not None for x in series):
+        nm = noise[("accel_m_s2", None)] = model_of(series)
+        for i, x in enumerate(series):
+            if x is not None:
+                m[i], s[i], ww[i], f[i] = x, max(nm.sigma, 1e-12), 1.0, nm.filter()
+    meas["accel_m_s2"], sig["accel_m_s2"], w["accel_m_s2"], filt["accel_m_s2"] = m, s, ww, f
+    return DropRecords([t.condition for t in drops], np.asarray([t.drop_height_m for t in drops]), list(legs), t0, meas, sig, w,
+                       filt, noise, nuisances)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -207,7 +248,9 @@ class Data(eqx.Module):
     measured: dict
     sigma: dict
     weight: dict
+    filters: dict  # channel -> whitening filters divided by sigma (DropRecords.filters)
     carry: dict  # candidate -> ._carry.CarryArrays: the quasi-static tests carried along
+    nuisances: Nuisances = eqx.field(static=True, default=Nuisances())
 
 
 def make_data(records: DropRecords, params_by_leg: dict, carries: Sequence = ()) -> Data:
@@ -219,7 +262,8 @@ def make_data(records: DropRecords, params_by_leg: dict, carries: Sequence = ())
     j = lambda d: {k: jnp.asarray(v) for k, v in d.items()}
     return Data(stack([params_by_leg[l] for l in records.legs]), jnp.asarray(records.heights_m),
                 jnp.asarray(records.legs, dtype=jnp.float64), jnp.asarray(records.time_s), j(records.measured),
-                j(records.sigma), j(records.weight), {c.candidate: c.arrays() for c in carries})
+                j(records.sigma), j(records.weight), j(records.filters), {c.candidate: c.arrays() for c in carries},
+                records.nuisances)
 
 
 def full_theta(layout: Layout, u, member: Member):
@@ -274,18 +318,51 @@ def cd_scales(layout: Layout, theta, n_legs: int, xp=jnp):
     return theta[0] * xp.concatenate([xp.ones(1), theta[i:i + layout.leg_cd]])
 
 
-def residual_parts(model: dict, measured: dict, sigma: dict, weight: dict, xp=jnp) -> dict:
-    """The noise-normalised residuals per channel: ``(model - measured) / sigma * weight``.
+def residual_parts(model: dict, rec, xp=jnp) -> dict:
+    """The whitened residuals per channel, the transducer nuisances profiled out.
 
     The one definition of the misfit (the fits, the scores, the standard errors and the learned
-    term all use it): leg channels are ``(conditions, legs, n)``; the body acceleration is
-    ``(conditions, n)``, its model the mean of the legs' quarter-vehicle models.  ``xp`` is
-    ``jax.numpy`` (traced) or ``numpy`` (records and model outputs on the host).
+    term all use it): for each channel, :func:`lsdjax.nuisance.profile` of the model against
+    ``rec.measured`` under ``rec.filters`` and ``rec.weight``, with the offsets and gains
+    ``rec.nuisances`` names (``rec``: :class:`DropRecords` or :class:`Data`).  Leg channels are
+    ``(conditions, legs, n)``; the body acceleration is ``(conditions, n)``, its model the mean of
+    the legs' quarter-vehicle models.  ``xp`` is ``jax.numpy`` (traced) or ``numpy`` (on the host).
     """
-    parts = {ch: (model[ch] - measured[ch]) / sigma[ch][..., None] * weight[ch][..., None] for ch in LEG_CHANNELS}
-    acc = xp.mean(model["accel_m_s2"], axis=1)
-    parts["accel_m_s2"] = (acc - measured["accel_m_s2"]) / sigma["accel_m_s2"][:, None] * weight["accel_m_s2"][:, None]
-    return parts
+    return {ch: _profiled(model, rec, ch, xp)[0] for ch in CHANNEL_ORDER}
+
+
+CHANNEL_ORDER = LEG_CHANNELS + ("accel_m_s2",)
+
+
+def _profiled(model: dict, rec, ch: str, xp):
+    m = xp.mean(model["accel_m_s2"], axis=1) if ch == "accel_m_s2" else model[ch]
+    nu = rec.nuisances
+    return profile(m, rec.measured[ch], rec.filters[ch], rec.weight[ch], offset=nu.offsets, gain=nu.gain_on(ch), xp=xp)
+
+
+def seen_channels(model: dict, rec) -> dict:
+    """What the transducers would read of ``model`` (host side): ``gain * model + offset`` per channel,
+    the nuisances profiled against ``rec`` (a :class:`DropRecords`); the acceleration ``(conditions, n)``."""
+    out = {}
+    for ch in CHANNEL_ORDER:
+        _, g, o = _profiled(model, rec, ch, np)
+        m = np.mean(model["accel_m_s2"], axis=1) if ch == "accel_m_s2" else np.asarray(model[ch])
+        out[ch] = g[..., None] * m + o[..., None]
+    return out
+
+
+def nuisance_table(model: dict, records: DropRecords) -> dict:
+    """The profiled gains and offsets with their standard errors, per channel
+    (:func:`lsdjax.nuisance.nuisance_estimates`), for the report and diagnosis.toml."""
+    from ..nuisance import nuisance_estimates
+
+    out = {}
+    nu = records.nuisances
+    for ch in CHANNEL_ORDER:
+        m = np.mean(model["accel_m_s2"], axis=1) if ch == "accel_m_s2" else model[ch]
+        out[ch] = nuisance_estimates(m, records.measured[ch], records.filters[ch], records.weight[ch], offset=nu.offsets,
+                                     gain=nu.gain_on(ch))
+    return out
 
 
 def residual(layout: Layout, u, member: Member, data: Data):
@@ -294,9 +371,32 @@ def residual(layout: Layout, u, member: Member, data: Data):
     not free it: a constant)."""
     theta = full_theta(layout, u, member)
     out, result = model_channels(layout, theta, data)
-    r = [x.reshape(-1) for x in residual_parts(out, data.measured, data.sigma, data.weight).values()]
+    r = [x.reshape(-1) for x in residual_parts(out, data).values()]
     # the quasi-static tests carried along: one residual per carried candidate (._carry.Carry.qs_residual)
     r += [qs_residual(data.carry[c.candidate], theta[layout.index(c.candidate, c.parameter)])[None] for c in layout.carry]
     r = jnp.concatenate(r)
     ok = jnp.all(succeeded(result))
     return jnp.where(ok, r, jnp.nan)
+
+
+def nuisance_rows(model: dict, records: DropRecords, test_ids: dict) -> list[dict]:
+    """:func:`nuisance_table` as rows for the report and diagnosis.toml: one per recorded series
+    (``test``, ``channel``, ``leg``, ``offset``, ``offset_se``) and one per gain-profiled transducer
+    (``test = "all"``, ``gain``, ``gain_se``); ``leg`` 0 for the body acceleration."""
+    rows = []
+    for ch, est in nuisance_table(model, records).items():
+        w = records.weight[ch]
+        if ch == "accel_m_s2":
+            w, off, ose = w[:, None], est["offset"][:, None], est["offset_se"][:, None]
+            legs, g, gse = [0], est["gain"][:, None], est["gain_se"][:, None]
+        else:
+            off, ose, legs, g, gse = est["offset"], est["offset_se"], records.legs, est["gain"], est["gain_se"]
+        for j, leg in enumerate(legs):
+            if records.nuisances.offsets:
+                for i, c in enumerate(records.conditions):
+                    if w[i, j] > 0:
+                        rows.append({"test": test_ids.get(c, f"c{c}"), "channel": ch, "leg": int(leg),
+                                     "offset": float(off[i, j]), "offset_se": float(ose[i, j])})
+            if records.nuisances.gain_on(ch) and np.any(w[:, j] > 0):
+                rows.append({"test": "all", "channel": ch, "leg": int(leg), "gain": float(g[0, j]), "gain_se": float(gse[0, j])})
+    return rows

@@ -113,6 +113,8 @@ def toml_document(diag, data_dir, effects) -> dict:
         "located": {"findings": list(diag.located_before.findings), **diag.located_before.to_dict()},
         "rrms_before": {f"c{c}": row for c, row in diag.rrms_before.items()},
         "failed": list(diag.failed),
+        "nuisances": {"description": diag.nuisance_model, **{k: list(v) for k, v in diag.nuisances.items()}},
+        "noise": dict(diag.noise),
         "timings_s": {k: float(v) for k, v in diag.timings.items()},
         "notes": [str(x) for x in diag.notes],
     }
@@ -273,6 +275,7 @@ def write_outputs(out: Path, diag, *, dataset, data_dir, effects, pset) -> list[
     if diag.located_after is not None:
         lines += ["", "## After modelling it", ""] + [f"* {s}" for s in diag.located_after.findings]
         lines += ["", "![residual spectra](residual_spectra.png)"]
+    lines += ["", "## Transducer nuisances and noise (not physics)", ""] + nuisance_lines(diag)
     lines += ["", "![overlays](overlays.png)", "", "## Notes", ""] + [f"* {x}" for x in diag.notes]
     lines += ["", "## Timings", ""] + [f"* {k}: {v:.1f} s" for k, v in diag.timings.items()]
     _atomic_write(out / "report.md", "\n".join(lines) + "\n")
@@ -283,3 +286,29 @@ def _threshold():
     from ._select import BIC_THRESHOLD
 
     return f"{BIC_THRESHOLD:g}"
+
+
+def nuisance_lines(diag) -> list[str]:
+    """The profiled offsets and gains of the final model (``*``: beyond three standard errors) and
+    each channel's noise model, as report lines."""
+    rows = diag.nuisances.get("model") or diag.nuisances.get("baseline") or []
+    out = [f"Profiled with the physics: {diag.nuisance_model or 'nothing'} (measured = gain x model + offset + noise; "
+           "conditional standard errors). They are the transducers' errors and never a finding."]
+    gains = [r for r in rows if "gain" in r]
+    offs = [r for r in rows if "offset" in r]
+    if gains:
+        out += ["", "| transducer | leg | gain | standard error |", "|---|---|---|---|"]
+        for r in gains:
+            mark = "*" if abs(r["gain"] - 1.0) > 3.0 * r["gain_se"] else ""
+            out.append(f"| {r['channel']} | {r['leg']} | {mark}{r['gain']:.5f}{mark} | {r['gain_se']:.2g} |")
+    if offs:
+        out += ["", "| test | channel | leg | offset | standard error |", "|---|---|---|---|---|"]
+        for r in offs:
+            mark = "*" if abs(r["offset"]) > 3.0 * r["offset_se"] else ""
+            out.append(f"| {r['test']} | {r['channel']} | {r['leg'] or 'body'} | {mark}{r['offset']:.4g}{mark} | {r['offset_se']:.2g} |")
+    if diag.noise:
+        out += ["", "Noise models (from each transducer's free fall; colour = total / unpredictable variance, 1 for white):", "",
+                "| channel | source | samples | AR order | innovation rms | total rms | colour |", "|---|---|---|---|---|---|---|"]
+        for k, v in diag.noise.items():
+            out.append(f"| {k} | {v['source']} | {v['n_quiet']} | {v['order']} | {v['sigma']:.3g} | {v['total_rms']:.3g} | {v['colour']:.2f} |")
+    return out

@@ -22,6 +22,7 @@ from ..errors import LsdjaxError
 from ..params import DamperParams
 from . import _carry as C
 from . import _locate as L
+from ..nuisance import Nuisances
 from . import _problem as P
 from . import _select as S
 
@@ -56,6 +57,9 @@ class Diagnosis:
     dataset: object = dataclasses.field(default=None, repr=False)  # what was diagnosed (set by lsdjax.diagnose)
     effects: list = dataclasses.field(default_factory=list)  # the candidates tested
     parameter_set: object = dataclasses.field(default=None, repr=False)  # the fixed parameters (configs/paper.toml)
+    nuisances: dict = dataclasses.field(default_factory=dict)  # "baseline"/"model" -> _problem.nuisance_rows
+    noise: dict = dataclasses.field(default_factory=dict)  # "channel leg N" -> lsdjax.data.ChannelNoise.to_dict()
+    nuisance_model: str = ""  # in words: what was profiled
 
     @property
     def located(self):
@@ -123,6 +127,7 @@ def _residuals(records: P.DropRecords, model: dict, test_ids) -> list:
     """ChannelResiduals of one model against the records (per leg and the body acceleration)."""
     out = []
     t = records.time_s
+    seen = P.seen_channels(model, records)  # the model as the transducers read it: offsets and gains applied
     for i, c in enumerate(records.conditions):
         tid = test_ids[c]
         for ch in P.LEG_CHANNELS:
@@ -131,10 +136,11 @@ def _residuals(records: P.DropRecords, model: dict, test_ids) -> list:
                     states = {"stroke_m": model["stroke_m"][i, j], "velocity_m_s": model["velocity_m_s"][i, j],
                               "main_force_N": model["main_force_N"][i, j], "p1_Pa": model["p1_Pa"][i, j],
                               "penetration_m": -model["yf_m"][i, j]}
-                    out.append(L.ChannelResidual(tid, "drop", c, leg, ch, t, records.measured[ch][i, j], model[ch][i, j], states))
+                    out.append(L.ChannelResidual(tid, "drop", c, leg, ch, t, records.measured[ch][i, j], seen[ch][i, j], states,
+                                                 noise=records.noise.get((ch, leg))))
         if records.weight["accel_m_s2"][i] > 0:
             out.append(L.ChannelResidual(tid, "drop", c, None, "accel_m_s2", t, records.measured["accel_m_s2"][i],
-                                         model["accel_m_s2"][i].mean(axis=0),
+                                         seen["accel_m_s2"][i], noise=records.noise.get(("accel_m_s2", None)), states=
                                          {"stroke_m": model["stroke_m"][i].mean(axis=0),
                                           "velocity_m_s": model["velocity_m_s"][i].mean(axis=0),
                                           "main_force_N": model["main_force_N"][i].mean(axis=0)}))
@@ -279,10 +285,14 @@ def _phases(dataset) -> dict:
     return ph
 
 
-def baseline_sets(dataset, legs, base, progress=None):
-    """Each damper's parameters from the quasi-static and drop stages of ``lsdjax.fit``."""
+def baseline_sets(dataset, legs, base, progress=None, offsets: bool = True):
+    """Each damper's parameters from the quasi-static and drop stages of ``lsdjax.fit``, on the drops
+    zeroed from their free fall (:func:`lsdjax.data.free_fall_offsets`) unless ``offsets`` is false."""
+    from ..data import free_fall_offsets, remove_offsets
     from ..fit import combine, drop_stage, qs_stage
 
+    if offsets:
+        dataset = remove_offsets(dataset, free_fall_offsets(dataset, float(base.vehicle.gravity_m_s2)))
     cb = (lambda st: (lambda i, c: progress(f"baseline {st}", i, c))) if progress else (lambda st: None)
     qs = qs_stage(dataset, legs, base, progress=cb("qs"))
     drop = drop_stage(dataset, legs, base, qs, progress=cb("drop"))
@@ -321,6 +331,8 @@ class Loop:
     message: Callable
     run: Callable  # stage_cache(name, fn)
     iterations: Optional[Callable]  # iterations(name) -> (checkpoint, resume), or None
+    nuisances: object = Nuisances()  # lsdjax.nuisance.Nuisances: what the residuals profile out
+    noise_model: str = "free fall"  # or "white" (_problem.drop_records)
     notes: list = dataclasses.field(default_factory=list)
     timings: dict = dataclasses.field(default_factory=dict)
 
@@ -366,9 +378,9 @@ def baseline_stage(loop: Loop, given_sets: Optional[dict]) -> BaselineStage:
         sets = {d: dict(given_sets[d]) for d in legs}
         loop.note("baseline", "baseline_given")
     else:
-        sets = loop.run("baseline", lambda: baseline_sets(dataset, legs, base, loop.progress))
+        sets = loop.run("baseline", lambda: baseline_sets(dataset, legs, base, loop.progress, loop.nuisances.offsets))
     loop.timings["baseline identification"] = time.perf_counter() - t0
-    records = P.drop_records(dataset, legs)
+    records = P.drop_records(dataset, legs, loop.nuisances, loop.noise_model)
     # the quasi-static tests carried along: a candidate they see re-identifies the quasi-static
     # parameters along its own parameter (else the baseline's sets, fitted without it, absorb it)
     t = time.perf_counter()
@@ -676,7 +688,8 @@ def model_stage(loop: Loop, b: BaselineStage, loc: LocateStage, pair: PairStage,
 
 def diagnose_loop(dataset, base, effects: Sequence[str], *, progress: Optional[Callable] = None, message: Callable = print,
                   stage_cache: Optional[Callable] = None, max_iterations: int = 10, given_sets: Optional[dict] = None,
-                  learn: str = "auto", learn_steps: int = 150, iterations: Optional[Callable] = None, polish: bool = True) -> Diagnosis:
+                  learn: str = "auto", learn_steps: int = 150, iterations: Optional[Callable] = None, polish: bool = True,
+                  nuisances=None, noise_model: str = "free fall") -> Diagnosis:
     """Run the whole loop on ``dataset`` for the catalogue ``effects``: the stages above, in order.
 
     ``stage_cache(name, fn)`` (optional) runs ``fn()`` or returns its checkpointed result;
@@ -686,12 +699,15 @@ def diagnose_loop(dataset, base, effects: Sequence[str], *, progress: Optional[C
     ``polish``: refit the winner with each damper's discharge coefficient free (relative to the
     first damper's) before naming its values;
     ``given_sets`` (damper -> identified parameters, e.g. from an earlier ``lsdjax.fit``)
-    replaces the baseline identification; ``learn``: ``"auto"`` fits a learned residual term
+    replaces the baseline identification; ``nuisances`` (:class:`lsdjax.nuisance.Nuisances`, default
+    offsets on every series and gains on the force transducers) and ``noise_model`` (``"free fall"``
+    or ``"white"``) say how the residuals are formed (:func:`._problem.drop_records`); ``learn``: ``"auto"`` fits a learned residual term
     when the best model still leaves ``chi2/N > DISCOVER_IF_REDUCED_CHI2``, ``"always"``, ``"never"``.
     """
     t0 = time.perf_counter()
     loop = Loop(dataset, base, list(effects), sorted({d for t in dataset.drops() for d in t.stroke_m}), max_iterations,
-                progress, message, stage_cache or (lambda name, fn: fn()), iterations)
+                progress, message, stage_cache or (lambda name, fn: fn()), iterations,
+                Nuisances() if nuisances is None else nuisances, noise_model)
     b = baseline_stage(loop, given_sets)
     loc = locate_stage(loop, b)
     scr = screen_stage(loop, b, loc)
@@ -713,6 +729,10 @@ def diagnose_loop(dataset, base, effects: Sequence[str], *, progress: Optional[C
         failed=held.failed, unexplained=mod.unexplained, heldout_by_channel=held.heldout_channels,
         quasi_static_check=mod.quasi_static_check,
         n_channel={ch: int(np.sum(records.weight[ch] > 0)) * len(records.time_s) for ch in records.weight},
+        nuisances={"baseline": P.nuisance_rows(base_model, records, loc.test_ids),
+                   **({"model": P.nuisance_rows(nm.model, records, loc.test_ids)} if nm.model is not None else {})},
+        noise={f"{ch}{'' if leg is None else f' leg {leg}'}": nm_.to_dict() for (ch, leg), nm_ in records.noise.items()},
+        nuisance_model=records.nuisances.describe(),
     )
 
 
@@ -731,6 +751,7 @@ class Unexplained:
     steps: int
     history: np.ndarray
     text: str
+    heldout: dict = dataclasses.field(default_factory=dict)  # "c1->c2": fraction of the prediction chi-square gained
 
 
 def learn_residual(layout, fit, records: P.DropRecords, params_by_leg: dict, located, *, carries=(), steps: int = 150,
@@ -745,6 +766,12 @@ def learn_residual(layout, fit, records: P.DropRecords, params_by_leg: dict, loc
     Adam on the chi-square of every drop, gradients by reverse-mode autodiff through diffrax.
     The trained term, evaluated along the fitted trajectories, is then regressed on a library
     of state functions (:func:`._discover.sparse_form`).
+
+    The held-out test comes first, as for a catalogue effect: the term is trained on each drop
+    condition alone and must lower the other condition's chi-square by more than
+    ``HELDOUT_MIN_GAIN`` both ways.  When it does not, the excess is reported as not reproducible
+    across conditions (no form is read, nothing is significant); when it does, the term is trained
+    on every drop and is significant if it also passes the in-sample criterion.
     """
     import equinox as eqx
     import jax
@@ -769,40 +796,69 @@ def learn_residual(layout, fit, records: P.DropRecords, params_by_leg: dict, loc
         fscale = 10.0 * float(np.mean(records.sigma["main_force_N"]))
     learned0 = LearnedForce.init(port, inputs, scales, fscale, jax.random.PRNGKey(0), width=16, depth=2)
     values = {c: v for c, v in layout.values(fit.theta).items() if c in fit.names}
-    scales = dict(zip(records.legs, np.asarray(P.cd_scales(layout, fit.theta, len(records.legs), np))))
-    data = P.make_data(records, {d: p.replace(discharge_coefficient=p.damper.discharge_coefficient * float(scales[d]))
-                                 for d, p in params_by_leg.items()}, carries)
-    if layout.carry:  # a carried winner's quasi-static parameters, at its fitted value
-        data = eqx.tree_at(lambda x: x.params_legs, data, P.carried(layout, jnp.asarray(fit.theta), data.params_legs, data.carry))
+    cd_of_leg = dict(zip(records.legs, np.asarray(P.cd_scales(layout, fit.theta, len(records.legs), np))))
+
+    def data_of(recs):
+        data = P.make_data(recs, {d: p.replace(discharge_coefficient=p.damper.discharge_coefficient * float(cd_of_leg[d]))
+                                  for d, p in params_by_leg.items()}, carries)
+        if layout.carry:  # a carried winner's quasi-static parameters, at its fitted value
+            data = eqx.tree_at(lambda x: x.params_legs, data, P.carried(layout, jnp.asarray(fit.theta), data.params_legs, data.carry))
+        return data
 
     def variant_of(lrn):
         if port == "damper_force_N":
             return build_variant(values, base_damper=DamperModel(effects=DamperModel().effects + (lrn,)))
         return build_variant(values, base_landing_effects=Landing().effects + (lrn,))
 
-    def outputs(lrn, keys):
+    def outputs(lrn, keys, data):
         v = variant_of(lrn)
         per_cond = lambda h: jax.vmap(lambda p, l: drop_channels(v, p, h, l, data.ts, keys=keys, from_release=acc_led)[0])(
             data.params_legs, data.legs)
         return jax.vmap(per_cond)(data.heights_m)
 
+    def chi2_on(data):
+        def chi2(lrn):
+            out = outputs(lrn, ("stroke_m", "main_force_N", "aux_force_N", "accel_m_s2"), data)
+            return sum(jnp.sum(r * r) for r in P.residual_parts(out, data).values())
+        return chi2
+
+    def trained_on(recs, label):
+        data, nn = data_of(recs), recs.n_residuals
+        chi2 = chi2_on(data)
+        return train(lambda lrn: chi2(lrn) / nn, learned0, steps=steps, learning_rate=learning_rate,
+                     progress=(lambda i, c: progress(label, i, np.asarray([c]))) if progress else None)
+
     n = records.n_residuals
-
-    def loss(lrn):
-        out = outputs(lrn, ("stroke_m", "main_force_N", "aux_force_N", "accel_m_s2"))
-        parts = P.residual_parts(out, data.measured, data.sigma, data.weight)
-        return sum(jnp.sum(r * r) for r in parts.values()) / n
-
-    trained, history = train(loss, learned0, steps=steps, learning_rate=learning_rate,
-                             progress=(lambda i, c: progress("learned term", i, np.asarray([c]))) if progress else None)
-
-    feats = eqx.filter_jit(lambda l: outputs(l, outs))(trained)
+    # the held-out test first: trained on each drop condition alone, does it predict the other?
+    heldout = {}
+    if len(records.conditions) > 1:
+        for c in records.conditions:
+            net, _ = trained_on(records.subset([c]), f"learned term on c{c}")
+            for other in records.conditions:
+                if other != c:
+                    chi2 = eqx.filter_jit(chi2_on(data_of(records.subset([other]))))
+                    before, after = float(chi2(learned0)), float(chi2(net))
+                    heldout[f"c{c}->c{other}"] = (before - after) / before
+    reproducible = bool(heldout) and all(g > S.HELDOUT_MIN_GAIN for g in heldout.values())
+    words = ", ".join(f"{k} {100 * g:.1f} %" for k, g in heldout.items())
+    if heldout and not reproducible:
+        # not reproducible across conditions: no form is read from a term that does not predict
+        chi_b = float(eqx.filter_jit(chi2_on(data_of(records)))(learned0))
+        text = (f"the best model fits to chi2/N {chi_b / n:.3f}; a learned force on {port} (inputs {', '.join(inputs)}) trained on "
+                f"one drop condition does not predict the other (held-out gains {words}): the excess is not reproducible "
+                "across conditions")
+        return Unexplained(port, inputs, chi_b, chi_b, False, {}, steps, np.zeros(0), text, heldout)
+    trained, history = trained_on(records, "learned term")
+    data = data_of(records)
+    feats = eqx.filter_jit(lambda l: outputs(l, outs, data))(trained)
     features = {name: np.asarray(feats[o]).reshape(-1) for name, o in zip(inputs, outs)}
     target = np.asarray(trained.evaluate({k: jnp.asarray(v) for k, v in features.items()}))
     form = sparse_form(features, target, degree=2, target_name="F", target_units="N")
     chi_b, chi_a = float(history[0]) * n, float(np.min(history)) * n
     excess = chi_b - n
-    sig = bool((chi_b - chi_a) > max(0.1 * excess, 0.0) and (chi_b - chi_a) > S.BIC_THRESHOLD + form.n_terms * np.log(n))
-    text = (f"a learned force on {port} (inputs {', '.join(inputs)}) lowers chi2/N from {chi_b / n:.3f} to {chi_a / n:.3f}; "
-            f"its sparse form: {form.text} (R^2 {form.r2:.3f} against the network along the fitted trajectories)")
-    return Unexplained(port, inputs, chi_b, chi_a, sig, form.to_dict(), steps, np.asarray(history), text)
+    sig = bool((chi_b - chi_a) > max(0.1 * excess, 0.0) and (chi_b - chi_a) > S.BIC_THRESHOLD + form.n_terms * np.log(n)
+               and (reproducible or not heldout))
+    text = (f"a learned force on {port} (inputs {', '.join(inputs)}) lowers chi2/N from {chi_b / n:.3f} to {chi_a / n:.3f}"
+            + (f" and predicts the other drop condition (held-out gains {words})" if heldout else " (one drop condition: no held-out test)")
+            + f"; its sparse form: {form.text} (R^2 {form.r2:.3f} against the network along the fitted trajectories)")
+    return Unexplained(port, inputs, chi_b, chi_a, sig, form.to_dict(), steps, np.asarray(history), text, heldout)

@@ -213,7 +213,7 @@ def refine_scan(ranges: dict, cost: Callable, points: int = 5, levels: int = 4, 
 
 def chi2_of(model: dict, records: P.DropRecords) -> dict:
     """Chi-square per channel of model channels against the records."""
-    parts = P.residual_parts(model, records.measured, records.sigma, records.weight, np)
+    parts = P.residual_parts(model, records, np)
     return {ch: float(np.sum(r * r)) for ch, r in parts.items()}
 
 
@@ -264,7 +264,7 @@ def standard_errors(layout: P.Layout, fit: MemberFit, data: P.Data, records: P.D
 
 
 def _residual_np(model: dict, records: P.DropRecords) -> np.ndarray:
-    parts = P.residual_parts(model, records.measured, records.sigma, records.weight, np)
+    parts = P.residual_parts(model, records, np)
     return np.concatenate([r.ravel() for r in parts.values()])
 
 

@@ -88,12 +88,15 @@ def residual_spectrum(
     return f, _smooth_bins(p, smooth_bins)
 
 
-def _spectrum_stat(r: np.ndarray, m: np.ndarray, fs: float, sigma: float, smooth_bins: int) -> SpectrumStat:
+def _spectrum_stat(r: np.ndarray, m: np.ndarray, fs: float, sigma: float, smooth_bins: int, noise=None) -> SpectrumStat:
+    """The residual's spectral peak against the noise floor: flat ``2 sigma^2 / fs``, or the modelled
+    noise's spectrum (:meth:`lsdjax.data.ChannelNoise.psd`) when ``noise`` is given; the peak is
+    where the residual stands highest above that floor."""
     n = r.size
     f, pr = residual_spectrum(r, fs, smooth_bins)
     _, pm = residual_spectrum(m, fs, smooth_bins)
-    floor = 2.0 * sigma * sigma / fs
-    k = int(np.argmax(pr))
+    floor = noise.psd(f, fs) if noise is not None else np.full(f.shape, 2.0 * sigma * sigma / fs)
+    k = int(np.argmax(pr / np.maximum(floor, 1e-300)))
     # refine on the zero-padded periodogram: within the smoothing width of the smoothed peak, the
     # centre of the peak = vertex of a least-squares parabola over its half-maximum width (the
     # periodogram lightly smoothed over one raw bin to find that width).  A parabola over the
@@ -120,7 +123,7 @@ def _spectrum_stat(r: np.ndarray, m: np.ndarray, fs: float, sigma: float, smooth
             if fz[a] <= v <= fz[b]:
                 peak_hz = v
     width_hz = float(fz[b] - fz[a] + dz)
-    ratio = math.sqrt(pr[k] / floor) if floor > 0 else math.inf
+    ratio = math.sqrt(pr[k] / floor[k]) if floor[k] > 0 else math.inf
     vs_meas = math.sqrt(pr[k] / pm[k]) if pm[k] > 0 else math.inf
     above = pr > (BAND_FACTOR**2) * floor
     significant = bool(ratio > BAND_FACTOR)

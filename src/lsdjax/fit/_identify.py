@@ -21,7 +21,7 @@ from typing import Optional, Sequence, Union
 
 import numpy as np
 
-from ..data import Dataset, load_dataset
+from ..data import Dataset, free_fall_offsets, load_dataset, remove_offsets
 from ..errors import LsdjaxError
 from ..params import DamperParams, ParameterSet, default_config_path, load_parameter_set, save_parameter_set
 from . import _transforms as T
@@ -118,7 +118,8 @@ class Identification:
     units).  ``rrms``: damper -> test label -> RRMS fraction of each stage's model at its optimum
     (the paper's Table 5).  ``validation``: condition -> channel -> RRMS of the 3-DOF model with
     the mean set (Table 6), or a reason string where a channel was not recorded.  ``nuisance``:
-    transducer offsets and gains, ``None`` (not estimated by this version).  ``stages``: the
+    ``{"offsets": [lsdjax.data.Offset, ...], "gains": None}`` (transducer zeros from the free fall;
+    ``None`` with ``offsets=False``).  ``stages``: the
     :class:`StageResult` of each stage run.  ``notes``: sentences about identifiability,
     convergence and what was skipped.
     """
@@ -238,7 +239,7 @@ class Identification:
         std = self.parameters.extra.get("lsdjax", {}).get("mean_std_dev", {})
         report = write_report(out / "report.md", dataset=self.dataset, dampers=self.dampers, qs=qs, drop=drop, sets=self.sets,
                               se=self.std_errors, mean=self.mean, std=std, validation=self.validation, notes=self.notes,
-                              figures=figures, timings=self.timings)
+                              figures=figures, timings=self.timings, nuisance=self.nuisance)
         return [params, Path(report), *figures]
 
 
@@ -272,7 +273,7 @@ def check_options(*, stages, starts, seed, window, joint, joint_iterations, cli:
 
 def identify(dataset, dampers="all", *, config=None, starts: int = 1, joint: bool = False, progress=True,
              stages: Sequence[str] = STAGES, seed: int = 0, window: int = 31, joint_iterations: int = 15,
-             checkpoint_dir=None, resume: bool = False) -> Identification:
+             checkpoint_dir=None, resume: bool = False, offsets: bool = True) -> Identification:
     """Identify every damper's parameters from a campaign of recordings (the paper's section 4.3).
 
     ``dataset``: a :class:`lsdjax.data.Dataset` or its folder (lsd-recordings/1).  ``dampers``:
@@ -288,6 +289,11 @@ def identify(dataset, dampers="all", *, config=None, starts: int = 1, joint: boo
     ``checkpoint_dir``: a folder where each finished stage (and the last Levenberg-Marquardt
     state) is saved; with ``resume=True`` saved stages are loaded instead of rerun (the caller
     makes sure they belong to this run: ``python -m lsdjax.fit`` fingerprints its options).
+    ``offsets``: estimate every drop channel's transducer zero offset from its free fall
+    (:func:`lsdjax.data.free_fall_offsets`) and subtract it before the stages (reported in
+    ``nuisance``, report.md and params.toml ``[lsdjax.nuisances]``); force gains are not
+    estimated here (the local damper model cannot tell them from the damper's own parameters;
+    :func:`lsdjax.diagnose` estimates them against the 3-DOF kinematics).
 
     Every option is checked before any work.  Raises :class:`lsdjax.LsdjaxError` (or its
     :class:`lsdjax.data.RecordingError`) on bad input and :class:`lsdjax.SolverError` when a
@@ -300,6 +306,11 @@ def identify(dataset, dampers="all", *, config=None, starts: int = 1, joint: boo
     chosen = parse_dampers(dampers, data.dampers())
     pset = as_parameter_set(config)
     base = pset.parameters("mean")
+    if not isinstance(offsets, bool):
+        raise LsdjaxError(f"offsets {offsets!r}: expected True or False")
+    found_offsets = free_fall_offsets(data, float(base.vehicle.gravity_m_s2)) if offsets else []
+    if found_offsets:
+        data = remove_offsets(data, found_offsets)
     ck = Path(checkpoint_dir) if checkpoint_dir is not None else None
     timings = {}
     t_all = time.perf_counter()
@@ -378,15 +389,39 @@ def identify(dataset, dampers="all", *, config=None, starts: int = 1, joint: boo
     from .. import __version__
 
     options = {"dataset": str(data.path), "dampers": chosen, "stages": stage_list, "starts": starts, "seed": seed,
-               "window": window, "joint": joint, "joint_iterations": joint_iterations}
+               "window": window, "joint": joint, "joint_iterations": joint_iterations, "offsets": offsets}
+    nuisance = {"offsets": found_offsets, "gains": None} if offsets else None
+    notes += offset_notes(found_offsets)
     parameters = ParameterSet(
         dampers={d: DamperParams(**sets[d]) for d in chosen}, mean=DamperParams(**mean),
         std_error={d: dict(se[d]) for d in chosen}, constants=pset.constants, vehicle=pset.vehicle, smoothing=pset.smoothing,
         extra={"source": f"lsdjax.fit {__version__} on {data.path}", "lsdjax": {"mean_std_dev": std, "fit": {
-            "dataset": str(data.path), "dampers": chosen, "stages": stage_list, "starts": starts, "joint": joint}}},
+            "dataset": str(data.path), "dampers": chosen, "stages": stage_list, "starts": starts, "joint": joint},
+            **({"nuisances": nuisance_toml(found_offsets)} if offsets else {})}},
     )
     rrms = {d: {label: r for s in results.values() for label, r in s.rrms.get(d, {}).items()} for d in chosen}
     timings["total"] = time.perf_counter() - t_all
     return Identification(parameters=parameters, std_errors={d: dict(se[d]) for d in chosen}, rrms=rrms, validation=validation,
                           stages=results, notes=notes, timings=timings, dampers=chosen, dataset=data, options=options,
-                          simulations=sims)
+                          simulations=sims, nuisance=nuisance)
+
+
+def offset_notes(offsets) -> list[str]:
+    """One sentence on the transducer offsets found (those beyond three standard errors named)."""
+    if not offsets:
+        return []
+    big = [o for o in offsets if o.significant]
+    if not big:
+        return [f"transducer offsets: {len(offsets)} drop series zeroed from their free fall; none differs from zero "
+                "by more than three standard errors."]
+    words = ", ".join(f"{o.test} {o.channel}{'' if o.leg is None else f' leg {o.leg}'} {o.value:.4g} +- {o.std_error:.2g}"
+                      for o in big)
+    return [f"transducer offsets: {len(big)} of {len(offsets)} drop series carry a zero offset beyond three standard "
+            f"errors ({words}); each was subtracted before the fit (a sensor zero, not physics)."]
+
+
+def nuisance_toml(offsets) -> dict:
+    """``[lsdjax.nuisances]`` of params.toml: one row per zeroed series."""
+    return {"model": "measured = true + offset (per drop series, from the free fall)",
+            "offsets": [{"test": o.test, "channel": o.channel, **({"leg": int(o.leg)} if o.leg is not None else {}),
+                         "value": o.value, "std_error": o.std_error, "n_samples": o.n_samples} for o in offsets]}

@@ -59,7 +59,8 @@ def table6(validation):
     return "\n".join(lines)
 
 
-def write_report(path: Path, *, dataset, dampers, qs, drop, sets, se, mean, std, validation, notes, figures, timings) -> Path:
+def write_report(path: Path, *, dataset, dampers, qs, drop, sets, se, mean, std, validation, notes, figures, timings,
+                 nuisance=None) -> Path:
     identified = {d: tuple(qs.params.get(d, {})) + tuple((drop.params.get(d, {}) if drop else {})) for d in dampers}
     parts = [
         "# lsdjax identification report",
@@ -84,6 +85,10 @@ def write_report(path: Path, *, dataset, dampers, qs, drop, sets, se, mean, std,
         "",
         table6(validation) if validation else "validation stage not run",
         "",
+        "## Transducer zero offsets (nuisances, not physics)",
+        "",
+        offsets_table(nuisance),
+        "",
         "## Notes",
         "",
         *[f"- {n}" for n in notes],
@@ -99,3 +104,21 @@ def write_report(path: Path, *, dataset, dampers, qs, drop, sets, se, mean, std,
     ]
     Path(path).write_text("\n".join(parts))
     return Path(path)
+
+
+def offsets_table(nuisance) -> str:
+    """The free-fall zero offsets subtracted before the fit, one row per series (``*`` beyond 3 SE)."""
+    if nuisance is None:
+        return "not estimated (offsets=False): the recordings are taken as zeroed."
+    rows = ["Each drop series' mean over its free fall (true stroke and forces 0, acceleration -g), "
+            "subtracted before the stages; standard errors under the channel's noise model.", "",
+            "| test | channel | leg | offset | standard error | free-fall samples |", "|---|---|---|---|---|---|"]
+    for o in nuisance["offsets"]:
+        mark = "*" if o.significant else ""
+        rows.append(f"| {o.test} | {o.channel} | {'body' if o.leg is None else o.leg} | {mark}{o.value:.4g}{mark} "
+                    f"| {o.std_error:.2g} | {o.n_samples} |")
+    if not nuisance["offsets"]:
+        rows.append("| (no drop has a free fall long enough) | | | | | |")
+    rows += ["", "Force-transducer gains are not estimated by the fit: against the local damper model a force gain "
+             "cannot be told from the damper's own parameters (lsdjax.diagnose estimates them against the 3-DOF kinematics)."]
+    return "\n".join(rows)

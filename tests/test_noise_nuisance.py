@@ -1,0 +1,176 @@
+"""The noise model from the quiet part of a record, and the transducer nuisances profiled with the physics."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from lsdjax.data import ChannelNoise, PrepError, estimate_noise, free_fall_end_s, free_fall_offsets, load_dataset, remove_offsets
+from lsdjax.nuisance import Nuisances, nuisance_estimates, profile, whiten
+
+FS = 5000.0
+
+
+def coloured(rng, n, white=1.0, hum=1.5, drift=1.0, tau_s=0.05):
+    """White noise + a 50 Hz hum of random phase + AR(1) drift of correlation time ``tau_s``."""
+    t = np.arange(n) / FS
+    x = white * rng.standard_normal(n) + hum * np.sin(2 * np.pi * 50 * t + rng.uniform(0, 2 * np.pi))
+    phi = np.exp(-1 / FS / tau_s)
+    e = drift * np.sqrt(1 - phi**2) * rng.standard_normal(n)
+    d = np.zeros(n)
+    d[0] = drift * rng.standard_normal()
+    for i in range(1, n):
+        d[i] = phi * d[i - 1] + e[i]
+    return x + d
+
+
+def test_white_noise_gives_a_white_model_at_its_level():
+    rng = np.random.default_rng(1)
+    sig = []
+    for _ in range(20):
+        m = estimate_noise([2.0 * rng.standard_normal(450), 2.0 * rng.standard_normal(700)])
+        assert m.order <= 1
+        sig.append(m.sigma)
+    # 1150 samples: the rms scatters by 1/sqrt(2 n) ~ 2 %
+    assert abs(np.mean(sig) / 2.0 - 1) < 0.02
+    assert abs(m.colour - 1) < 0.1
+
+
+def test_coloured_noise_is_whitened_to_unit_variance():
+    """A model from two short free falls whitens a long record of the same noise to chi2/N ~ 1."""
+    rng = np.random.default_rng(2)
+    ratios = []
+    for _ in range(8):
+        m = estimate_noise([coloured(rng, 450), coloured(rng, 700)])
+        assert m.order >= 2 and m.colour > 1.5  # the hum and the drift are seen
+        w = m.whiten(coloured(rng, 2500))[m.order:]
+        ratios.append(np.mean(w * w))
+    # the naive white normalisation would give (total/innovation)^2, i.e. > 1.5
+    assert 0.8 < np.median(ratios) < 1.25
+    f = np.array([50.0, 400.0])
+    psd = m.psd(f, FS)
+    assert psd[0] > 10 * psd[1]  # the hum stands out of the modelled spectrum
+
+
+def test_too_short_a_quiet_part_falls_back_to_the_white_level():
+    rng = np.random.default_rng(3)
+    rec = 0.5 * rng.standard_normal(3000) + np.sin(np.arange(3000) / 300)
+    m = estimate_noise([rng.standard_normal(20)], fallback=rec)
+    assert m.source == "second difference" and m.order == 0 and abs(m.sigma / 0.5 - 1) < 0.1
+    with pytest.raises(PrepError, match="quiet samples"):
+        estimate_noise([rng.standard_normal(20)])
+    with pytest.raises(PrepError, match="NaN"):
+        estimate_noise([np.array([1.0, np.nan] * 50)])
+
+
+@pytest.mark.parametrize("offset_m", [0.0, 5e-4, -3e-4])
+def test_free_fall_end_is_before_touchdown_whatever_the_zero(offset_m):
+    rng = np.random.default_rng(4)
+    t = np.arange(2500) / FS
+    s = np.where(t > 0.1, 0.02 * (1 - np.exp(-(t - 0.1) / 0.02)), 0.0) + offset_m + 5e-5 * rng.standard_normal(t.size)
+    end = free_fall_end_s(t, s)
+    assert 0.09 < end < 0.1
+
+
+def test_profiled_gain_and_offsets_are_recovered_within_their_standard_errors():
+    """Coverage of the conditional standard errors over many noise draws (two tests, one gain)."""
+    rng = np.random.default_rng(5)
+    n = 1500
+    t = np.arange(n) / FS
+    model = np.stack([1e4 * np.sin(2 * np.pi * 7 * t) * np.exp(-5 * t), 2e4 * np.sin(2 * np.pi * 5 * t) * np.exp(-3 * t)])
+    filt = np.zeros((2, 33))
+    filt[:, 0] = 1 / 10.0
+    hits_g = hits_o = 0
+    trials = 200
+    for _ in range(trials):
+        meas = 1.03 * model + np.array([[25.0], [-12.0]]) + 10.0 * rng.standard_normal(model.shape)
+        est = nuisance_estimates(model, meas, filt, np.ones(2), offset=True, gain=True)
+        hits_g += abs(est["gain"][0] - 1.03) < 2 * est["gain_se"][0]
+        hits_o += abs(est["offset"][0] - 25.0) < 2 * est["offset_se"][0]
+    # 95 % nominal; 200 trials scatter by ~1.5 %
+    assert 0.90 < hits_g / trials < 0.99
+    assert 0.90 < hits_o / trials < 0.99
+
+
+def test_profiling_is_the_same_in_numpy_and_jax_and_differentiable():
+    rng = np.random.default_rng(6)
+    n = 400
+    t = np.arange(n) / FS
+    meas = 0.98 * np.sin(2 * np.pi * 9 * t)[None, None] + 0.2 + 0.01 * rng.standard_normal((2, 3, n))
+    filt = np.zeros((2, 3, 33))
+    filt[..., 0], filt[..., 1] = 100.0, -50.0
+
+    def r_of(a, xp):
+        model = a * xp.sin(2 * np.pi * 9 * xp.asarray(t))[None, None] * xp.ones((2, 3, 1))
+        return profile(model, xp.asarray(meas), xp.asarray(filt), xp.ones((2, 3)), offset=True, gain=True, xp=xp)
+
+    r_np, g_np, o_np = r_of(1.0, np)
+    r_j, g_j, o_j = r_of(jnp.asarray(1.0), jnp)
+    np.testing.assert_allclose(np.asarray(r_j), r_np, rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(np.asarray(g_j), g_np, rtol=1e-12)
+    assert abs(float(g_np[0, 0]) - 0.98) < 0.01 and abs(float(o_np[0, 0]) - 0.2) < 0.01
+    # the gain absorbs the model's amplitude: the profiled residual does not depend on it
+    grad = jax.grad(lambda a: jnp.sum(r_of(a, jnp)[0] ** 2))(jnp.asarray(1.3))
+    assert np.isfinite(float(grad)) and abs(float(grad)) < 1e-6
+    # a missing series (weight 0) gives a zero residual and does not move the gain
+    w = np.ones((2, 3))
+    w[1, 2] = 0.0
+    model = np.sin(2 * np.pi * 9 * t)[None, None] * np.ones((2, 3, 1))
+    r, g, _ = profile(model, meas, filt, w, offset=True, gain=True)
+    assert np.all(r[1, 2] == 0.0)
+
+
+def test_whiten_matches_the_channel_noise_filter():
+    rng = np.random.default_rng(7)
+    m = estimate_noise([coloured(rng, 700)])
+    x = rng.standard_normal((3, 800))
+    np.testing.assert_allclose(whiten(x, np.tile(m.filter(), (3, 1))), m.whiten(x), rtol=1e-12, atol=1e-12)
+
+
+def test_nuisances_describe_what_is_profiled():
+    assert "gain" in Nuisances().describe() and "offset" in Nuisances().describe()
+    assert Nuisances.none().describe() == "no transducer nuisances"
+    assert not Nuisances(gains=()).gain_on("main_force_N")
+
+
+@pytest.fixture(scope="module")
+def bundled():
+    from pathlib import Path
+
+    return load_dataset(Path(__file__).resolve().parents[1] / "data" / "synthetic-campaign")
+
+
+def test_free_fall_offsets_recover_added_zeros(bundled):
+    """Known zeros added to the bundled campaign come back within three standard errors."""
+    added = {"stroke_m": 4e-4, "main_force_N": 150.0, "aux_force_N": -80.0, "accel_m_s2": 0.7}
+    tests = []
+    for t in bundled.tests:
+        if t.kind == "drop":
+            t = dataclasses.replace(
+                t, stroke_m={k: v + added["stroke_m"] for k, v in t.stroke_m.items()},
+                main_force_N={k: v + added["main_force_N"] for k, v in t.main_force_N.items()},
+                aux_force_N={k: v + added["aux_force_N"] for k, v in t.aux_force_N.items()},
+                accel_m_s2=t.accel_m_s2 + added["accel_m_s2"])
+        tests.append(t)
+    shifted = dataclasses.replace(bundled, tests=tuple(tests))
+    found = free_fall_offsets(shifted, 9.81)
+    assert len(found) == 2 * (3 * 4 + 1)
+    for o in found:
+        assert abs(o.value - added[o.channel]) < 3 * o.std_error + 1e-12, o
+        assert o.n_samples > 300
+    zeroed = remove_offsets(shifted, found)
+    again = {(o.test, o.channel, o.leg): o.value for o in free_fall_offsets(zeroed, 9.81)}
+    assert max(abs(v) for k, v in again.items()) < 1e-9
+    # the bundled campaign itself was recorded zeroed: its offsets are noise
+    base = free_fall_offsets(bundled, 9.81)
+    assert sum(o.significant for o in base) <= 1
+
+
+def test_channel_noise_round_trips_to_a_dict():
+    m = ChannelNoise(sigma=2.0, ar=(1.0, -0.5), total_rms=2.3, n_quiet=900)
+    d = m.to_dict()
+    assert d["order"] == 1 and d["colour"] == pytest.approx((2.3 / 2.0) ** 2)
