@@ -17,11 +17,16 @@ Noise model
 Signal preparation
     :func:`savgol_stroke_velocity`, :func:`rrms`, :func:`residual_table`,
     :func:`format_residual_table`, :class:`ResidualRow`
+Importing rig exports
+    :func:`import_raw` (a mapping file turns raw CSV files into a dataset),
+    :class:`ImportMapError`, :class:`ImportResult`; see ``docs/data_import.md``
 Command line
-    ``python -m lsdjax.data check DIR``
+    ``python -m lsdjax.data check DIR``,
+    ``python -m lsdjax.data import RAW --map MAP.toml --out DIR``
 """
 
 from ._errors import PrepError, RecordingError
+from ._import import ImportMapError, ImportResult, import_raw
 from ._offsets import Offset, free_fall_offsets, remove_offsets
 from ._noise import MAX_ORDER, ChannelNoise, estimate_noise, free_fall_end_s, noise_rms
 from ._prep import (
@@ -48,12 +53,15 @@ __all__ = [
     "noise_rms",
     "Dataset",
     "DropTest",
+    "ImportMapError",
+    "ImportResult",
     "PrepError",
     "QuasiStaticTest",
     "RecordingError",
     "check_target",
     "ResidualRow",
     "format_residual_table",
+    "import_raw",
     "load_dataset",
     "load_truth",
     "residual_table",
