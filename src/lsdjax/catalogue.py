@@ -84,6 +84,10 @@ class Candidate:
     (the pair stage of :func:`lsdjax.diagnose`).  ``start_hint(candidate, evidence) -> Hint | None``:
     start values from what the diagnosis has located (:meth:`hint`), called when the candidate is
     first fitted (screened, or an extension in the pair stage); ``None``: :attr:`start` only.
+    ``negligible``: per fitted parameter, the distance from neutral below which the effect does not
+    matter physically (its largest consequence in a landing stays at or below the noise of the
+    channel it acts on; each value is justified in ``docs/diagnose.md``): a fit whose every
+    parameter sits that close to neutral is not named (:meth:`is_negligible`).
     """
 
     name: str
@@ -97,6 +101,14 @@ class Candidate:
     quasi_static: bool = False
     extends: str = ""
     start_hint: Optional[Callable[["Candidate", Evidence], Optional[Hint]]] = None
+    negligible: Mapping[str, float] = dataclasses.field(default_factory=dict)
+
+    def is_negligible(self, values: Mapping[str, float]) -> bool:
+        """Every fitted parameter within :attr:`negligible` of its neutral value (``values``: parameter ->
+        value); False when the candidate states no size."""
+        if not self.negligible:
+            return False
+        return all(abs(float(values[p]) - self.neutral(p)) < self.negligible[p] for p in self.fit if p in values)
 
     @property
     def signature(self) -> str:
@@ -163,17 +175,19 @@ def _damper_candidates() -> list[Candidate]:
     return [
         Candidate("reynolds_discharge", "Reynolds-dependent discharge coefficient (laminar-turbulent transition)",
                   ReynoldsDischarge, "damper", ("transition_reynolds",), {"transition_reynolds": (800.0, 3000.0)},
-                  {"transition_reynolds": 20.0}),
+                  {"transition_reynolds": 20.0}, negligible={"transition_reynolds": 200.0}),
         Candidate("air_release", "entrained-air dissolution and release", AirRelease, "damper", ("rate_per_s",),
-                  {"rate_per_s": (30.0, 150.0)}, {"rate_per_s": 0.5}),
+                  {"rate_per_s": (30.0, 150.0)}, {"rate_per_s": 0.5}, negligible={"rate_per_s": 1.0}),
         Candidate("wall_compliance", "cylinder wall compliance", WallCompliance, "damper", ("wall_compliance_per_Pa",),
-                  {"wall_compliance_per_Pa": (4.0e-10, 1.2e-9)}, {"wall_compliance_per_Pa": 1.0e-11}, quasi_static=True),
+                  {"wall_compliance_per_Pa": (4.0e-10, 1.2e-9)}, {"wall_compliance_per_Pa": 1.0e-11}, quasi_static=True,
+                  negligible={"wall_compliance_per_Pa": 3.0e-11}),
         Candidate("oil_heating", "oil heating and viscosity change", OilHeating, "damper",
                   ("viscosity_temperature_coefficient_per_K",), {"viscosity_temperature_coefficient_per_K": (0.03, 0.08)},
-                  {"viscosity_temperature_coefficient_per_K": 1.0e-3}),
+                  {"viscosity_temperature_coefficient_per_K": 1.0e-3},
+                  negligible={"viscosity_temperature_coefficient_per_K": 2.0e-3}),
         Candidate("viscous_seal_friction", "viscous seal friction (another seal-friction law)", ViscousSealFriction, "damper",
                   ("viscous_coefficient_N_s_m",), {"viscous_coefficient_N_s_m": (300.0, 1000.0)},
-                  {"viscous_coefficient_N_s_m": 5.0}),
+                  {"viscous_coefficient_N_s_m": 5.0}, negligible={"viscous_coefficient_N_s_m": 20.0}),
     ]
 
 
@@ -217,28 +231,33 @@ def _build_catalogue() -> dict[str, Candidate]:
                   ("mass_fraction", "frequency_hz", "damping_ratio"),
                   {"mass_fraction": (0.15, 0.35), "frequency_hz": (18.0, 40.0), "damping_ratio": (0.02, 0.08)},
                   {"mass_fraction": 0.02, "frequency_hz": 30.0, "damping_ratio": 0.05}, log=("frequency_hz", "damping_ratio"),
-                  start_hint=_body_mode_hint),
+                  start_hint=_body_mode_hint, negligible={"mass_fraction": 0.01, "frequency_hz": float("inf"), "damping_ratio": float("inf")}),
         Candidate("second_body_mode", "main-body flexibility: a second structural mode", SecondBodyMode, "landing",
                   ("mass_fraction", "frequency_hz", "damping_ratio"),
                   {"mass_fraction": (0.08, 0.15), "frequency_hz": (45.0, 75.0), "damping_ratio": (0.02, 0.05)},
                   {"mass_fraction": 0.02, "frequency_hz": 60.0, "damping_ratio": 0.05}, log=("frequency_hz", "damping_ratio"),
-                  extends="body_flexibility", start_hint=_second_mode_hint),
+                  extends="body_flexibility", start_hint=_second_mode_hint,
+                  negligible={"mass_fraction": 0.01, "frequency_hz": float("inf"), "damping_ratio": float("inf")}),
         Candidate("strut_compliance", "leg/strut bending compliance in series with the damper", StrutCompliance, "landing",
-                  ("compliance_m_N",), {"compliance_m_N": (3.0e-7, 1.0e-6)}, {"compliance_m_N": 5.0e-9}),
+                  ("compliance_m_N",), {"compliance_m_N": (3.0e-7, 1.0e-6)}, {"compliance_m_N": 5.0e-9},
+                  negligible={"compliance_m_N": 1.0e-9}),
         Candidate("main_joint_freeplay", "freeplay in the main strut joints", MainJointFreeplay, "landing", ("gap_m",),
-                  {"gap_m": (0.7e-3, 2.0e-3)}, {"gap_m": 2.0e-5}),
+                  {"gap_m": (0.7e-3, 2.0e-3)}, {"gap_m": 2.0e-5}, negligible={"gap_m": 5.0e-5}),
         Candidate("aux_joint_freeplay", "freeplay in the aux strut joints", AuxJointFreeplay, "landing", ("gap_m",),
-                  {"gap_m": (1.0e-3, 3.0e-3)}, {"gap_m": 2.0e-5}),
+                  {"gap_m": (1.0e-3, 3.0e-3)}, {"gap_m": 2.0e-5}, negligible={"gap_m": 5.0e-5}),
         Candidate("compliant_ground", "compliant ground", CompliantGround, "landing", ("stiffness_factor",),
-                  {"stiffness_factor": (0.01, 0.1)}, {"stiffness_factor": 0.9}, log=("stiffness_factor",)),
+                  {"stiffness_factor": (0.01, 0.1)}, {"stiffness_factor": 0.9}, log=("stiffness_factor",),
+                  negligible={"stiffness_factor": 0.1}),
         *_damper_candidates(),
         Candidate("transducer_dynamics", "transducer dynamics (low-pass and delay per sensor)", TransducerDynamics, "sensors",
                   ("stroke_lag_s", "force_lag_s", "accel_lag_s", "delay_s"),
                   {"force_lag_s": (0.7e-3, 2.0e-3), "accel_lag_s": (0.7e-3, 2.0e-3), "delay_s": (0.2e-3, 0.8e-3)},
-                  {"stroke_lag_s": 1.0e-5, "force_lag_s": 1.0e-5, "accel_lag_s": 1.0e-5, "delay_s": 1.0e-5}),
+                  {"stroke_lag_s": 1.0e-5, "force_lag_s": 1.0e-5, "accel_lag_s": 1.0e-5, "delay_s": 1.0e-5},
+                  negligible={"stroke_lag_s": 2.0e-5, "force_lag_s": 2.0e-5, "accel_lag_s": 2.0e-5, "delay_s": 2.0e-5}),
         Candidate("asymmetric_landing", "asymmetric landing (tilted vehicle)", AsymmetricLanding, "initial",
                   ("tilt_x_m", "tilt_y_m"), {"tilt_x_m": (-0.012, 0.012), "tilt_y_m": (-0.012, 0.012)},
-                  {"tilt_x_m": 1.0e-4, "tilt_y_m": -1.0e-4}, start_hint=_tilt_hint),
+                  {"tilt_x_m": 1.0e-4, "tilt_y_m": -1.0e-4}, start_hint=_tilt_hint,
+                  negligible={"tilt_x_m": 1.0e-4, "tilt_y_m": 1.0e-4}),
     ]
     out = {c.name: c for c in cands}
     for c in cands:

@@ -60,6 +60,13 @@ def word(note) -> str:
     if k == "pair":
         return (f"one effect was not enough (chi2/N {v['reduced_chi2']:.2f} with {v['single']}); {v['pair']} "
                 f"lowers the criterion by a further {-v['delta_bic']:.0f}.")
+    if k == "pair_negligible":
+        return (f"{v['pair']} lowers the criterion by {-v['delta_bic']:.0f}, but {', '.join(v['small'])} sits at a physically "
+                "negligible size (the catalogue's stated smallest size that matters): not named.")
+    if k == "pair_not_reproducible":
+        words = ", ".join(f"{key} {100 * g:.1f} %" for key, g in v["gains"].items())
+        return (f"{v['pair']} lowers the criterion by {-v['delta_bic']:.0f} in-sample but does not predict the other drop "
+                f"condition better than the single effect (held-out gains {words or 'not computed'}): not named.")
     if k == "polished":
         return (f"polished with each damper's discharge coefficient free relative to damper {v['damper']}'s: "
                 f"chi2/N {v['before']:.4f} -> {v['after']:.4f}; the values, errors and damper sets below are the "
@@ -262,6 +269,8 @@ def write_outputs(out: Path, diag, *, dataset, data_dir, effects, pset) -> list[
         status = "failed" if s.failed else ("converged" if s.converged else "iteration limit")
         if not s.failed and s.delta_chi2 > 5.0:
             status += ", above the baseline (not converged to its neutral limit)"
+        if s.negligible:
+            status += ", at a physically negligible size"
         per = " | ".join(f"{s.chi2_channels[ch] / max(diag.n_channel.get(ch, 1), 1):.3f}" for ch in CH_LABEL)
         lines.append(f"| {s.label} | {s.k} | {s.chi2 / n:.4f} | {per} | {s.delta_chi2:.0f} | {s.delta_bic:.0f} | {hg} | "
                      f"{'yes' if s.significant else 'no'} | {status} |")

@@ -580,7 +580,28 @@ def pair_stage(loop: Loop, b: BaselineStage, loc: LocateStage, scr: ScreenStage,
                                                     progress=loop.fit_progress("pairs"), checkpoint=ck, resume=state))
     pair_models, _ = S.channels(layout, pfits, loc.data, w2)
     pscore = S.score(pfits, n, {}, [S.chi2_of(m, b.records) for m in pair_models], layout)
-    second = next((s for s in pscore[1:] if s.delta_bic < -S.BIC_THRESHOLD), None)
+    for s in pscore[1:]:
+        if s.negligible and s.delta_bic < -S.BIC_THRESHOLD:
+            loop.note("pairs", "pair_negligible", pair=s.label, small=list(s.negligible), delta_bic=s.delta_bic)
+    # a pair takes the held-out test too (fit on one drop condition, predict the other), against the winner alone
+    passing = [s for s in pscore[1:] if s.delta_bic < -S.BIC_THRESHOLD and not s.negligible][:2]
+    second = None
+    if passing and len(b.records.conditions) > 1:
+        sub = [winner.names] + [s.names for s in passing]
+        sub_starts = [layout.starts_of(pfits[pairs.index(m)].theta, m) for m in sub]
+        its = (lambda name: loop.iterations(f"pairs.{name}")) if loop.iterations else None
+        chi2_by_key = loop.run("pairs.heldout", lambda: S.heldout_chi2(
+            layout, sub, b.records, b.params_by_leg, w2, progress=loop.progress, starts=sub_starts,
+            max_iterations=loop.max_iterations, iterations=its, carries=b.carries))
+        gains, _ = S.heldout_gains(chi2_by_key)
+        for j, s in enumerate(passing, 1):
+            s.heldout_gain = {key: float(g[j]) for key, g in gains.items()}
+            if s.heldout_gain and all(g > S.HELDOUT_MIN_GAIN for g in s.heldout_gain.values()):
+                second = s
+                break
+            loop.note("pairs", "pair_not_reproducible", pair=s.label, delta_bic=s.delta_bic, gains=s.heldout_gain)
+    elif passing:
+        second = passing[0]
     loop.timings["pair fits"] = time.perf_counter() - t
     if second is None:
         return PairStage(winner, best_fit, loc.width, model, pscore)

@@ -282,6 +282,7 @@ class Score:
     converged: bool
     values: dict  # "candidate.param": value
     chi2_channels: dict
+    negligible: tuple = ()  # the member's candidates fitted at a physically negligible size (never named)
 
 
 def score(fits: Sequence[MemberFit], n: int, heldout: dict, chi2_channels: Sequence[dict], layout: P.Layout) -> list[Score]:
@@ -299,8 +300,10 @@ def score(fits: Sequence[MemberFit], n: int, heldout: dict, chi2_channels: Seque
         for j, (cname, p) in enumerate(layout.entries):
             if cname in f.names:
                 vals[f"{cname}.{p}"] = float(f.theta[j + 1])
-        out.append(Score(f.label, f.names, f.k, f.chi2, dchi, float(dbic) if ok else float("inf"), gains, sig, f.failed,
-                         f.converged, vals, chi2_channels[i]))
+        # an effect at a size that does not matter physically is not named, however much it lowers chi2
+        small = tuple(c for c in f.names if CATALOGUE[c].is_negligible({p: vals[f"{c}.{p}"] for p in CATALOGUE[c].fit}))
+        out.append(Score(f.label, f.names, f.k, f.chi2, dchi, float(dbic) if ok else float("inf"), gains, sig and not small,
+                         f.failed, f.converged, vals, chi2_channels[i], small))
     head, rest = out[:1], out[1:]
     rest.sort(key=lambda s: (not np.isfinite(s.delta_bic), s.delta_bic))
     return head + rest
