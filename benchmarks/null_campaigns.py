@@ -46,7 +46,15 @@ SYNTH = {
 
 
 def make(kind: str, seed: int, out: Path) -> None:
-    """Write the campaign of ``kind`` and ``seed`` into ``out`` (replacing an earlier synthetic one)."""
+    """Write the campaign of ``kind`` and ``seed`` into ``out`` (replacing an earlier synthetic one).
+
+    ``conceal-NAME`` (not a null campaign): the catalogue effect NAME concealed at a strength drawn
+    with the seed, under the coloured noise *and* the offsets and gains of the null kinds."""
+    if kind.startswith("conceal-"):
+        cmd = [sys.executable, "-m", "lsdjax.synth", "--out", str(out), "--seed", str(seed), "--overwrite",
+               "--conceal", kind.removeprefix("conceal-"), *SYNTH["coloured"], *SYNTH["offsets"]]
+        subprocess.run(cmd, check=True, cwd=ROOT, capture_output=True, text=True)
+        return
     if kind in SYNTH:
         cmd = [sys.executable, "-m", "lsdjax.synth", "--out", str(out), "--seed", str(seed), "--overwrite", *SYNTH[kind]]
         subprocess.run(cmd, check=True, cwd=ROOT, capture_output=True, text=True)
@@ -133,6 +141,13 @@ def run(kind: str, seed: int, root: Path) -> dict:
                chi2_baseline=chi.get("baseline"), chi2_best=min(chi.values()), coverage=coverage(diag, truth),
                gains=[(r["channel"], r["leg"], r["gain"], r["gain_se"]) for r in diag["nuisances"].get("baseline", []) if "gain" in r],
                timings=diag.get("timings_s", {}))
+    if kind.startswith("conceal-"):
+        # named right, and each concealed parameter's z-score against the diagnosis's standard error
+        true = {f"{e['name']}.{k}": v for e in truth.get("effects", []) for k, v in e.get("parameters", {}).items()}
+        model = diag.get("model", {})
+        z = {k: (model["parameters"][k] - true[k]) / model["std_error"][k] for k in model.get("parameters", {})
+             if k in true and model["std_error"].get(k, 0) > 0}
+        row.update(expected=kind.removeprefix("conceal-"), z=z)
     return row
 
 
@@ -163,8 +178,13 @@ def main(argv=None) -> int:
         f = lambda k: f"{cov[k][0]}/{cov[k][1]}" if k in cov else "-"  # noqa: E731
         print(f"| {r['kind']} | {r['seed']} | {r.get('finding', 'ERROR')} | {r.get('unexplained')} | {r.get('chi2_baseline') or 0:.3f} "
               f"| {r.get('chi2_best') or 0:.3f} | {r['wall_s']:.0f} | {r.get('peak_rss_gb') or 0:.2f} | {f('offsets')} | {f('gains')} |")
-    false = [r for r in rows if r.get("finding") not in (None, "none") or r.get("unexplained")]
-    print(f"\nfalse findings: {len(false)} of {len(rows)} campaigns")
+    nulls = [r for r in rows if "expected" not in r]
+    false = [r for r in nulls if r.get("finding") not in (None, "none") or r.get("unexplained")]
+    print(f"\nfalse findings: {len(false)} of {len(nulls)} null campaigns")
+    for r in rows:
+        if "expected" in r:
+            zs = ", ".join(f"{k} {v:+.1f}" for k, v in r.get("z", {}).items())
+            print(f"concealed {r['expected']} (seed {r['seed']}): answered {r.get('finding')}; z-scores {zs or '-'}")
     return 0
 
 

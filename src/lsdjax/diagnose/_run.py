@@ -94,7 +94,14 @@ class Diagnosis:
     @property
     def baseline(self):
         """The baseline's damper sets (the paper's model) as a :class:`lsdjax.ParameterSet`."""
-        return self._sets_as_parameter_set(self.baseline_sets, {"lsdjax": {"diagnose": {"role": "baseline"}}})
+        return self._sets_as_parameter_set(self.baseline_sets, {"lsdjax": {"diagnose": {"role": "baseline"},
+                                                                           **self._nuisance_table("baseline")}})
+
+    def _nuisance_table(self, which: str) -> dict:
+        """``{"nuisances": ...}`` for params.toml's ``[lsdjax]``: the transducer offsets and gains profiled with
+        ``which`` model ("baseline" or "model"), empty when none were."""
+        rows = self.nuisances.get(which) or self.nuisances.get("baseline")
+        return {"nuisances": {"model": self.nuisance_model, "rows": list(rows)}} if rows else {}
 
     @property
     def model(self):
@@ -106,7 +113,8 @@ class Diagnosis:
         return self._sets_as_parameter_set(self.damper_sets, {"lsdjax": {
             "effects": self.found_effects,
             "diagnose": {"role": "improved", "effect": self.finding,
-                         "effect_parameters": {k: float(v) for k, v in self.winner_values.items()}}}})
+                         "effect_parameters": {k: float(v) for k, v in self.winner_values.items()}},
+            **self._nuisance_table("model")}})
 
     def save(self, out_dir) -> list:
         """Write figures, diagnosis.toml, report.md, baseline_params.toml (and params.toml of the improved
