@@ -120,10 +120,13 @@ def coverage(diag: dict, truth: dict) -> dict:
 def run(kind: str, seed: int, root: Path) -> dict:
     data = root / f"{kind}-s{seed}"
     t0 = time.perf_counter()
-    make(kind, seed, data)
+    if not (data / "manifest.toml").exists() or not (root / f"{kind}-s{seed}-diag" / ".checkpoints").exists():
+        make(kind, seed, data)
     t_make = time.perf_counter() - t0
     out = root / f"{kind}-s{seed}-diag"
-    cmd = ["/usr/bin/time", "-v", sys.executable, "-m", "lsdjax.diagnose", "--data", str(data), "--out", str(out), "--fresh"]
+    # an earlier run of this campaign that stopped part way continues from its checkpoints
+    again = "--resume" if (out / ".checkpoints").exists() else "--fresh"
+    cmd = ["/usr/bin/time", "-v", sys.executable, "-m", "lsdjax.diagnose", "--data", str(data), "--out", str(out), again]
     t0 = time.perf_counter()
     p = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
     wall = time.perf_counter() - t0
@@ -160,7 +163,8 @@ def main(argv=None) -> int:
     root = Path(args.out)
     root.mkdir(parents=True, exist_ok=True)
     results = root / "results.jsonl"
-    done = {(r["kind"], r["seed"]) for r in map(json.loads, results.read_text().splitlines())} if results.exists() else set()
+    done = ({(r["kind"], r["seed"]) for r in map(json.loads, results.read_text().splitlines()) if "error" not in r}
+            if results.exists() else set())
     for seed in [int(s) for s in args.seeds.split(",")]:
         for kind in args.kinds.split(","):
             if (kind, seed) in done:
@@ -170,7 +174,7 @@ def main(argv=None) -> int:
                 f.write(json.dumps(row) + "\n")
             print(json.dumps({k: row.get(k) for k in ("kind", "seed", "finding", "unexplained", "chi2_baseline", "chi2_best",
                                                        "wall_s", "peak_rss_gb", "coverage")}), flush=True)
-    rows = [json.loads(x) for x in results.read_text().splitlines()]
+    rows = list({(r["kind"], r["seed"]): r for r in map(json.loads, results.read_text().splitlines())}.values())  # the latest per campaign
     print("\n| kind | seed | finding | unexplained significant | chi2/N baseline | chi2/N best | wall s | peak RSS GB | offsets in 2 SE | gains in 2 SE |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:

@@ -60,6 +60,9 @@ def word(note) -> str:
     if k == "pair":
         return (f"one effect was not enough (chi2/N {v['reduced_chi2']:.2f} with {v['single']}); {v['pair']} "
                 f"lowers the criterion by a further {-v['delta_bic']:.0f}.")
+    if k == "gains_not_identifiable":
+        return ("the drops carry no body acceleration, so a force transducer's gain cannot be told from the damper's own "
+                "parameters: gains are not estimated (the forces are taken as calibrated); offsets still are.")
     if k == "pair_negligible":
         return (f"{v['pair']} lowers the criterion by {-v['delta_bic']:.0f}, but {', '.join(v['small'])} sits at a physically "
                 "negligible size (the catalogue's stated smallest size that matters): not named.")

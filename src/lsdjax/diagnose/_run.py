@@ -388,7 +388,12 @@ def baseline_stage(loop: Loop, given_sets: Optional[dict]) -> BaselineStage:
     else:
         sets = loop.run("baseline", lambda: baseline_sets(dataset, legs, base, loop.progress, loop.nuisances.offsets))
     loop.timings["baseline identification"] = time.perf_counter() - t0
-    records = P.drop_records(dataset, legs, loop.nuisances, loop.noise_model)
+    nuisances = loop.nuisances
+    if nuisances.gains and not any(t.accel_m_s2 is not None for t in dataset.drops()):
+        # without the body acceleration nothing but the damper's own parameters scales a force: a gain is not identifiable
+        nuisances = dataclasses.replace(nuisances, gains=())
+        loop.note("baseline", "gains_not_identifiable")
+    records = P.drop_records(dataset, legs, nuisances, loop.noise_model)
     # the quasi-static tests carried along: a candidate they see re-identifies the quasi-static
     # parameters along its own parameter (else the baseline's sets, fitted without it, absorb it)
     t = time.perf_counter()
