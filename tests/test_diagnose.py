@@ -44,9 +44,23 @@ def bundled(tmp_path_factory, baseline):
     return out
 
 
+# the null campaign is a recording lsdjax would not make itself: drift, hum and pink noise on the drop channels,
+# a zero offset on every drop series and a 1 % gain error on every force transducer (the quasi-static tests clean)
+NULL_SENSORS = dict(drift="stroke_m=2e-5@0.2,force_N=5@0.1,accel_m_s2=0.2@0.1",
+                    hum="50:force_N=8,accel_m_s2=0.3:harmonics=0.3,0.1", pink="force_N=3",
+                    offsets="random:qs_stroke_m=0,qs_force_N=0", gains="random:qs_force_N=0")
+
+
 @pytest.fixture(scope="module")
-def null(tmp_path_factory, baseline):
-    data = make_campaign(tmp_path_factory.mktemp("null") / "campaign", seed=5)
+def null_data(tmp_path_factory):
+    from lsdjax.synth import parse_sensor_errors
+
+    return make_campaign(tmp_path_factory.mktemp("null") / "campaign", seed=5, sensors=parse_sensor_errors(**NULL_SENSORS))
+
+
+@pytest.fixture(scope="module")
+def null(tmp_path_factory, baseline, null_data):
+    data = null_data
     out = tmp_path_factory.mktemp("diag_null")
     assert main(["--data", str(data), "--out", str(out), "--effects", NULL_EFFECTS, "--baseline", baseline, *FAST]) == 0
     return out
@@ -107,7 +121,9 @@ def test_null_campaign_answers_none(null):
     doc = _doc(null)
     assert doc["finding"] == "none"
     assert not any(r["significant"] for r in doc["ranking"])
-    assert doc["ranking"][0]["chi2_per_sample"] < 1.1  # the paper's model is at the noise floor
+    # coloured noise whitened, offsets and gains profiled: the paper's model is at the noise floor
+    assert doc["ranking"][0]["chi2_per_sample"] < 1.1
+    assert "unexplained" not in doc or not doc["unexplained"]["significant"]
     assert "No missing physics found" in (null / "report.md").read_text()
     # the wall was tested with the quasi-static tests carried along, and they hold it near zero
     assert any("wall_compliance carries the quasi-static tests along" in n for n in doc["notes"])
@@ -163,3 +179,24 @@ def test_a_pairs_criterion_is_stated_against_the_papers_model_and_its_first_effe
     line = criterion_line(base, pair, [single, pair], n)
     assert f"delta BIC {total:.0f} against the paper's model, -48677 against body_flexibility alone" in line
     assert "alone" not in criterion_line(base, single, [], n)
+
+
+def test_null_campaign_transducer_errors_are_recovered_as_nuisances(null, null_data):
+    """The offsets and gains lsdjax.synth applied (truth.toml, never read by the diagnosis) against the
+    diagnosis's profiled estimates: most within 2 standard errors, none beyond 5."""
+    doc = _doc(null)
+    applied = tomllib.loads((Path(null_data) / "truth.toml").read_text())["sensors"]
+    rows = doc["nuisances"]["baseline"]
+    assert {r["channel"] for r in rows} == {"stroke_m", "main_force_N", "aux_force_N", "accel_m_s2"}
+    z = []
+    for r in rows:
+        name = r["channel"] if r["channel"] == "accel_m_s2" else f"{r['channel']}_{r['leg']}"
+        if "gain" in r:
+            z.append((r["gain"] - applied["gains"]["applied"]["drop-c1"][name]) / r["gain_se"])
+        else:
+            z.append((r["offset"] - applied["offsets"]["applied"][r["test"]][name]) / r["offset_se"])
+    z = np.abs(np.asarray(z))
+    assert len(z) == 2 * 13 + 8  # an offset per drop series, a gain per force transducer
+    assert np.mean(z < 2) > 0.8 and np.max(z) < 5, np.round(z, 1)
+    assert "Transducer nuisances and noise" in (null / "report.md").read_text()
+    assert any(v["order"] > 0 for k, v in doc["noise"].items() if "force" in k)  # the hum and drift are modelled

@@ -56,8 +56,9 @@ def _make_step(loss_fn: Callable, learning_rate: float, clip_norm: float):
     optimizer = optax.chain(optax.clip_by_global_norm(clip_norm), optax.adam(learning_rate))
 
     @eqx.filter_jit
-    def step(model, opt_state):
-        loss, grads = eqx.filter_value_and_grad(loss_fn)(model)
+    def step(model, opt_state, args):
+        call = (lambda m: loss_fn(m)) if args is None else (lambda m: loss_fn(m, args))
+        loss, grads = eqx.filter_value_and_grad(call)(model)
         updates, opt_state = optimizer.update(grads, opt_state, eqx.filter(model, eqx.is_inexact_array))
         return eqx.apply_updates(model, updates), opt_state, loss, _norm(grads)
 
@@ -65,8 +66,12 @@ def _make_step(loss_fn: Callable, learning_rate: float, clip_norm: float):
 
 
 def train(loss_fn: Callable, model, *, steps: int = 200, learning_rate: float = 3e-3, clip_norm: float = 1.0,
-          progress: Optional[Callable[[int, float], None]] = None):
+          progress: Optional[Callable[[int, float], None]] = None, args=None):
     """Minimise ``loss_fn(model) -> scalar`` over the inexact-array leaves of ``model`` (any pytree).
+
+    With ``args`` (a pytree: data the loss reads but does not train), ``loss_fn(model, args)``:
+    the data are arguments of the compiled step, not constants in it, so training the same loss on
+    other data of the same shapes reuses the compiled step.
 
     ``optax.chain(clip_by_global_norm(clip_norm), adam(learning_rate))``; gradients by
     ``eqx.filter_value_and_grad``.  The step (model and optimiser state as arguments) is
@@ -88,7 +93,7 @@ def train(loss_fn: Callable, model, *, steps: int = 200, learning_rate: float = 
     opt_state = optimizer.init(eqx.filter(model, eqx.is_inexact_array))
     best_model, best_loss, history = model, math.inf, []
     for i in range(steps + 1):
-        new_model, new_state, loss, gnorm = step(model, opt_state)  # the last call only evaluates the final model
+        new_model, new_state, loss, gnorm = step(model, opt_state, args)  # the last call only evaluates the final model
         loss, gnorm = float(loss), float(gnorm)
         history.append(loss)
         if progress:

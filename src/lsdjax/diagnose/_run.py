@@ -850,16 +850,19 @@ def learn_residual(layout, fit, records: P.DropRecords, params_by_leg: dict, loc
             data.params_legs, data.legs)
         return jax.vmap(per_cond)(data.heights_m)
 
+    def chi2_loss(lrn, args):
+        """The whitened, nuisance-profiled chi-square of every drop in ``args = (data, 1 / N)``, times 1 / N."""
+        data, inv_n = args
+        out = outputs(lrn, ("stroke_m", "main_force_N", "aux_force_N", "accel_m_s2"), data)
+        return sum(jnp.sum(r * r) for r in P.residual_parts(out, data).values()) * inv_n
+
+    chi2_jit = eqx.filter_jit(chi2_loss)  # one compiled evaluation per data shape (the data are arguments)
+
     def chi2_on(data):
-        def chi2(lrn):
-            out = outputs(lrn, ("stroke_m", "main_force_N", "aux_force_N", "accel_m_s2"), data)
-            return sum(jnp.sum(r * r) for r in P.residual_parts(out, data).values())
-        return chi2
+        return lambda lrn: float(chi2_jit(lrn, (data, jnp.asarray(1.0))))
 
     def trained_on(recs, label):
-        data, nn = data_of(recs), recs.n_residuals
-        chi2 = chi2_on(data)
-        return train(lambda lrn: chi2(lrn) / nn, learned0, steps=steps, learning_rate=learning_rate,
+        return train(chi2_loss, learned0, steps=steps, learning_rate=learning_rate, args=(data_of(recs), jnp.asarray(1.0 / recs.n_residuals)),
                      progress=(lambda i, c: progress(label, i, np.asarray([c]))) if progress else None)
 
     n = records.n_residuals
@@ -870,14 +873,14 @@ def learn_residual(layout, fit, records: P.DropRecords, params_by_leg: dict, loc
             net, _ = trained_on(records.subset([c]), f"learned term on c{c}")
             for other in records.conditions:
                 if other != c:
-                    chi2 = eqx.filter_jit(chi2_on(data_of(records.subset([other]))))
-                    before, after = float(chi2(learned0)), float(chi2(net))
+                    chi2 = chi2_on(data_of(records.subset([other])))
+                    before, after = chi2(learned0), chi2(net)
                     heldout[f"c{c}->c{other}"] = (before - after) / before
     reproducible = bool(heldout) and all(g > S.HELDOUT_MIN_GAIN for g in heldout.values())
     words = ", ".join(f"{k} {100 * g:.1f} %" for k, g in heldout.items())
     if heldout and not reproducible:
         # not reproducible across conditions: no form is read from a term that does not predict
-        chi_b = float(eqx.filter_jit(chi2_on(data_of(records)))(learned0))
+        chi_b = chi2_on(data_of(records))(learned0)
         text = (f"the best model fits to chi2/N {chi_b / n:.3f}; a learned force on {port} (inputs {', '.join(inputs)}) trained on "
                 f"one drop condition does not predict the other (held-out gains {words}): the excess is not reproducible "
                 "across conditions")
