@@ -149,6 +149,27 @@ def test_train_stops_on_non_finite_loss():
     assert float(err.value.model["w"]) <= 0.5  # the best finite model is attached
 
 
+def test_train_stops_on_a_plateau_and_not_before():
+    """A loss that reaches its floor early stops ``patience`` steps after the floor; a loss still
+    falling by more than ``min_gain`` per ``patience`` steps runs every step."""
+    def floor(m):
+        return 1.0 + (m["w"] - 0.3) ** 2  # the floor 1.0 is reached within a few dozen steps
+
+    _, h = train(floor, {"w": jnp.asarray(0.0)}, steps=400, learning_rate=0.05, patience=20, min_gain=1e-3)
+    assert 20 < len(h) - 1 < 400 and abs(h.min() - 1.0) < 1e-3
+    # the stop came once 20 steps gained less than 1e-3 of the first loss, and not earlier
+    assert min(h[:-20]) - h.min() < 1e-3 * h[0]
+    assert min(h[:-21]) - min(h[:-1]) >= 1e-3 * h[0] or len(h) - 1 == 20
+
+    def slope(m):
+        return 10.0 - m["w"]  # falls by 0.05 a step for ever
+
+    _, h = train(slope, {"w": jnp.asarray(0.0)}, steps=100, learning_rate=0.05, patience=20, min_gain=1e-3)
+    assert len(h) == 101
+    with pytest.raises(ValueError, match="patience"):
+        train(slope, {"w": jnp.asarray(0.0)}, steps=10, patience=0)
+
+
 def _perturbed(lf):
     """``lf`` with a non-zero last layer (as after training)."""
     return eqx.tree_at(lambda m: m.net.layers[-1].weight, lf, jnp.full_like(lf.net.layers[-1].weight, 0.1))

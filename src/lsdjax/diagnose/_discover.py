@@ -66,7 +66,8 @@ def _make_step(loss_fn: Callable, learning_rate: float, clip_norm: float):
 
 
 def train(loss_fn: Callable, model, *, steps: int = 200, learning_rate: float = 3e-3, clip_norm: float = 1.0,
-          progress: Optional[Callable[[int, float], None]] = None, args=None):
+          progress: Optional[Callable[[int, float], None]] = None, args=None, patience: Optional[int] = None,
+          min_gain: float = 0.0):
     """Minimise ``loss_fn(model) -> scalar`` over the inexact-array leaves of ``model`` (any pytree).
 
     With ``args`` (a pytree: data the loss reads but does not train), ``loss_fn(model, args)``:
@@ -79,9 +80,14 @@ def train(loss_fn: Callable, model, *, steps: int = 200, learning_rate: float = 
     clip_norm)``.  Leaves that should stay fixed are either non-arrays / integer arrays,
     or pass through ``jax.lax.stop_gradient`` in ``loss_fn`` (as ``LearnedForce``'s scales do).
 
+    With ``patience``, training stops early on a plateau: when the best loss of the last
+    ``patience`` evaluations is lower than the best before them by less than ``min_gain`` times
+    the first loss (the first loss is the untrained model's, so ``min_gain`` is a fraction of
+    what there was to gain).
+
     Returns ``(best_model, history)``: the model with the lowest loss seen (the final one
-    included) and the loss before each of the ``steps`` updates plus the final loss
-    (``steps + 1`` values).  ``progress(step, loss)`` is called after each evaluation.
+    included) and the loss before each update plus the final loss (``steps + 1`` values, fewer
+    when stopped on a plateau).  ``progress(step, loss)`` is called after each evaluation.
 
     Raises :class:`TrainingError` naming the step when the loss or the gradient about to be
     applied is not finite (the best model so far is attached to the error).  The cache keeps
@@ -89,6 +95,8 @@ def train(loss_fn: Callable, model, *, steps: int = 200, learning_rate: float = 
     """
     if steps < 0:
         raise ValueError(f"steps must be >= 0, got {steps}")
+    if patience is not None and patience < 1:
+        raise ValueError(f"patience must be >= 1 or None, got {patience}")
     optimizer, step = _make_step(loss_fn, float(learning_rate), float(clip_norm))
     opt_state = optimizer.init(eqx.filter(model, eqx.is_inexact_array))
     best_model, best_loss, history = model, math.inf, []
@@ -104,6 +112,10 @@ def train(loss_fn: Callable, model, *, steps: int = 200, learning_rate: float = 
             best_model, best_loss = model, loss
         if i < steps and not math.isfinite(gnorm):  # the final call's gradient is not used
             raise TrainingError(f"train: non-finite gradient at step {i} of {steps} (loss {loss:.6g})", i, best_model, np.asarray(history))
+        if patience is not None and i >= patience and i < steps:
+            before = min(history[:-patience])
+            if before - best_loss < min_gain * abs(history[0]):
+                break  # the last ``patience`` steps gained less than ``min_gain`` of the first loss
         model, opt_state = new_model, new_state
     return best_model, np.asarray(history)
 

@@ -27,6 +27,7 @@ from . import _problem as P
 from . import _select as S
 
 TOP_HELDOUT = 3  # candidates (best by delta BIC) whose held-out prediction is tested
+LEARN_PATIENCE = 30  # Adam steps of a learned term without a gain of a quarter of the held-out margin: the training stops
 COMBINE_IF_REDUCED_CHI2 = 1.3  # after the winner, look for a second effect when chi2/N is still above this
 
 
@@ -862,8 +863,10 @@ def learn_residual(layout, fit, records: P.DropRecords, params_by_leg: dict, loc
         return lambda lrn: float(chi2_jit(lrn, (data, jnp.asarray(1.0))))
 
     def trained_on(recs, label):
+        # a plateau ends the training: LEARN_PATIENCE steps that gain a quarter of the held-out margin cannot pass it
         return train(chi2_loss, learned0, steps=steps, learning_rate=learning_rate, args=(data_of(recs), jnp.asarray(1.0 / recs.n_residuals)),
-                     progress=(lambda i, c: progress(label, i, np.asarray([c]))) if progress else None)
+                     progress=(lambda i, c: progress(label, i, np.asarray([c]))) if progress else None,
+                     patience=LEARN_PATIENCE, min_gain=S.HELDOUT_MIN_GAIN / 4)
 
     n = records.n_residuals
     # the held-out test first: trained on each drop condition alone, does it predict the other?
@@ -898,4 +901,4 @@ def learn_residual(layout, fit, records: P.DropRecords, params_by_leg: dict, loc
     text = (f"a learned force on {port} (inputs {', '.join(inputs)}) lowers chi2/N from {chi_b / n:.3f} to {chi_a / n:.3f}"
             + (f" and predicts the other drop condition (held-out gains {words})" if heldout else " (one drop condition: no held-out test)")
             + f"; its sparse form: {form.text} (R^2 {form.r2:.3f} against the network along the fitted trajectories)")
-    return Unexplained(port, inputs, chi_b, chi_a, sig, form.to_dict(), steps, np.asarray(history), text, heldout)
+    return Unexplained(port, inputs, chi_b, chi_a, sig, form.to_dict(), len(history) - 1, np.asarray(history), text, heldout)
