@@ -9,7 +9,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from lsdjax.data import ChannelNoise, PrepError, estimate_noise, free_fall_end_s, free_fall_offsets, load_dataset, remove_offsets
+from lsdjax.data import (ChannelNoise, PrepError, estimate_noise, free_fall_end_s, free_fall_offsets, load_dataset,
+                         long_run_covariance, remove_offsets)
 from lsdjax.nuisance import Nuisances, nuisance_estimates, profile, whiten
 
 FS = 5000.0
@@ -94,6 +95,56 @@ def test_profiled_gain_and_offsets_are_recovered_within_their_standard_errors():
     # 95 % nominal; 200 trials scatter by ~1.5 %
     assert 0.90 < hits_g / trials < 0.99
     assert 0.90 < hits_o / trials < 0.99
+
+
+def test_long_run_covariance_is_the_bartlett_sum_of_lagged_products():
+    rng = np.random.default_rng(3)
+    g = rng.standard_normal((3, 40, 2))
+    lag = 6
+    brute = np.zeros((2, 2))
+    for s in range(3):
+        for l in range(-lag + 1, lag):
+            for t in range(max(0, -l), min(40, 40 - l)):
+                brute += (1 - abs(l) / lag) * np.outer(g[s, t], g[s, t + l])
+    assert np.allclose(long_run_covariance(g, lag), brute, rtol=1e-12, atol=1e-12)
+    assert np.allclose(long_run_covariance(g, 1), np.einsum("sti,stj->ij", g, g))  # bandwidth 1: the plain sum
+    with pytest.raises(ValueError, match="shape"):
+        long_run_covariance(np.zeros(5))
+
+
+def test_sandwich_errors_cover_a_slope_under_drift_the_plain_ones_miss():
+    """A least-squares slope under white noise plus slow AR(1) drift: the Gauss-Newton error is far too
+    narrow, the Newey-West sandwich (as the diagnosis's standard errors use it) near nominal."""
+    rng = np.random.default_rng(8)
+    n, series, trials = 1000, 6, 150
+    x = np.linspace(-1.0, 1.0, n)
+    hits_gn = hits_sw = 0
+    for _ in range(trials):
+        r = np.stack([coloured(rng, n, white=1.0, hum=0.0, drift=0.5, tau_s=0.02) for _ in range(series)])
+        slope = np.sum(x * r) / (series * np.sum(x * x))  # the truth is 0
+        res = r - slope * x
+        a = series * np.sum(x * x)
+        se_gn = np.sqrt(np.sum(res * res) / (series * n - 1) / a)
+        se_sw = np.sqrt(max(long_run_covariance((x * res)[..., None])[0, 0], np.sum((x * res) ** 2)) / a**2)
+        hits_gn += abs(slope) < 2 * se_gn
+        hits_sw += abs(slope) < 2 * se_sw
+    assert hits_gn / trials < 0.6
+    assert hits_sw / trials > 0.85
+
+
+def test_offset_errors_widen_with_drift_and_not_without():
+    """The offsets' standard errors carry the long-run inflation of the residual: unchanged (to the
+    inflation's floor of 1) for white noise, several times wider under drift slower than a filter sees."""
+    rng = np.random.default_rng(9)
+    n = 2000
+    model = np.zeros((4, n))
+    filt = np.zeros((4, 1))
+    filt[:, 0] = 1.0
+    white = nuisance_estimates(model, rng.standard_normal((4, n)), filt, np.ones(4), offset=True, gain=False)
+    assert np.allclose(white["offset_se"], 1 / np.sqrt(n), rtol=0.1)
+    drift = np.stack([coloured(rng, n, white=1.0, hum=0.0, drift=1.0, tau_s=0.05) for _ in range(4)])
+    wide = nuisance_estimates(model, drift, filt, np.ones(4), offset=True, gain=False)
+    assert np.all(wide["offset_se"] > 4 * np.sqrt(np.mean(drift.var(axis=1)) / n))
 
 
 def test_profiling_is_the_same_in_numpy_and_jax_and_differentiable():

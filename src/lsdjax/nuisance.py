@@ -31,6 +31,8 @@ import dataclasses
 
 import numpy as np
 
+from .data import long_run_covariance
+
 __all__ = ["Nuisances", "GAIN_BOUNDS", "whiten", "profile", "nuisance_estimates"]
 
 GAIN_BOUNDS = (0.5, 2.0)  # a profiled gain is clipped here: outside it, a transducer is broken, not miscalibrated
@@ -119,7 +121,12 @@ def nuisance_estimates(model, measured, filt, weight, *, offset: bool, gain: boo
 
     Standard errors are those of the linear nuisances for the physics held fixed (conditional),
     from the normal equations of the whitened problem, scaled by the channel's reduced chi-square
-    when it exceeds 1 (an underestimated noise level widens them, never narrows them).
+    when it exceeds 1 (an underestimated noise level widens them, never narrows them), and by the
+    long-run variance inflation of each nuisance's scores over the channel's series
+    (:func:`lsdjax.data.long_run_covariance` against the plain sum of squares, when above 1):
+    residual correlation the whitening did not remove (drift slower than the free fall) widens
+    them too.  Drift slower than the record itself is indistinguishable from an offset: the
+    offset estimate is then the zero plus the drift's mean over the record (docs/noise.md).
     Returns ``{"gain": (1, ...) array, "gain_se": ..., "offset": (tests, ...), "offset_se": ...}``
     (standard errors NaN for a missing series)."""
     model, measured, filt, weight = (np.asarray(x, dtype=np.float64) for x in (model, measured, filt, weight))
@@ -134,10 +141,11 @@ def nuisance_estimates(model, measured, filt, weight, *, offset: bool, gain: boo
     n_par = k_series * (1 if offset else 0) + (np.sum(np.any(weight > 0, axis=0)) if gain else 0)
     dof = max(k_series * n - n_par, 1.0)
     s2 = max(float(np.sum(r * r)) / dof, 1.0)
+    valid = (weight > 0).reshape(-1)
     out = {"gain": g, "offset": o}
     if gain:
         den = np.sum(w * _dot(pm, pm, np), axis=0)[..., 0]
-        var_g = np.where(den > 0, s2 / np.where(den > 0, den, 1.0), np.nan)
+        var_g = np.where(den > 0, s2 / np.where(den > 0, den, 1.0), np.nan) * _inflation(pm * r, valid)
         out["gain_se"] = np.sqrt(var_g)[None]
     else:
         var_g = np.zeros(g.shape[1:])
@@ -145,8 +153,18 @@ def nuisance_estimates(model, measured, filt, weight, *, offset: bool, gain: boo
     if offset:
         # offset_c = <u, y_c - g m_c>/<u,u>: its variance is the white part s2/<u,u> plus the gain's, carried by <u, W m_c>
         um = _dot(u, mw, np)[..., 0]
-        var_o = s2 / uu + (um / uu) ** 2 * var_g
+        var_o = s2 * _inflation(u * r, valid) / uu + (um / uu) ** 2 * var_g
         out["offset_se"] = np.where(weight > 0, np.sqrt(var_o), np.nan)
     else:
         out["offset_se"] = np.full(o.shape, np.nan)
     return out
+
+
+def _inflation(scores, valid) -> float:
+    """The long-run variance of a nuisance's scores ``(series..., n)`` over the valid series, against
+    their plain sum of squares (>= 1): ``1`` for a white residual, larger for residual correlation."""
+    g = np.asarray(scores, dtype=np.float64).reshape(-1, np.shape(scores)[-1])[valid]
+    plain = float(np.sum(g * g))
+    if g.shape[0] == 0 or plain <= 0.0:
+        return 1.0
+    return max(1.0, float(long_run_covariance(g)[0, 0]) / plain)

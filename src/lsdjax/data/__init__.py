@@ -12,7 +12,7 @@ Records
 Errors
     :class:`RecordingError` (every fault of a dataset), :class:`PrepError`
 Noise model
-    :func:`estimate_noise`, :class:`ChannelNoise`, :func:`free_fall_end_s`, :func:`noise_rms`;
+    :func:`estimate_noise`, :class:`ChannelNoise`, :func:`free_fall_end_s`, :func:`noise_rms`, :func:`long_run_covariance`;
     transducer zeros :func:`free_fall_offsets`, :func:`remove_offsets`, :class:`Offset`
 Signal preparation
     :func:`savgol_stroke_velocity`, :func:`rrms`, :func:`residual_table`,
@@ -28,7 +28,7 @@ Command line
 from ._errors import PrepError, RecordingError
 from ._import import ImportMapError, ImportResult, import_raw
 from ._offsets import Offset, free_fall_offsets, remove_offsets
-from ._noise import MAX_ORDER, ChannelNoise, estimate_noise, free_fall_end_s, noise_rms
+from ._noise import MAX_ORDER, ChannelNoise, estimate_noise, free_fall_end_s, long_run_covariance, noise_rms
 from ._prep import (
     ResidualRow,
     format_residual_table,
@@ -50,6 +50,7 @@ __all__ = [
     "MAX_ORDER",
     "estimate_noise",
     "free_fall_end_s",
+    "long_run_covariance",
     "noise_rms",
     "Dataset",
     "DropTest",

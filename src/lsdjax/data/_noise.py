@@ -27,7 +27,7 @@ import numpy as np
 
 from ._errors import PrepError
 
-__all__ = ["ChannelNoise", "MAX_ORDER", "estimate_noise", "free_fall_end_s", "noise_rms"]
+__all__ = ["ChannelNoise", "MAX_ORDER", "estimate_noise", "free_fall_end_s", "long_run_covariance", "noise_rms"]
 
 MAX_ORDER = 32  # longest whitening filter; a hum and its harmonics need two poles each
 MIN_SAMPLES = 64  # fewer pooled quiet samples than this: the white level only
@@ -219,3 +219,36 @@ def noise_rms(x: Any, order: int = 2) -> float:
     if mad > 0.0:
         return 1.482602218505602 * mad / scale
     return float(np.sqrt(np.mean(d * d))) / scale
+
+
+def long_run_covariance(scores, bandwidth: int | None = None) -> np.ndarray:
+    """Newey-West (Bartlett kernel) long-run covariance of per-sample scores, summed over series.
+
+    An addition (not in the paper): ``scores`` is ``(series, n, k)`` (or ``(series, n)`` for
+    ``k = 1``), the contribution ``J_t r_t`` of each sample of each independent series to a
+    least-squares problem's gradient.  Returns the ``k x k`` matrix
+
+        Omega = sum_series sum_{|l| < L} (1 - |l| / L) sum_t g_t g_{t+l}^T,
+
+    which equals ``sum g_t g_t^T`` for a white residual and grows with residual correlation the
+    whitening filter did not remove (drift slower than the free fall it was estimated from).
+    The sandwich ``A^-1 Omega A^-1`` (``A = J^T J``) is then the covariance of the estimate
+    whatever that correlation.  ``bandwidth`` ``L`` defaults to a quarter of the series length
+    (a fixed fraction, so drift correlated over a large part of the record is reached).
+    """
+    g = np.asarray(scores, dtype=np.float64)
+    if g.ndim == 2:
+        g = g[..., None]
+    if g.ndim != 3:
+        raise ValueError(f"long_run_covariance: scores must be (series, n) or (series, n, k), got shape {g.shape}")
+    n = g.shape[1]
+    lag_max = max(1, n // 4 if bandwidth is None else int(bandwidth))
+    if lag_max > n:
+        raise ValueError(f"long_run_covariance: bandwidth {lag_max} exceeds the series length {n}")
+    size = 1 << int(math.ceil(math.log2(2 * n)))
+    f = np.fft.rfft(g, size, axis=1)  # (series, freq, k)
+    cross = np.einsum("sfi,sfj->fij", np.conj(f), f)  # summed over series
+    c = np.fft.irfft(cross, size, axis=0)[:lag_max]  # c[l, i, j] = sum_t g_{t,i} g_{t+l,j}
+    w = 1.0 - np.arange(lag_max) / lag_max
+    omega = w[0] * c[0] + np.einsum("l,lij->ij", w[1:], c[1:] + np.transpose(c[1:], (0, 2, 1)))
+    return 0.5 * (omega + omega.T)

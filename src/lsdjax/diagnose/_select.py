@@ -26,6 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..catalogue import CATALOGUE
+from ..data import long_run_covariance
 from ..optimize import CHUNK, WORKERS, levenberg_marquardt, map_chunks
 from ..solver import succeeded
 from . import _problem as P
@@ -238,8 +239,13 @@ def rrms_table(model: dict, records: P.DropRecords) -> dict:
 
 
 def standard_errors(layout: P.Layout, fit: MemberFit, data: P.Data, records: P.DropRecords, width: int):
-    """Gauss-Newton standard errors of a member's physical parameters, the Jacobian by central differences
-    (through the already-compiled batched channel function), scaled by the reduced chi-square."""
+    """Standard errors of a member's physical parameters, the Jacobian by central differences (through the
+    already-compiled batched channel function).
+
+    The larger, per parameter, of the Gauss-Newton errors scaled by the reduced chi-square and the
+    sandwich ``A^-1 Omega A^-1`` (``A = J^T J``, ``Omega`` the Newey-West long-run covariance of the
+    scores ``J_t r_t`` over each recorded series, :func:`lsdjax.data.long_run_covariance`): residual
+    correlation the whitening did not remove widens them, it never narrows them."""
     member, _, k = members_arrays(layout, [fit.names], width)
     kk = int(k[0])
     h = 1e-3
@@ -255,11 +261,15 @@ def standard_errors(layout: P.Layout, fit: MemberFit, data: P.Data, records: P.D
     jac = np.stack([(rows[1 + 2 * j] - rows[2 + 2 * j]) / (2 * h) for j in range(kk)], axis=1)
     n = r0.size
     s2 = float(np.sum(r0 * r0) / max(n - kk, 1))
-    cov_u = s2 * np.linalg.pinv(jac.T @ jac)
+    a_inv = np.linalg.pinv(jac.T @ jac)
+    length = records.measured["accel_m_s2"].shape[-1]  # every part is (..., samples), time last
+    scores = (jac * r0[:, None]).reshape(-1, length, kk)
+    sandwich = a_inv @ long_run_covariance(scores) @ a_inv
+    var_u = np.maximum(s2 * np.diag(a_inv), np.diag(sandwich))
     idx = np.asarray(member.idx[0][:kk])
     lo, hi, lg = (np.asarray(x[0][:kk]) for x in (member.lo, member.hi, member.log))
     dtheta = np.asarray(jax.vmap(jax.grad(lambda u, a, b, c: P.to_physical(u, a, b, c)))(jnp.asarray(fit.u[:kk]), lo, hi, lg))
-    se = np.abs(dtheta) * np.sqrt(np.maximum(np.diag(cov_u), 0.0))
+    se = np.abs(dtheta) * np.sqrt(np.maximum(var_u, 0.0))
     return {int(i): float(e) for i, e in zip(idx, se)}, s2
 
 
