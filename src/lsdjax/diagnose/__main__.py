@@ -40,7 +40,7 @@ def main(argv=None) -> int:
     ap.add_argument("--max-iterations", type=int, default=10, help="Levenberg-Marquardt iterations per fit")
     ap.add_argument("--learn", default="auto", choices=("auto", "always", "never"),
                     help="fit a learned residual term and state its sparse form: when the best model leaves structure (auto), always, never")
-    ap.add_argument("--learn-steps", type=int, default=150, help="Adam steps for the learned residual term")
+    ap.add_argument("--learn-steps", type=int, default=150, help="Adam steps for the learned residual term, at most (a plateau of 30 steps ends it earlier)")
     ap.add_argument("--no-polish", action="store_true", help="name the winner's values from the screening fit, without "
                     "refitting it with each damper's discharge coefficient free")
     ap.add_argument("--no-offsets", action="store_true", help="take every recorded series as zeroed (default: a zero offset per "

@@ -124,7 +124,8 @@ def diagnose(dataset, *, effects: Union[str, Sequence[str]] = "all", baseline=No
     or a diagnosis's ``baseline_params.toml``).  ``config``: the fixed parameters (default
     configs/paper.toml).  ``max_iterations``: Levenberg-Marquardt iterations per batched fit.
     ``learn``: fit a learned residual term and state its sparse form when the best model leaves
-    structure (``"auto"``), ``"always"`` or ``"never"`` (``learn_steps`` Adam steps).  ``polish``:
+    structure (``"auto"``), ``"always"`` or ``"never"`` (at most ``learn_steps`` Adam steps; a plateau
+    ends the training earlier).  ``polish``:
     refit the winner with each damper's discharge coefficient free before naming its values.
     ``progress``: ``True`` (lines on stderr), ``False`` or an object like :class:`Progress`.
     ``checkpoint_dir``: a folder where each finished stage and the batched fits' iterations are

@@ -15,6 +15,7 @@ import dataclasses
 import time
 from typing import Callable, Optional, Sequence
 
+import jax
 import numpy as np
 
 from ..catalogue import CATALOGUE, Evidence
@@ -307,6 +308,16 @@ def baseline_sets(dataset, legs, base, progress=None, offsets: bool = True):
     drop = drop_stage(dataset, legs, base, qs, progress=cb("drop"))
     sets, _, _, _ = combine(legs, qs, drop)
     return sets
+
+
+def release_compiled() -> None:
+    """Drop JAX's in-memory compiled programs and traces between stages (``jax.clear_caches``).
+
+    Each stage compiles programs of its own shapes (one drop condition, another layout); keeping
+    every earlier stage's programs is what made a diagnosis's memory grow.  Called only when a
+    persistent compilation cache is set (the command line sets one), which gives a program a
+    later stage needs again back from disk instead of compiling it anew."""
+    jax.clear_caches()
 
 
 @dataclasses.dataclass(frozen=True)
@@ -743,12 +754,18 @@ def diagnose_loop(dataset, base, effects: Sequence[str], *, progress: Optional[C
     loop = Loop(dataset, base, list(effects), sorted({d for t in dataset.drops() for d in t.stroke_m}), max_iterations,
                 progress, message, stage_cache or (lambda name, fn: fn()), iterations,
                 Nuisances() if nuisances is None else nuisances, noise_model)
+    clear = release_compiled if jax.config.jax_compilation_cache_dir else (lambda: None)
     b = baseline_stage(loop, given_sets)
+    clear()
     loc = locate_stage(loop, b)
     scr = screen_stage(loop, b, loc)
+    clear()
     held = heldout_stage(loop, b, loc, scr)
+    clear()
     pair = pair_stage(loop, b, loc, scr, held)
+    clear()
     nm = name_stage(loop, b, loc, pair, polish)
+    clear()
     mod = model_stage(loop, b, loc, pair, nm, learn, learn_steps)
     loop.timings["total"] = time.perf_counter() - t0
     records, n = b.records, b.records.n_residuals
