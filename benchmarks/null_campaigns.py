@@ -91,8 +91,32 @@ def make(kind: str, seed: int, out: Path) -> None:
     write_dataset(out, "lsdjax-null-sharp", desc, noisy, synthetic=True, overwrite=True, truth=truth)
 
 
-def coverage(diag: dict, truth: dict) -> dict:
-    """Fraction of the true offsets and gains (truth.toml [sensors]) within 2 SE of the diagnosis's estimates."""
+def slow_means(kind: str, seed: int, data: Path, root: Path) -> dict:
+    """``{test: {series: mean}}`` of the drift, hum and pink noise over each record of a ``conceal-`` campaign:
+    its measured series less those of the same campaign made with the offsets and gains only (the same seed
+    draws the same white noise).  Drift slower than the record is an offset to the data (docs/noise.md), so
+    a record's zero is the applied offset plus this mean."""
+    from lsdjax.data import load_dataset
+
+    twin = root / f"{kind}-s{seed}-twin"
+    cmd = [sys.executable, "-m", "lsdjax.synth", "--out", str(twin), "--seed", str(seed), "--overwrite",
+           "--conceal", kind.removeprefix("conceal-"), *SYNTH["offsets"]]
+    subprocess.run(cmd, check=True, cwd=ROOT, capture_output=True, text=True)
+    coloured = {t.id: t for t in load_dataset(data).drops()}
+    out = {}
+    for t in load_dataset(twin).drops():
+        c = coloured[t.id]
+        out[t.id] = {f"{ch}_{leg}": float(np.mean(getattr(c, ch)[leg] - getattr(t, ch)[leg]))
+                     for ch in ("stroke_m", "main_force_N", "aux_force_N") for leg in t.stroke_m}
+        out[t.id]["accel_m_s2"] = float(np.mean(c.accel_m_s2 - t.accel_m_s2))
+    return out
+
+
+def coverage(diag: dict, truth: dict, slow: dict | None = None) -> dict:
+    """Fraction of the true offsets and gains (truth.toml [sensors]) within 2 SE of the diagnosis's estimates.
+
+    With ``slow`` (:func:`slow_means`), an offset is compared with the record's zero: the applied offset
+    plus the record's mean of drift, hum and pink noise."""
     sens = truth.get("sensors", {})
     out = {}
     rows = diag.get("nuisances", {}).get("model") or diag.get("nuisances", {}).get("baseline") or []
@@ -111,6 +135,8 @@ def coverage(diag: dict, truth: dict) -> dict:
                 true = applied.get(tid, {}).get(name)
                 if true is None:
                     continue
+                if slow is not None and kind == "offsets":
+                    true += slow[tid][name]
                 total += 1
                 hits += abs(r[key] - true) < 2 * r[se_key]
         out[kind] = (hits, total)
@@ -150,7 +176,8 @@ def run(kind: str, seed: int, root: Path) -> dict:
         model = diag.get("model", {})
         z = {k: (model["parameters"][k] - true[k]) / model["std_error"][k] for k in model.get("parameters", {})
              if k in true and model["std_error"].get(k, 0) > 0}
-        row.update(expected=kind.removeprefix("conceal-"), z=z)
+        row.update(expected=kind.removeprefix("conceal-"), z=z,
+                   coverage_zero=coverage(diag, truth, slow_means(kind, seed, data, root)))
     return row
 
 
@@ -188,7 +215,14 @@ def main(argv=None) -> int:
     for r in rows:
         if "expected" in r:
             zs = ", ".join(f"{k} {v:+.1f}" for k, v in r.get("z", {}).items())
-            print(f"concealed {r['expected']} (seed {r['seed']}): answered {r.get('finding')}; z-scores {zs or '-'}")
+            cz = r.get("coverage_zero")
+            if cz is None and "finding" in r:  # a row of an earlier version of this script
+                data = root / f"{r['kind']}-s{r['seed']}"
+                diag = tomllib.loads((root / f"{r['kind']}-s{r['seed']}-diag" / "diagnosis.toml").read_text())
+                cz = coverage(diag, tomllib.loads((data / "truth.toml").read_text()), slow_means(r["kind"], r["seed"], data, root))
+            words = "; ".join(f"{k} {h}/{t} within 2 SE of the record's zero" if k == "offsets" else f"{k} {h}/{t} within 2 SE"
+                              for k, (h, t) in (cz or {}).items())
+            print(f"concealed {r['expected']} (seed {r['seed']}): answered {r.get('finding')}; z-scores {zs or '-'}; {words or '-'}")
     return 0
 
 

@@ -181,11 +181,26 @@ def test_a_pairs_criterion_is_stated_against_the_papers_model_and_its_first_effe
     assert "alone" not in criterion_line(base, single, [], n)
 
 
-def test_null_campaign_transducer_errors_are_recovered_as_nuisances(null, null_data):
-    """The offsets and gains lsdjax.synth applied (truth.toml, never read by the diagnosis) against the
-    diagnosis's profiled estimates: most within 2 standard errors, none beyond 5."""
+def test_null_campaign_transducer_errors_are_recovered_as_nuisances(null, null_data, tmp_path):
+    """The zeros and gains the records carry against the diagnosis's profiled estimates: most within 2
+    standard errors, none beyond 5.  A record's zero is the offset lsdjax.synth applied (truth.toml, never
+    read by the diagnosis) plus the mean of the drift, hum and pink noise over that record: drift slower
+    than the record is an offset to the data (docs/noise.md).  That mean is read off the same campaign
+    made without them (the same seed draws the same white noise)."""
+    from lsdjax.data import load_dataset
+    from lsdjax.synth import parse_sensor_errors
+
     doc = _doc(null)
     applied = tomllib.loads((Path(null_data) / "truth.toml").read_text())["sensors"]
+    plain = make_campaign(tmp_path / "plain", seed=5, sensors=parse_sensor_errors(offsets=NULL_SENSORS["offsets"],
+                                                                               gains=NULL_SENSORS["gains"]))
+    coloured = {t.id: t for t in load_dataset(null_data).drops()}
+    slow = {}
+    for t in load_dataset(plain).drops():
+        c = coloured[t.id]
+        slow[t.id] = {f"{ch}_{leg}": float(np.mean(getattr(c, ch)[leg] - getattr(t, ch)[leg]))
+                           for ch in ("stroke_m", "main_force_N", "aux_force_N") for leg in t.stroke_m}
+        slow[t.id]["accel_m_s2"] = float(np.mean(c.accel_m_s2 - t.accel_m_s2))
     rows = doc["nuisances"]["baseline"]
     assert {r["channel"] for r in rows} == {"stroke_m", "main_force_N", "aux_force_N", "accel_m_s2"}
     z = []
@@ -194,7 +209,8 @@ def test_null_campaign_transducer_errors_are_recovered_as_nuisances(null, null_d
         if "gain" in r:
             z.append((r["gain"] - applied["gains"]["applied"]["drop-c1"][name]) / r["gain_se"])
         else:
-            z.append((r["offset"] - applied["offsets"]["applied"][r["test"]][name]) / r["offset_se"])
+            zero = applied["offsets"]["applied"][r["test"]][name] + slow[r["test"]][name]
+            z.append((r["offset"] - zero) / r["offset_se"])
     z = np.abs(np.asarray(z))
     assert len(z) == 2 * 13 + 8  # an offset per drop series, a gain per force transducer
     assert np.mean(z < 2) > 0.8 and np.max(z) < 5, np.round(z, 1)
