@@ -1,7 +1,8 @@
 """``lsdjax.identify`` on campaigns whose drop transducers carry zero offsets and gain errors.
 
 Each campaign is ``lsdjax.synth`` with ``--offsets random:qs_stroke_m=0,qs_force_N=0 --gains
-random:qs_force_N=0`` (every drop series offset, 1 % force gains, the quasi-static tests clean) and
+random:qs_force_N=0`` (every drop series offset, 1 % force gains, the quasi-static tests clean;
+``--no-gains``: the offsets only) and
 optionally the coloured noise of ``null_campaigns.py``; the fit is run with the free-fall zeroing
 (the default) and without it (``offsets=False``), and each damper's parameters are compared with
 truth.toml.  Synthetic data only.
@@ -39,6 +40,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", required=True)
     ap.add_argument("--seeds", default="1,2,3")
     ap.add_argument("--coloured", action="store_true", help="add the coloured noise of null_campaigns.py")
+    ap.add_argument("--no-gains", action="store_true", help="offsets only: the force transducers calibrated")
     args = ap.parse_args(argv)
     import lsdjax as L
     from lsdjax.data import load_dataset, load_truth
@@ -47,14 +49,14 @@ def main(argv=None) -> int:
     root.mkdir(parents=True, exist_ok=True)
     print(f"- machine: {describe()}; {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC")
     print(f"- command: `python benchmarks/fit_offsets.py --out {args.out} --seeds {args.seeds}"
-          f"{' --coloured' if args.coloured else ''}`\n")
+          f"{' --coloured' if args.coloured else ''}{' --no-gains' if args.no_gains else ''}`\n")
     print("| seed | free-fall zeroing | max compressibility error | max Cd error | offsets estimated (beyond 3 SE) | wall s |")
     print("|---|---|---|---|---|---|")
     for seed in [int(s) for s in args.seeds.split(",")]:
         data = root / f"offsets-s{seed}"
         extra = SYNTH["coloured"] if args.coloured else []
         subprocess.run([sys.executable, "-m", "lsdjax.synth", "--out", str(data), "--seed", str(seed), "--overwrite",
-                        *SYNTH["offsets"], *extra], check=True, cwd=ROOT, capture_output=True, text=True)
+                        *(SYNTH["offsets"][:2] if args.no_gains else SYNTH["offsets"]), *extra], check=True, cwd=ROOT, capture_output=True, text=True)
         ds = load_dataset(data)
         truth = load_truth(data)["parameters"]["damper"]
         for offsets in (True, False):

@@ -186,13 +186,14 @@ def main(argv=None) -> int:
     ap.add_argument("--out", required=True)
     ap.add_argument("--kinds", default="sharp,coloured,offsets,white,smoothing")
     ap.add_argument("--seeds", default="1")
+    ap.add_argument("--table", action="store_true", help="print the table of the campaigns already in --out, run nothing")
     args = ap.parse_args(argv)
     root = Path(args.out)
     root.mkdir(parents=True, exist_ok=True)
     results = root / "results.jsonl"
     done = ({(r["kind"], r["seed"]) for r in map(json.loads, results.read_text().splitlines()) if "error" not in r}
             if results.exists() else set())
-    for seed in [int(s) for s in args.seeds.split(",")]:
+    for seed in [] if args.table else [int(s) for s in args.seeds.split(",")]:
         for kind in args.kinds.split(","):
             if (kind, seed) in done:
                 continue
@@ -207,7 +208,7 @@ def main(argv=None) -> int:
     for r in rows:
         cov = r.get("coverage") or {}
         f = lambda k: f"{cov[k][0]}/{cov[k][1]}" if k in cov else "-"  # noqa: E731
-        print(f"| {r['kind']} | {r['seed']} | {r.get('finding', 'ERROR')} | {r.get('unexplained')} | {r.get('chi2_baseline') or 0:.3f} "
+        print(f"| {r['kind']} | {r['seed']} | {r.get('finding', 'ERROR')} | {'not run' if r.get('unexplained') is None and 'finding' in r else r.get('unexplained')} | {r.get('chi2_baseline') or 0:.3f} "
               f"| {r.get('chi2_best') or 0:.3f} | {r['wall_s']:.0f} | {r.get('peak_rss_gb') or 0:.2f} | {f('offsets')} | {f('gains')} |")
     nulls = [r for r in rows if "expected" not in r]
     false = [r for r in nulls if r.get("finding") not in (None, "none") or r.get("unexplained")]
