@@ -29,7 +29,7 @@ ROOT = HERE.parent
 sys.path.insert(0, str(HERE))
 
 from _machine import describe  # noqa: E402
-from null_campaigns import SYNTH  # noqa: E402
+from null_campaigns import OFFSETS, SYNTH  # noqa: E402
 
 COMPRESSIBILITY = ("air_content", "liquid_bulk_modulus_Pa", "bulk_modulus_slope")
 
@@ -55,7 +55,7 @@ def main(argv=None) -> int:
         data = root / f"offsets-s{seed}"
         extra = SYNTH["coloured"] if args.coloured else []
         subprocess.run([sys.executable, "-m", "lsdjax.synth", "--out", str(data), "--seed", str(seed), "--overwrite",
-                        *(SYNTH["offsets"][:2] if args.no_gains else SYNTH["offsets"]), *extra], check=True, cwd=ROOT, capture_output=True, text=True)
+                        *(OFFSETS if args.no_gains else SYNTH["offsets"]), *extra], check=True, cwd=ROOT, capture_output=True, text=True)
         ds = load_dataset(data)
         truth = load_truth(data)["parameters"]["damper"]
         for offsets in (True, False):

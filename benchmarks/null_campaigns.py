@@ -36,11 +36,13 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
+OFFSETS = ["--offsets", "random:qs_stroke_m=0,qs_force_N=0"]  # every drop series, the quasi-static tests clean
+GAINS = ["--gains", "random:qs_force_N=0"]  # 1 % on the drop force transducers
 SYNTH = {
     "white": [],
     "coloured": ["--drift", "stroke_m=2e-5@0.2,force_N=5@0.1,accel_m_s2=0.2@0.1",
                  "--hum", "50:force_N=8,accel_m_s2=0.3,stroke_m=1e-5:harmonics=0.3,0.1", "--pink", "force_N=3"],
-    "offsets": ["--offsets", "random:qs_stroke_m=0,qs_force_N=0", "--gains", "random:qs_force_N=0"],
+    "offsets": OFFSETS + GAINS,
     "smoothing": ["--model-form", "smoothing=10"],
 }
 
@@ -96,20 +98,14 @@ def slow_means(kind: str, seed: int, data: Path, root: Path) -> dict:
     its measured series less those of the same campaign made with the offsets and gains only (the same seed
     draws the same white noise).  Drift slower than the record is an offset to the data (docs/noise.md), so
     a record's zero is the applied offset plus this mean."""
-    from lsdjax.data import load_dataset
+    from lsdjax.synth import series_mean_differences
 
     twin = root / f"{kind}-s{seed}-twin"
-    cmd = [sys.executable, "-m", "lsdjax.synth", "--out", str(twin), "--seed", str(seed), "--overwrite",
-           "--conceal", kind.removeprefix("conceal-"), *SYNTH["offsets"]]
-    subprocess.run(cmd, check=True, cwd=ROOT, capture_output=True, text=True)
-    coloured = {t.id: t for t in load_dataset(data).drops()}
-    out = {}
-    for t in load_dataset(twin).drops():
-        c = coloured[t.id]
-        out[t.id] = {f"{ch}_{leg}": float(np.mean(getattr(c, ch)[leg] - getattr(t, ch)[leg]))
-                     for ch in ("stroke_m", "main_force_N", "aux_force_N") for leg in t.stroke_m}
-        out[t.id]["accel_m_s2"] = float(np.mean(c.accel_m_s2 - t.accel_m_s2))
-    return out
+    if not (twin / "manifest.toml").exists():  # deterministic in the seed: made once
+        cmd = [sys.executable, "-m", "lsdjax.synth", "--out", str(twin), "--seed", str(seed), "--overwrite",
+               "--conceal", kind.removeprefix("conceal-"), *SYNTH["offsets"]]
+        subprocess.run(cmd, check=True, cwd=ROOT, capture_output=True, text=True)
+    return series_mean_differences(data, twin)
 
 
 def coverage(diag: dict, truth: dict, slow: dict | None = None) -> dict:

@@ -187,20 +187,13 @@ def test_null_campaign_transducer_errors_are_recovered_as_nuisances(null, null_d
     read by the diagnosis) plus the mean of the drift, hum and pink noise over that record: drift slower
     than the record is an offset to the data (docs/noise.md).  That mean is read off the same campaign
     made without them (the same seed draws the same white noise)."""
-    from lsdjax.data import load_dataset
-    from lsdjax.synth import parse_sensor_errors
+    from lsdjax.synth import parse_sensor_errors, series_mean_differences
 
     doc = _doc(null)
     applied = tomllib.loads((Path(null_data) / "truth.toml").read_text())["sensors"]
     plain = make_campaign(tmp_path / "plain", seed=5, sensors=parse_sensor_errors(offsets=NULL_SENSORS["offsets"],
                                                                                gains=NULL_SENSORS["gains"]))
-    coloured = {t.id: t for t in load_dataset(null_data).drops()}
-    slow = {}
-    for t in load_dataset(plain).drops():
-        c = coloured[t.id]
-        slow[t.id] = {f"{ch}_{leg}": float(np.mean(getattr(c, ch)[leg] - getattr(t, ch)[leg]))
-                           for ch in ("stroke_m", "main_force_N", "aux_force_N") for leg in t.stroke_m}
-        slow[t.id]["accel_m_s2"] = float(np.mean(c.accel_m_s2 - t.accel_m_s2))
+    slow = series_mean_differences(null_data, plain)
     rows = doc["nuisances"]["baseline"]
     assert {r["channel"] for r in rows} == {"stroke_m", "main_force_N", "aux_force_N", "accel_m_s2"}
     z = []

@@ -966,6 +966,26 @@ def truth_document(pset: ParameterSet, legs, noise, seed, conditions, effects: S
     return out
 
 
+def series_mean_differences(campaign, twin) -> dict:
+    """``{test id: {series: mean}}`` of ``campaign``'s drop series less ``twin``'s, over each record.
+
+    ``twin``: the same campaign (same seed) made without some sensor errors, e.g. without drift,
+    hum and pink noise; the same seed draws the same white noise, so the difference is exactly what
+    those errors added, and its mean is what they add to the record's zero (drift slower than the
+    record is an offset to the data, docs/noise.md).  Series are named ``CHANNEL_LEG`` and
+    ``accel_m_s2``, as truth.toml's ``[sensors]`` tables name them.  Both are dataset folders."""
+    from .data import load_dataset
+
+    other = {t.id: t for t in load_dataset(campaign).drops()}
+    out = {}
+    for t in load_dataset(twin).drops():
+        c = other[t.id]
+        out[t.id] = {f"{ch}_{leg}": float(np.mean(getattr(c, ch)[leg] - getattr(t, ch)[leg]))
+                     for ch in ("stroke_m", "main_force_N", "aux_force_N") for leg in t.stroke_m}
+        out[t.id]["accel_m_s2"] = float(np.mean(c.accel_m_s2 - t.accel_m_s2))
+    return out
+
+
 def make_campaign(out_dir, *, config=None, noise=None, seed: int = 0, damper_effects=(), landing_effects=(),
                   conceal: Optional[dict] = None, name: str = "lsdjax-synthetic-campaign", overwrite: bool = False,
                   description: str = "", sensors: Optional[SensorErrors] = None, model_form: Optional[ModelForm] = None):

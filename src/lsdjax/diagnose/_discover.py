@@ -57,7 +57,7 @@ def _make_step(loss_fn: Callable, learning_rate: float, clip_norm: float):
 
     @eqx.filter_jit
     def step(model, opt_state, args):
-        call = (lambda m: loss_fn(m)) if args is None else (lambda m: loss_fn(m, args))
+        call = loss_fn if args is None else (lambda m: loss_fn(m, args))
         loss, grads = eqx.filter_value_and_grad(call)(model)
         updates, opt_state = optimizer.update(grads, opt_state, eqx.filter(model, eqx.is_inexact_array))
         return eqx.apply_updates(model, updates), opt_state, loss, _norm(grads)

@@ -317,7 +317,8 @@ def release_compiled() -> None:
     every earlier stage's programs is what made a diagnosis's memory grow.  Called only when a
     persistent compilation cache is set (the command line sets one), which gives a program a
     later stage needs again back from disk instead of compiling it anew."""
-    jax.clear_caches()
+    if jax.config.jax_compilation_cache_dir:
+        jax.clear_caches()
 
 
 @dataclasses.dataclass(frozen=True)
@@ -754,18 +755,17 @@ def diagnose_loop(dataset, base, effects: Sequence[str], *, progress: Optional[C
     loop = Loop(dataset, base, list(effects), sorted({d for t in dataset.drops() for d in t.stroke_m}), max_iterations,
                 progress, message, stage_cache or (lambda name, fn: fn()), iterations,
                 Nuisances() if nuisances is None else nuisances, noise_model)
-    clear = release_compiled if jax.config.jax_compilation_cache_dir else (lambda: None)
     b = baseline_stage(loop, given_sets)
-    clear()
+    release_compiled()
     loc = locate_stage(loop, b)
     scr = screen_stage(loop, b, loc)
-    clear()
+    release_compiled()
     held = heldout_stage(loop, b, loc, scr)
-    clear()
+    release_compiled()
     pair = pair_stage(loop, b, loc, scr, held)
-    clear()
+    release_compiled()
     nm = name_stage(loop, b, loc, pair, polish)
-    clear()
+    release_compiled()
     mod = model_stage(loop, b, loc, pair, nm, learn, learn_steps)
     loop.timings["total"] = time.perf_counter() - t0
     records, n = b.records, b.records.n_residuals
@@ -879,9 +879,9 @@ def learn_residual(layout, fit, records: P.DropRecords, params_by_leg: dict, loc
     def chi2_on(data):
         return lambda lrn: float(chi2_jit(lrn, (data, jnp.asarray(1.0))))
 
-    def trained_on(recs, label):
+    def trained_on(data, n_residuals, label):
         # a plateau ends the training: LEARN_PATIENCE steps that gain a quarter of the held-out margin cannot pass it
-        return train(chi2_loss, learned0, steps=steps, learning_rate=learning_rate, args=(data_of(recs), jnp.asarray(1.0 / recs.n_residuals)),
+        return train(chi2_loss, learned0, steps=steps, learning_rate=learning_rate, args=(data, jnp.asarray(1.0 / n_residuals)),
                      progress=(lambda i, c: progress(label, i, np.asarray([c]))) if progress else None,
                      patience=LEARN_PATIENCE, min_gain=S.HELDOUT_MIN_GAIN / 4)
 
@@ -889,11 +889,13 @@ def learn_residual(layout, fit, records: P.DropRecords, params_by_leg: dict, loc
     # the held-out test first: trained on each drop condition alone, does it predict the other?
     heldout = {}
     if len(records.conditions) > 1:
+        by_cond = {c: records.subset([c]) for c in records.conditions}
+        data_by_cond = {c: data_of(r) for c, r in by_cond.items()}
         for c in records.conditions:
-            net, _ = trained_on(records.subset([c]), f"learned term on c{c}")
+            net, _ = trained_on(data_by_cond[c], by_cond[c].n_residuals, f"learned term on c{c}")
             for other in records.conditions:
                 if other != c:
-                    chi2 = chi2_on(data_of(records.subset([other])))
+                    chi2 = chi2_on(data_by_cond[other])
                     before, after = chi2(learned0), chi2(net)
                     heldout[f"c{c}->c{other}"] = (before - after) / before
     reproducible = bool(heldout) and all(g > S.HELDOUT_MIN_GAIN for g in heldout.values())
@@ -905,8 +907,8 @@ def learn_residual(layout, fit, records: P.DropRecords, params_by_leg: dict, loc
                 f"one drop condition does not predict the other (held-out gains {words}): the excess is not reproducible "
                 "across conditions")
         return Unexplained(port, inputs, chi_b, chi_b, False, {}, steps, np.zeros(0), text, heldout)
-    trained, history = trained_on(records, "learned term")
     data = data_of(records)
+    trained, history = trained_on(data, n, "learned term")
     feats = eqx.filter_jit(lambda l: outputs(l, outs, data))(trained)
     features = {name: np.asarray(feats[o]).reshape(-1) for name, o in zip(inputs, outs)}
     target = np.asarray(trained.evaluate({k: jnp.asarray(v) for k, v in features.items()}))
