@@ -146,3 +146,52 @@ def test_an_extension_is_tried_only_with_what_it_extends():
     effects = ["body_flexibility", "second_body_mode", "strut_compliance", "compliant_ground"]
     assert pair_partners(("body_flexibility",), ranking, effects) == (["second_body_mode"], ["compliant_ground"])
     assert pair_partners(("compliant_ground",), ranking, effects) == ([], ["body_flexibility"])
+
+
+@pytest.mark.parametrize("phi, f0, zeta", [(0.3, 40.0, 0.02), (0.1, 60.0, 0.03)])
+def test_a_body_mode_rings_at_its_coupled_frequency(mean_params, base, phi, f0, zeta):
+    """The acceleration residual of a body mode peaks near f / sqrt(1 - phi) (the rigid part moves nearly
+    freely at tens of Hz), the relation the diagnosis's body-mode starts invert
+    (lsdjax.physics.body_flexibility.uncoupled_frequency_hz), not at the mode's own f."""
+    from lsdjax.physics.body_flexibility import uncoupled_frequency_hz
+
+    a = simulate_drops(build_variant({"body_flexibility": {"mass_fraction": phi, "frequency_hz": f0, "damping_ratio": zeta}}),
+                       {1: mean_params, 3: mean_params}, 0.10, TS)[1]
+    d = (a["accel_m_s2"] - base[1]["accel_m_s2"])[TS > 0.15]  # after touchdown (0.143 s from 0.10 m)
+    n = 16 * len(d)  # zero-padded: a bin of 0.16 Hz
+    spec = np.abs(np.fft.rfft(d * np.hanning(len(d)), n))
+    peak = np.fft.rfftfreq(n, TS[1] - TS[0])[np.argmax(spec)]
+    coupled = f0 / np.sqrt(1.0 - phi)
+    assert abs(peak - coupled) < 0.03 * coupled < abs(peak - f0)
+    assert abs(uncoupled_frequency_hz(peak, phi) - f0) < 0.03 * f0
+
+
+def test_the_ground_family_has_its_own_damping_and_exponent(mean_params):
+    """compliant_ground's damping and exponent act apart from its stiffness: on a soft pad (kappa 0.02) a
+    ten times more damped ground loads the strut earlier (the damping force rises with the footpad's
+    speed from first contact) and with a higher touchdown spike, and a larger exponent (r 1.4: stiffer
+    beyond the 1 mm reference depth, where a soft pad's 20-30 mm penetration lies) raises the spike;
+    the derivatives with respect to all three are finite and nonzero at neutral."""
+    import jax
+    import jax.numpy as jnp
+
+    from lsdjax.simulation import drop_channels
+    from lsdjax.solver import adjoint
+
+    legs = {1: mean_params, 3: mean_params}
+    soft = {"stiffness_factor": 0.02}
+    runs = {k: simulate_drops(build_variant({"compliant_ground": {**soft, **v}}), legs, 0.10, TS)[1]
+            for k, v in {"soft": {}, "damped": {"damping_factor": 10.0}, "exponent": {"exponent_ratio": 1.4}}.items()}
+    onset = lambda f: TS[np.argmax(np.abs(f) > 200.0)]  # noqa: E731
+    assert onset(runs["damped"]["main_force_N"]) < onset(runs["soft"]["main_force_N"]) - 2e-4
+    spike = {k: np.max(r["accel_m_s2"][TS < 0.16]) for k, r in runs.items()}
+    assert spike["damped"] > 1.5 * spike["soft"] and spike["exponent"] > 1.2 * spike["soft"]
+    ts = jnp.asarray(TS[::4])
+
+    def force(x):
+        v = build_variant({"compliant_ground": {"stiffness_factor": x[0], "damping_factor": x[1], "exponent_ratio": x[2]}})
+        out, _ = drop_channels(v, mean_params, 0.10, 1.0, ts, adjoint=adjoint("forward"), from_release=True)
+        return jnp.sum(out["main_force_N"] ** 2) * 1e-8
+
+    g = np.asarray(jax.jacfwd(force)(jnp.ones(3)))
+    assert np.all(np.isfinite(g)) and np.all(np.abs(g) > 0)

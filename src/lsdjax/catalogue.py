@@ -27,7 +27,7 @@ import numpy as np
 from . import _x64  # noqa: F401
 from .errors import ParameterError
 from .physics.asymmetric_landing import AsymmetricLanding, tilt_from_touchdowns
-from .physics.body_flexibility import BodyMode, SecondBodyMode, spectral_start_hz
+from .physics.body_flexibility import BodyMode, SecondBodyMode, spectral_start_hz, uncoupled_frequency_hz
 from .physics.ground_compliance import CompliantGround
 from .physics.joint_freeplay import AuxJointFreeplay, MainJointFreeplay
 from .physics.strut_compliance import StrutCompliance
@@ -84,6 +84,9 @@ class Candidate:
     (the pair stage of :func:`lsdjax.diagnose`).  ``start_hint(candidate, evidence) -> Hint | None``:
     start values from what the diagnosis has located (:meth:`hint`), called when the candidate is
     first fitted (screened, or an extension in the pair stage); ``None``: :attr:`start` only.
+    ``start_points(candidate, evidence) -> [values, ...]``: extra starts a multi-parameter candidate's
+    global stage evaluates besides its coarse design (:meth:`design`), from the candidate's physics
+    and what is located (a body mode's own frequency from the coupled peak at several modal masses).
     ``negligible``: per fitted parameter, the distance from neutral below which the effect does not
     matter physically (its largest consequence in a landing stays at or below the noise of the
     channel it acts on; each value is justified in ``docs/diagnose.md``): a fit whose every
@@ -102,6 +105,7 @@ class Candidate:
     extends: str = ""
     start_hint: Optional[Callable[["Candidate", Evidence], Optional[Hint]]] = None
     negligible: Mapping[str, float] = dataclasses.field(default_factory=dict)
+    start_points: Optional[Callable[["Candidate", Evidence], list]] = None
 
     def is_negligible(self, values: Mapping[str, float]) -> bool:
         """Every fitted parameter within :attr:`negligible` of its neutral value (``values``: parameter ->
@@ -130,6 +134,37 @@ class Candidate:
         s0 = float(self.start.get(p, self.neutral(p)))
         far = lo if abs(self.neutral(p) - hi) < abs(self.neutral(p) - lo) else hi
         return s0, (s0 * (far / s0) ** 0.8 if 0 < far < s0 else s0 + 0.8 * (far - s0))
+
+    def design_range(self, p: str) -> tuple[float, float]:
+        """The range a multi-parameter candidate's coarse design covers for ``p``: :meth:`scan_range` when the
+        neutral value sits on a bound (a size that grows from zero), else the bounds inset by a tenth of
+        the range in the parameter's own scale (log for :attr:`log` parameters)."""
+        lo, hi = self.bounds(p)
+        n = self.neutral(p)
+        if min(abs(n - lo), abs(n - hi)) <= 1e-12 * max(abs(lo), abs(hi), 1.0):
+            return self.scan_range(p)
+        if p in self.log and lo > 0:
+            a, b = np.log(lo), np.log(hi)
+            return float(np.exp(a + 0.1 * (b - a))), float(np.exp(b - 0.1 * (b - a)))
+        return lo + 0.1 * (hi - lo), hi - 0.1 * (hi - lo)
+
+    def design(self, points: int = 12, evidence: Optional[Evidence] = None) -> list[dict]:
+        """Starts of this candidate's global stage: ``points`` values of its fitted parameters from a Halton
+        sequence over :meth:`design_range` (geometric for positive ranges of :attr:`log` parameters and
+        for ranges that grow from near zero, else linear), then its own :attr:`start_points` from
+        ``evidence``.  Deterministic, so two runs evaluate the same starts."""
+        u = halton(points, len(self.fit))
+        out = []
+        for row in u:
+            vals = {}
+            for j, p in enumerate(self.fit):
+                a, b = self.design_range(p)
+                geometric = a > 0 and b > 0 and (p in self.log or max(a, b) / min(a, b) > 20)
+                vals[p] = float(a * (b / a) ** row[j]) if geometric else float(a + (b - a) * row[j])
+            out.append(vals)
+        if self.start_points is not None and evidence is not None:
+            out += [dict(v) for v in self.start_points(self, evidence)]
+        return out
 
     def unit(self, p: str) -> str:
         return self.module.parameters[p][3]
@@ -191,6 +226,34 @@ def _damper_candidates() -> list[Candidate]:
     ]
 
 
+def halton(n: int, dims: int) -> np.ndarray:
+    """The first ``n`` points (after the origin) of the Halton sequence in ``[0, 1)^dims`` (bases 2, 3, 5, ...)."""
+    primes = [2, 3, 5, 7, 11, 13, 17, 19][:dims]
+    out = np.zeros((n, dims))
+    for j, base in enumerate(primes):
+        for i in range(n):
+            k, f, x = i + 1, 1.0, 0.0
+            while k > 0:
+                f /= base
+                x += f * (k % base)
+                k //= base
+            out[i, j] = x
+    return out
+
+
+def _body_mode_points(cand: Candidate, ev: Evidence) -> list:
+    """body_flexibility's physical starts: the mode's own frequency from the acceleration residual's
+    spectral peak at modal mass fractions 0.1-0.4 and damping ratios 0.02 and 0.06
+    (:func:`lsdjax.physics.body_flexibility.uncoupled_frequency_hz`: a mode of modal mass
+    ``phi m_u`` on stiff legs rings above its own frequency)."""
+    lo, hi = cand.bounds("frequency_hz")
+    f = spectral_start_hz(ev.accel_peaks_hz, 2 * lo, hi)
+    if f is None:
+        return []
+    return [{"mass_fraction": phi, "frequency_hz": float(np.clip(uncoupled_frequency_hz(f, phi), lo, hi)), "damping_ratio": z}
+            for phi in (0.1, 0.2, 0.3, 0.4) for z in (0.02, 0.06)]
+
+
 def _body_mode_hint(cand: Candidate, ev: Evidence) -> Optional[Hint]:
     """body_flexibility's start: the acceleration residual's spectral peak, when the residual stands out
     above the noise and the peak lies in the band a body mode can take (twice the frequency's lower
@@ -231,7 +294,8 @@ def _build_catalogue() -> dict[str, Candidate]:
                   ("mass_fraction", "frequency_hz", "damping_ratio"),
                   {"mass_fraction": (0.15, 0.35), "frequency_hz": (18.0, 40.0), "damping_ratio": (0.02, 0.08)},
                   {"mass_fraction": 0.02, "frequency_hz": 30.0, "damping_ratio": 0.05}, log=("frequency_hz", "damping_ratio"),
-                  start_hint=_body_mode_hint, negligible={"mass_fraction": 0.01, "frequency_hz": float("inf"), "damping_ratio": float("inf")}),
+                  start_hint=_body_mode_hint, start_points=_body_mode_points,
+                  negligible={"mass_fraction": 0.01, "frequency_hz": float("inf"), "damping_ratio": float("inf")}),
         Candidate("second_body_mode", "main-body flexibility: a second structural mode", SecondBodyMode, "landing",
                   ("mass_fraction", "frequency_hz", "damping_ratio"),
                   {"mass_fraction": (0.08, 0.15), "frequency_hz": (45.0, 75.0), "damping_ratio": (0.02, 0.05)},
@@ -245,9 +309,11 @@ def _build_catalogue() -> dict[str, Candidate]:
                   {"gap_m": (0.7e-3, 2.0e-3)}, {"gap_m": 2.0e-5}, negligible={"gap_m": 5.0e-5}),
         Candidate("aux_joint_freeplay", "freeplay in the aux strut joints", AuxJointFreeplay, "landing", ("gap_m",),
                   {"gap_m": (1.0e-3, 3.0e-3)}, {"gap_m": 2.0e-5}, negligible={"gap_m": 5.0e-5}),
-        Candidate("compliant_ground", "compliant ground", CompliantGround, "landing", ("stiffness_factor",),
-                  {"stiffness_factor": (0.01, 0.1)}, {"stiffness_factor": 0.9}, log=("stiffness_factor",),
-                  negligible={"stiffness_factor": 0.1}),
+        Candidate("compliant_ground", "compliant ground (its own stiffness, damping and exponent)", CompliantGround, "landing",
+                  ("stiffness_factor", "damping_factor", "exponent_ratio"),
+                  {"stiffness_factor": (0.01, 0.1)}, {"stiffness_factor": 0.9, "damping_factor": 1.0, "exponent_ratio": 1.0},
+                  log=("stiffness_factor", "damping_factor"),
+                  negligible={"stiffness_factor": 0.1, "damping_factor": 0.1, "exponent_ratio": 0.02}),
         *_damper_candidates(),
         Candidate("transducer_dynamics", "transducer dynamics (low-pass and delay per sensor)", TransducerDynamics, "sensors",
                   ("stroke_lag_s", "force_lag_s", "accel_lag_s", "delay_s"),

@@ -69,7 +69,12 @@ class DropRecords:
 
     @property
     def n_residuals(self) -> int:
-        return int(sum(np.sum(w > 0) * len(self.time_s) for w in self.weight.values()))
+        return int(sum(self.n_channel.values()))
+
+    @property
+    def n_channel(self) -> dict:
+        """Residual samples per channel (the recorded series times their length)."""
+        return {ch: int(np.sum(w > 0)) * len(self.time_s) for ch, w in self.weight.items()}
 
 
 def drop_records(dataset, legs: Sequence[int], nuisances: Nuisances = Nuisances(), noise_model: str = "free fall") -> DropRecords:

@@ -57,6 +57,16 @@ def word(note) -> str:
     if k == "scan":
         return "one-parameter candidates start from a batched scan of their parameter: " + "; ".join(
             f"{e}.{par} = {x:.3g} (chi2 {c0:.0f} -> {c:.0f})" for e, par, x, c0, c in v["entries"]) + "."
+    if k == "design":
+        return ("multi-parameter candidates start from the best of a batched global stage (a Halton design over their "
+                "ranges and their own physical starts; " + ", ".join(f"{e} {n} points" for e, n in v["points"].items()) + "): "
+                + "; ".join(f"{e} at " + ", ".join(f"{p} {x:.3g}" for p, x in vals.items()) + f" (chi2 {c0:.0f} -> {c:.0f})"
+                            for e, vals, c0, c in v["entries"]) + ".")
+    if k == "matched_not_fitted":
+        where = "sits at its neutral value" if v["negligible"] else f"does not pass the criterion (delta BIC {v['delta_bic']:.0f})"
+        return (f"{v['label']}: the located mismatch matches its signature and started its fit, but its best fit "
+                f"({', '.join(f'{k} {x:.3g}' for k, x in v['values'].items())}) {where}: not converged to a non-neutral "
+                "optimum, or its family cannot fit this mismatch.")
     if k == "pair":
         return (f"one effect was not enough (chi2/N {v['reduced_chi2']:.2f} with {v['single']}); {v['pair']} "
                 f"lowers the criterion by a further {-v['delta_bic']:.0f}.")
@@ -66,6 +76,11 @@ def word(note) -> str:
     if k == "pair_negligible":
         return (f"{v['pair']} lowers the criterion by {-v['delta_bic']:.0f}, but {', '.join(v['small'])} sits at a physically "
                 "negligible size (the catalogue's stated smallest size that matters): not named.")
+    if k == "spoils":
+        worse = ", ".join(f"{CH_LABEL.get(ch, ch)} chi2 {v['before'][ch]:.0f} -> {v['after'][ch]:.0f}" for ch in v["channels"])
+        return (f"{v['label']} lowers the criterion by {-v['delta_bic']:.0f} but makes channels the model it is added to "
+                f"fitted better worse beyond their noise ({worse}): a physical effect that spoils them is not the "
+                "explanation; ranked below those that do not, not named.")
     if k == "pair_not_reproducible":
         words = ", ".join(f"{key} {100 * g:.1f} %" for key, g in v["gains"].items())
         return (f"{v['pair']} lowers the criterion by {-v['delta_bic']:.0f} in-sample but does not predict the other drop "
@@ -105,6 +120,8 @@ def ranking_rows(diag) -> list[dict]:
                 per_ch = diag.heldout_by_channel.get(key, {}).get(s.label)
                 if per_ch:
                     row[f"heldout_by_channel_{key.replace('->', '_to_')}"] = {ch: float(x) for ch, x in per_ch.items()}
+        if s.spoils:
+            row["spoils_channels"] = list(s.spoils)
         if s.failed:
             row["status"] = "failed to integrate or converge"
         rows.append(row)
@@ -274,6 +291,8 @@ def write_outputs(out: Path, diag, *, dataset, data_dir, effects, pset) -> list[
             status += ", above the baseline (not converged to its neutral limit)"
         if s.negligible:
             status += ", at a physically negligible size"
+        if s.spoils:
+            status += ", makes " + " and ".join(CH_LABEL.get(ch, ch) for ch in s.spoils) + " worse"
         per = " | ".join(f"{s.chi2_channels[ch] / max(diag.n_channel.get(ch, 1), 1):.3f}" for ch in CH_LABEL)
         lines.append(f"| {s.label} | {s.k} | {s.chi2 / n:.4f} | {per} | {s.delta_chi2:.0f} | {s.delta_bic:.0f} | {hg} | "
                      f"{'yes' if s.significant else 'no'} | {status} |")

@@ -27,6 +27,7 @@ from ..nuisance import Nuisances
 from . import _problem as P
 from . import _select as S
 
+DESIGN_POINTS = 12  # Halton points per multi-parameter candidate in the global stage, besides its physical starts
 TOP_HELDOUT = 3  # candidates (best by delta BIC) whose held-out prediction is tested
 LEARN_PATIENCE = 30  # Adam steps of a learned term without a gain of a quarter of the held-out margin: the training stops
 COMBINE_IF_REDUCED_CHI2 = 1.3  # after the winner, look for a second effect when chi2/N is still above this
@@ -446,6 +447,7 @@ class LocateStage:
     qs_residuals: list
     located: object
     starts: list
+    matched: list = dataclasses.field(default_factory=list)  # candidates the located evidence started
 
 
 def locate_stage(loop: Loop, b: BaselineStage) -> LocateStage:
@@ -488,10 +490,24 @@ def locate_stage(loop: Loop, b: BaselineStage) -> LocateStage:
     # the candidates' own start hints from what is located (a body mode's spectral peak, a tilt from the
     # touchdown times), in the catalogue's order so the notes read the same whatever the order of effects
     evidence = Evidence(dataset.drops(), legs, float(base.vehicle.gravity_m_s2), lambda: accel_peaks(located))
-    for e, hinted in _hints(loop, "locate", [c for c in CATALOGUE if c in screened], evidence).items():
+    hints = _hints(loop, "locate", [c for c in CATALOGUE if c in screened], evidence)
+    for e, hinted in hints.items():
         starts[members.index((e,))].update(hinted)
-    loop.timings["locate"] = time.perf_counter() - t - loop.timings["start scan"]
-    return LocateStage(layout, screened, members, width, data, test_ids, phases, qs_res, located, starts)
+    # multi-parameter candidates: a coarse design over their ranges and their own physical starts, batched
+    t_design = time.perf_counter()
+    multi = [e for e in screened if len(CATALOGUE[e].fit) > 1]
+    designs = {e: CATALOGUE[e].design(DESIGN_POINTS, evidence) for e in multi}
+    designed = S.design_starts(layout, designs, data, b.records, width, {e: starts[members.index((e,))] for e in multi})
+    loop.timings["global stage"] = time.perf_counter() - t_design
+    for e, (vals, c, c0) in designed.items():
+        starts[members.index((e,))].update({f"{e}.{p}": x for p, x in vals.items()})
+    if designed:
+        loop.note("locate", "design", points={e: len(v) for e, v in designs.items()},
+                  entries=[(e, vals, c0, c) for e, (vals, c, c0) in designed.items()])
+    # the candidates the located evidence pointed at (a hint or a physical start): reported if they end at neutral
+    matched = [e for e in screened if hints.get(e) or (CATALOGUE[e].start_points and CATALOGUE[e].start_points(CATALOGUE[e], evidence))]
+    loop.timings["locate"] = time.perf_counter() - t - loop.timings["start scan"] - loop.timings["global stage"]
+    return LocateStage(layout, screened, members, width, data, test_ids, phases, qs_res, located, starts, matched)
 
 
 def _hints(loop: Loop, stage: str, names: Sequence[str], evidence: Evidence) -> dict:
@@ -522,7 +538,7 @@ def screen_stage(loop: Loop, b: BaselineStage, loc: LocateStage) -> ScreenStage:
     loop.timings["screening fit"] = time.perf_counter() - t
     models, _ = S.channels(loc.layout, fits, loc.data, loc.width)
     chi_ch = [S.chi2_of(m, b.records) for m in models]
-    prelim = S.score(fits, b.records.n_residuals, {}, chi_ch, loc.layout)
+    prelim = S.score(fits, b.records.n_residuals, {}, chi_ch, loc.layout, b.records.n_channel)
     top = [s.names for s in prelim[1:] if np.isfinite(s.delta_bic) and s.delta_bic < -S.BIC_THRESHOLD][:TOP_HELDOUT]
     return ScreenStage(fits, models, chi_ch, top)
 
@@ -557,8 +573,16 @@ def heldout_stage(loop: Loop, b: BaselineStage, loc: LocateStage, scr: ScreenSta
                 full[loc.members.index(m)] = g[j]
             heldout[key] = full
     loop.timings["held-out fits"] = time.perf_counter() - t
-    ranking = S.score(scr.fits, b.records.n_residuals, heldout, scr.chi2_channels, loc.layout)
+    ranking = S.score(scr.fits, b.records.n_residuals, heldout, scr.chi2_channels, loc.layout, b.records.n_channel)
     failed = [s.label for s in ranking if s.failed]
+    for s in ranking[1:]:
+        if s.spoils and s.delta_bic < -S.BIC_THRESHOLD:
+            loop.note("heldout", "spoils", label=s.label, channels=list(s.spoils), delta_bic=s.delta_bic,
+                      before={ch: ranking[0].chi2_channels[ch] for ch in s.spoils}, after={ch: s.chi2_channels[ch] for ch in s.spoils})
+    for s in ranking[1:]:
+        if len(s.names) == 1 and s.names[0] in loc.matched and (s.negligible or not s.delta_bic < -S.BIC_THRESHOLD):
+            loop.note("heldout", "matched_not_fitted", label=s.label, delta_bic=s.delta_bic, negligible=bool(s.negligible),
+                      values={k: v for k, v in s.values.items() if k != "cd_scale"})
     winner = next((s for s in ranking[1:] if s.significant), None)
     return HeldoutStage(heldout, heldout_channels, ranking, failed, winner)
 
@@ -605,12 +629,16 @@ def pair_stage(loop: Loop, b: BaselineStage, loc: LocateStage, scr: ScreenStage,
                                                     max_iterations=loop.max_iterations, tol=S.RANK_TOL,
                                                     progress=loop.fit_progress("pairs"), checkpoint=ck, resume=state))
     pair_models, _ = S.channels(layout, pfits, loc.data, w2)
-    pscore = S.score(pfits, n, {}, [S.chi2_of(m, b.records) for m in pair_models], layout)
+    pscore = S.score(pfits, n, {}, [S.chi2_of(m, b.records) for m in pair_models], layout, b.records.n_channel)
     for s in pscore[1:]:
         if s.negligible and s.delta_bic < -S.BIC_THRESHOLD:
             loop.note("pairs", "pair_negligible", pair=s.label, small=list(s.negligible), delta_bic=s.delta_bic)
     # a pair takes the held-out test too (fit on one drop condition, predict the other), against the winner alone
-    passing = [s for s in pscore[1:] if s.delta_bic < -S.BIC_THRESHOLD and not s.negligible][:2]
+    for s in pscore[1:]:
+        if s.spoils and s.delta_bic < -S.BIC_THRESHOLD:
+            loop.note("pairs", "spoils", label=s.label, channels=list(s.spoils), delta_bic=s.delta_bic,
+                      before={ch: pscore[0].chi2_channels[ch] for ch in s.spoils}, after={ch: s.chi2_channels[ch] for ch in s.spoils})
+    passing = [s for s in pscore[1:] if s.delta_bic < -S.BIC_THRESHOLD and not s.negligible and not s.spoils][:2]
     second = None
     if passing and len(b.records.conditions) > 1:
         sub = [winner.names] + [s.names for s in passing]
@@ -780,7 +808,7 @@ def diagnose_loop(dataset, base, effects: Sequence[str], *, progress: Optional[C
         residuals_after=_residuals(records, nm.model, loc.test_ids) if nm.model is not None else [],
         failed=held.failed, unexplained=mod.unexplained, heldout_by_channel=held.heldout_channels,
         quasi_static_check=mod.quasi_static_check,
-        n_channel={ch: int(np.sum(records.weight[ch] > 0)) * len(records.time_s) for ch in records.weight},
+        n_channel=records.n_channel,
         nuisances={"baseline": P.nuisance_rows(base_model, records, loc.test_ids),
                    **({"model": P.nuisance_rows(nm.model, records, loc.test_ids)} if nm.model is not None else {})},
         noise={f"{ch}{'' if leg is None else f' leg {leg}'}": nm_.to_dict() for (ch, leg), nm_ in records.noise.items()},

@@ -10,8 +10,14 @@ member per candidate (its parameters and the Cd scale).  Scores:
 * held-out - fit on one drop condition, predict the other (both ways): the member's
   prediction chi-square against the baseline's, as a fraction gained.
 
-A candidate is *significant* when ``delta_bic < -BIC_THRESHOLD`` and its held-out gain is
-positive both ways; the best significant candidate wins, otherwise the answer is "none".
+* per channel - a candidate that lowers the total by making a channel worse than the
+  baseline left it, beyond that channel's noise (:func:`spoiled_channels`), is flagged and
+  ranked below every candidate that does not: a physical effect that fixes the forces while
+  spoiling kinematics the baseline already fitted is not the explanation.
+
+A candidate is *significant* when ``delta_bic < -BIC_THRESHOLD``, its held-out gain is
+positive both ways and it spoils no channel; the best significant candidate wins, otherwise
+the answer is "none".
 """
 
 from __future__ import annotations
@@ -33,6 +39,8 @@ from . import _problem as P
 
 BIC_THRESHOLD = 50.0  # chi-square units; calibrated on null campaigns (benchmarks/RESULTS.md)
 HELDOUT_MIN_GAIN = 0.01  # each way, fraction of the baseline's prediction chi-square
+SPOIL_SIGMAS = 5.0  # a channel's chi-square rising by more than this many of its standard deviations, sqrt(2 N) ...
+SPOIL_FRACTION = 0.25  # ... and by more than this fraction of the baseline's value is made worse, not noise
 PRIOR_WEIGHT = 1.0e-2  # on unconstrained coordinates; the data's curvature is ~1e3-1e6 per unit
 
 
@@ -212,6 +220,29 @@ def refine_scan(ranges: dict, cost: Callable, points: int = 5, levels: int = 4, 
     return found
 
 
+def design_starts(layout: P.Layout, designs: dict, data: P.Data, records: P.DropRecords, width: int, starts: dict) -> dict:
+    """The global stage of multi-parameter candidates: every candidate's design points (``designs``:
+    ``{name: [{parameter: value}, ...]}``, :meth:`lsdjax.catalogue.Candidate.design`) evaluated with the
+    rest of its start (``starts[name]``: the Cd scale, its hinted values), all candidates' points in
+    one batched evaluation through the fits' compiled model (:func:`evaluate`).  Returns
+    ``{name: (best point, its chi2, the start's chi2)}`` for the candidates whose best point beats
+    their start."""
+    rows, keys = [], []
+    for e, points in designs.items():
+        for v in [None] + list(points):
+            st = dict(starts[e]) if v is None else {**starts[e], **{f"{e}.{p}": x for p, x in v.items()}}
+            rows.append(((e,), layout.member((e,), width, st)[4]))
+            keys.append((e, v))
+    chi = chi2_total(*evaluate(layout, rows, data, width), records)
+    best, start = {}, {}
+    for (e, v), c in zip(keys, chi):
+        if v is None:
+            start[e] = float(c)
+        elif np.isfinite(c) and c < best.get(e, (None, np.inf))[1]:
+            best[e] = (v, float(c))
+    return {e: (v, c, start[e]) for e, (v, c) in best.items() if c < start[e]}
+
+
 def chi2_of(model: dict, records: P.DropRecords) -> dict:
     """Chi-square per channel of model channels against the records."""
     parts = P.residual_parts(model, records, np)
@@ -293,10 +324,31 @@ class Score:
     values: dict  # "candidate.param": value
     chi2_channels: dict
     negligible: tuple = ()  # the member's candidates fitted at a physically negligible size (never named)
+    spoils: tuple = ()  # channels the member makes worse than the baseline left them (never named)
 
 
-def score(fits: Sequence[MemberFit], n: int, heldout: dict, chi2_channels: Sequence[dict], layout: P.Layout) -> list[Score]:
-    """Scores of every member against the baseline (``fits[0]``); ranked best first."""
+def spoiled_channels(chi2_member: dict, chi2_base: dict, n_channel: dict) -> tuple:
+    """The channels whose chi-square ``chi2_member`` raises above ``chi2_base`` by more than both
+    :data:`SPOIL_SIGMAS` standard deviations of a chi-square of that channel's ``n_channel`` samples
+    and :data:`SPOIL_FRACTION` of the baseline's value (the fraction keeps a channel the baseline
+    itself misfits by a model-form difference from flagging small trades).  A candidate contains
+    the baseline, so with the right effect every channel can fit at least as well as without it."""
+    out = []
+    for ch, c in chi2_member.items():
+        n = n_channel.get(ch, 0)
+        if n <= 0 or ch not in chi2_base:
+            continue
+        margin = max(SPOIL_SIGMAS * np.sqrt(2.0 * n), SPOIL_FRACTION * chi2_base[ch])
+        if c - chi2_base[ch] > margin:
+            out.append(ch)
+    return tuple(out)
+
+
+def score(fits: Sequence[MemberFit], n: int, heldout: dict, chi2_channels: Sequence[dict], layout: P.Layout,
+          n_channel: Optional[dict] = None) -> list[Score]:
+    """Scores of every member against the baseline (``fits[0]``); ranked best first: those that spoil no
+    channel (``n_channel``: residual samples per channel; ``None`` checks none) by delta BIC, then
+    those that do."""
     base = fits[0]
     out = []
     for i, f in enumerate(fits):
@@ -312,10 +364,11 @@ def score(fits: Sequence[MemberFit], n: int, heldout: dict, chi2_channels: Seque
                 vals[f"{cname}.{p}"] = float(f.theta[j + 1])
         # an effect at a size that does not matter physically is not named, however much it lowers chi2
         small = tuple(c for c in f.names if CATALOGUE[c].is_negligible({p: vals[f"{c}.{p}"] for p in CATALOGUE[c].fit}))
-        out.append(Score(f.label, f.names, f.k, f.chi2, dchi, float(dbic) if ok else float("inf"), gains, sig and not small,
-                         f.failed, f.converged, vals, chi2_channels[i], small))
+        worse = spoiled_channels(chi2_channels[i], chi2_channels[0], n_channel) if (n_channel and i > 0 and ok) else ()
+        out.append(Score(f.label, f.names, f.k, f.chi2, dchi, float(dbic) if ok else float("inf"), gains,
+                         sig and not small and not worse, f.failed, f.converged, vals, chi2_channels[i], small, worse))
     head, rest = out[:1], out[1:]
-    rest.sort(key=lambda s: (not np.isfinite(s.delta_bic), s.delta_bic))
+    rest.sort(key=lambda s: (not np.isfinite(s.delta_bic), bool(s.spoils), s.delta_bic))
     return head + rest
 
 

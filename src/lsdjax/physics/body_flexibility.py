@@ -31,6 +31,7 @@ from __future__ import annotations
 from typing import ClassVar, Optional, Sequence
 
 import jax.numpy as jnp
+import numpy as np
 
 from ._effect import Effect, parameter
 
@@ -109,3 +110,18 @@ def spectral_start_hz(peaks_hz: Sequence[float], lo_hz: float, hi_hz: float) -> 
     """
     inside = [float(f) for f in peaks_hz if lo_hz <= f <= hi_hz]
     return inside[0] if inside else None
+
+
+def uncoupled_frequency_hz(peak_hz: float, mass_fraction: float) -> float:
+    """A body mode's own frequency ``f`` from the frequency ``f_peak`` at which the coupled system rings.
+
+    Reconstruction for a start value.  The legs' own frequency (a liquid spring and a dashpot under a
+    quarter vehicle: a few Hz, and at tens of Hz the rigid part's inertia far exceeds the damper's
+    impedance) is far below the mode's, so the rigid part ``(1 - phi) m_u`` moves nearly freely
+    and the two masses oscillate about their common centre with the reduced mass
+    ``phi (1 - phi) m_u`` on the mode's spring ``k = phi m_u w^2``: ``f_peak = f / sqrt(1 - phi)``
+    (``= f sqrt(1 + phi / (1 - phi))``), so ``f = f_peak sqrt(1 - phi)``.  ``phi = 0`` gives
+    ``f = f_peak``; a base held fixed would ring at ``f`` itself (checked against simulated
+    landings in ``tests/test_candidates_landing.py``).
+    """
+    return float(peak_hz) * float(np.sqrt(1.0 - float(mass_fraction)))
