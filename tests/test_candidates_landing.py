@@ -12,7 +12,7 @@ from lsdjax.synth import parse_conceal
 
 TS = np.linspace(0.0, 0.4, 2001)
 LANDING_SIDE = ("body_flexibility", "second_body_mode", "strut_compliance", "main_joint_freeplay", "aux_joint_freeplay", "compliant_ground",
-                "transducer_dynamics", "asymmetric_landing")
+                "transducer_dynamics", "transducer_resonance", "asymmetric_landing")
 
 
 @pytest.fixture(scope="module")
@@ -195,3 +195,29 @@ def test_the_ground_family_has_its_own_damping_and_exponent(mean_params):
 
     g = np.asarray(jax.jacfwd(force)(jnp.ones(3)))
     assert np.all(np.isfinite(g)) and np.all(np.abs(g) > 0)
+
+
+def test_second_order_transducer_is_the_identity_at_zero_and_rings_otherwise():
+    """transducer_resonance's filter: the identity at tau = 0; an underdamped one overshoots a step by
+    exp(-pi zeta / sqrt(1 - zeta^2)) and rings at its natural frequency; a chain applies both sensor models."""
+    import jax.numpy as jnp
+
+    from lsdjax.physics.transducer import SensorChain, TransducerResonance, second_order_low_pass
+
+    t = jnp.linspace(0, 0.2, 1001)  # 5 kHz, the campaigns' rate
+    x = jnp.sin(2 * jnp.pi * 40 * t) + (t > 0.05)
+    same = TransducerResonance().observe(t, {"main_force_N": x, "stroke_m": x})
+    assert np.array_equal(np.asarray(same["main_force_N"]), np.asarray(x))
+    assert np.array_equal(np.asarray(same["stroke_m"]), np.asarray(x))  # the kinematics are never filtered
+    zeta, f_n = 0.2, 400.0
+    step = np.asarray(second_order_low_pass(jnp.asarray((np.arange(1001) >= 10) * 1.0), 2e-4, 1 / (2 * np.pi * f_n), zeta))
+    assert np.max(step) - 1.0 == pytest.approx(np.exp(-np.pi * zeta / np.sqrt(1 - zeta**2)), rel=0.05)
+    ring = step[10:] - 1.0
+    crossings = np.flatnonzero(np.diff(np.sign(ring[:100])) != 0)
+    period = 2 * np.mean(np.diff(crossings)) * 2e-4
+    assert 1 / period == pytest.approx(f_n * np.sqrt(1 - zeta**2), rel=0.05)
+    chain = SensorChain((TransducerDynamics(force_lag_s=1e-3), TransducerResonance(force_period_s=4e-4, force_damping_ratio=zeta)))
+    both = np.asarray(chain.observe(t, {"main_force_N": x})["main_force_N"])
+    lag_only = np.asarray(TransducerDynamics(force_lag_s=1e-3).observe(t, {"main_force_N": x})["main_force_N"])
+    res_of_lag = np.asarray(TransducerResonance(force_period_s=4e-4, force_damping_ratio=zeta).observe(t, {"main_force_N": jnp.asarray(lag_only)})["main_force_N"])
+    assert np.allclose(both, res_of_lag, atol=1e-12) and not np.allclose(both, lag_only, atol=1e-3)

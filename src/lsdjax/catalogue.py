@@ -31,7 +31,7 @@ from .physics.body_flexibility import BodyMode, SecondBodyMode, spectral_start_h
 from .physics.ground_compliance import CompliantGround
 from .physics.joint_freeplay import AuxJointFreeplay, MainJointFreeplay
 from .physics.strut_compliance import StrutCompliance
-from .physics.transducer import TransducerDynamics
+from .physics.transducer import SensorChain, TransducerDynamics, TransducerResonance
 from .simulation import ModelVariant, model_variant
 from .systems import DamperModel
 
@@ -320,6 +320,13 @@ def _build_catalogue() -> dict[str, Candidate]:
                   {"force_lag_s": (0.7e-3, 2.0e-3), "accel_lag_s": (0.7e-3, 2.0e-3), "delay_s": (0.2e-3, 0.8e-3)},
                   {"stroke_lag_s": 1.0e-5, "force_lag_s": 1.0e-5, "accel_lag_s": 1.0e-5, "delay_s": 1.0e-5},
                   negligible={"stroke_lag_s": 2.0e-5, "force_lag_s": 2.0e-5, "accel_lag_s": 2.0e-5, "delay_s": 2.0e-5}),
+        Candidate("transducer_resonance", "second-order transducers (natural period and damping per sensor kind)",
+                  TransducerResonance, "sensors", ("force_period_s", "force_damping_ratio", "accel_period_s", "accel_damping_ratio"),
+                  {"force_period_s": (1.6e-4, 8.0e-4), "force_damping_ratio": (0.1, 0.5)},
+                  {"force_period_s": 1.0e-5, "force_damping_ratio": 0.7, "accel_period_s": 1.0e-5, "accel_damping_ratio": 0.7},
+                  log=("force_damping_ratio", "accel_damping_ratio"),
+                  negligible={"force_period_s": 2.0e-5, "force_damping_ratio": float("inf"), "accel_period_s": 2.0e-5,
+                              "accel_damping_ratio": float("inf")}),
         Candidate("asymmetric_landing", "asymmetric landing (tilted vehicle)", AsymmetricLanding, "initial",
                   ("tilt_x_m", "tilt_y_m"), {"tilt_x_m": (-0.012, 0.012), "tilt_y_m": (-0.012, 0.012)},
                   {"tilt_x_m": 1.0e-4, "tilt_y_m": -1.0e-4}, start_hint=_tilt_hint,
@@ -422,6 +429,7 @@ def build_variant(values: Mapping[str, Mapping[str, Any]], base_damper: DamperMo
     for name, vals in values.items():
         cand = get(name)
         slots[cand.where].append(cand.make(vals))
-    return model_variant(slots["damper"], slots["landing"], sensors=(slots["sensors"] or [None])[-1],
+    sensors = slots["sensors"][0] if len(slots["sensors"]) == 1 else (SensorChain(tuple(slots["sensors"])) if slots["sensors"] else None)
+    return model_variant(slots["damper"], slots["landing"], sensors=sensors,
                          asymmetry=(slots["initial"] or [None])[-1], base_damper=base_damper,
                          base_landing_effects=base_landing_effects)

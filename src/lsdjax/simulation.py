@@ -29,7 +29,6 @@ import numpy as np
 from .errors import SolverError
 from .params import Parameters, validate
 from .physics.asymmetric_landing import AsymmetricLanding
-from .physics.transducer import TransducerDynamics
 from .solver import Solution, SolverConfig, check, solve, succeeded
 from .systems import DamperModel, Landing, LocalDamper, QuasiStatic
 from .systems.quasi_static import QS_AMPLITUDE_M, QS_CYCLES, QS_SAMPLE_RATE_HZ, QS_SPEED_M_S
@@ -49,11 +48,11 @@ class ModelVariant(eqx.Module):
     """
 
     landing: Landing
-    sensors: Optional[TransducerDynamics] = None
+    sensors: Optional[eqx.Module] = None  # TransducerDynamics, TransducerResonance or a SensorChain of them
     asymmetry: Optional[AsymmetricLanding] = None
 
 
-def model_variant(damper_effects: Sequence = (), landing_effects: Sequence = (), sensors: Optional[TransducerDynamics] = None,
+def model_variant(damper_effects: Sequence = (), landing_effects: Sequence = (), sensors: Optional[eqx.Module] = None,
                   asymmetry: Optional[AsymmetricLanding] = None, base_damper: DamperModel = DamperModel(),
                   base_landing_effects: Optional[Sequence] = None) -> ModelVariant:
     """A :class:`ModelVariant`: ``base_damper``'s effects then ``damper_effects`` in the damper (its

@@ -18,7 +18,8 @@ smooth              addition                    smooth switches and their widths
 Candidate missing effects (additions; the catalogue is :mod:`lsdjax.catalogue`):
 body_flexibility, strut_compliance, joint_freeplay, ground_compliance,
 reynolds_discharge, air_release, wall_compliance, oil_heating,
-viscous_seal_friction, transducer (observation model), asymmetric_landing
+viscous_seal_friction, transducer (observation models: first-order lag and delay,
+second-order transducers), asymmetric_landing
 (initial condition); learned_residual (a small network on a port).
 """
 
