@@ -1,0 +1,89 @@
+"""The catalogue search's pieces that need no campaign: the global stage's designs, the body mode's physical
+starts, and the per-channel consistency of the ranking."""
+
+import numpy as np
+import pytest
+
+from lsdjax.catalogue import CATALOGUE, Evidence, halton
+from lsdjax.diagnose import _select as S
+
+
+def _evidence(peaks):
+    return Evidence([], [1], 9.81, lambda: peaks)
+
+
+def test_halton_points_fill_the_cube_without_repeats():
+    u = halton(64, 3)
+    assert u.shape == (64, 3) and np.all((u > 0) & (u < 1))
+    assert len({tuple(r) for r in np.round(u, 12)}) == 64
+    for j in range(3):  # every eighth of each axis holds points
+        assert len(set(np.floor(u[:, j] * 8).astype(int))) == 8
+
+
+@pytest.mark.parametrize("name", [n for n, c in CATALOGUE.items() if len(c.fit) > 1])
+def test_every_design_point_lies_inside_the_bounds(name):
+    cand = CATALOGUE[name]
+    points = cand.design(12, _evidence([55.0]))
+    assert len(points) >= 12 and points == cand.design(12, _evidence([55.0]))  # deterministic
+    for v in points:
+        assert set(v) == set(cand.fit)
+        for p, x in v.items():
+            lo, hi = cand.bounds(p)
+            assert lo <= x <= hi, (name, p, x)
+    for p in cand.fit:  # the design spreads each parameter over most of its range
+        xs = [v[p] for v in points[:12]]
+        a, b = cand.design_range(p)
+        assert max(xs) - min(xs) > 0.5 * abs(b - a) or max(xs) / min(xs) > 0.3 * max(a, b) / min(a, b)
+
+
+def test_body_mode_physical_starts_invert_the_coupled_frequency():
+    cand = CATALOGUE["body_flexibility"]
+    extra = cand.design(12, _evidence([53.4]))[12:]
+    assert len(extra) == 8
+    for v in extra:
+        assert v["frequency_hz"] == pytest.approx(53.4 * np.sqrt(1 - v["mass_fraction"]))
+    assert {v["mass_fraction"] for v in extra} == {0.1, 0.2, 0.3, 0.4}
+    assert cand.design(12, _evidence([]))[12:] == []  # no significant peak: no physical start
+    assert cand.design(12, _evidence([3.0]))[12:] == []  # a peak outside the mode's band neither
+
+
+def test_spoiled_channels_flags_a_channel_made_worse_beyond_noise_only():
+    n = {"stroke_m": 20000, "main_force_N": 20000, "accel_m_s2": 5000}
+    base = {"stroke_m": 44000.0, "main_force_N": 2.0e6, "accel_m_s2": 6000.0}
+    # the forces fixed, the stroke 4x worse and the acceleration 30x worse: both flagged
+    worse = {"stroke_m": 194000.0, "main_force_N": 3.0e4, "accel_m_s2": 1.85e5}
+    assert S.spoiled_channels(worse, base, n) == ("stroke_m", "accel_m_s2")
+    # a rise within five standard deviations (sqrt(2 N) = 200 for the stroke), or within a quarter of a badly fitted channel: not
+    small = {"stroke_m": 44900.0, "main_force_N": 2.4e6, "accel_m_s2": 6100.0}
+    assert S.spoiled_channels(small, base, n) == ()
+    assert S.spoiled_channels(worse, base, {}) == ()  # no sample counts: nothing is checked
+
+
+def test_a_candidate_that_spoils_a_channel_ranks_below_and_is_not_named():
+    from lsdjax.diagnose import _problem as P
+
+    layout = P.Layout.of(["compliant_ground", "transducer_dynamics"])
+
+    def fit(names, chi2):
+        theta = layout.neutral()
+        if names == ("compliant_ground",):
+            theta[layout.index("compliant_ground", "stiffness_factor")] = 0.05
+        if names == ("transducer_dynamics",):
+            theta[layout.index("transducer_dynamics", "force_lag_s")] = 1e-3
+        return S.MemberFit("+".join(names) or "baseline", names, len(names) and len(CATALOGUE[names[0]].fit), np.zeros(1),
+                           theta, chi2, True, False, 5, np.zeros(1))
+
+    n_ch = {"stroke_m": 20000, "main_force_N": 20000, "accel_m_s2": 5000}
+    base = {"stroke_m": 44000.0, "main_force_N": 2.0e6, "accel_m_s2": 6000.0}
+    ground = {"stroke_m": 194000.0, "main_force_N": 3.0e4, "accel_m_s2": 1.85e5}  # the larger total gain
+    sensor = {"stroke_m": 43900.0, "main_force_N": 6.0e5, "accel_m_s2": 5900.0}
+    fits = [fit((), sum(base.values())), fit(("compliant_ground",), sum(ground.values())),
+            fit(("transducer_dynamics",), sum(sensor.values()))]
+    heldout = {"c1->c2": np.array([0.0, 0.5, 0.3]), "c2->c1": np.array([0.0, 0.5, 0.3])}
+    ranked = S.score(fits, 45000, heldout, [base, ground, sensor], layout, n_ch)
+    assert [s.label for s in ranked] == ["baseline", "transducer_dynamics", "compliant_ground"]
+    assert ranked[2].spoils == ("stroke_m", "accel_m_s2") and not ranked[2].significant
+    assert ranked[1].significant and ranked[1].spoils == ()
+    # without sample counts the old order (by delta BIC alone) and both significant
+    plain = S.score(fits, 45000, heldout, [base, ground, sensor], layout)
+    assert [s.label for s in plain][1] == "compliant_ground" and plain[1].significant
