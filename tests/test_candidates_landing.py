@@ -221,3 +221,24 @@ def test_second_order_transducer_is_the_identity_at_zero_and_rings_otherwise():
     lag_only = np.asarray(TransducerDynamics(force_lag_s=1e-3).observe(t, {"main_force_N": x})["main_force_N"])
     res_of_lag = np.asarray(TransducerResonance(force_period_s=4e-4, force_damping_ratio=zeta).observe(t, {"main_force_N": jnp.asarray(lag_only)})["main_force_N"])
     assert np.allclose(both, res_of_lag, atol=1e-12) and not np.allclose(both, lag_only, atol=1e-3)
+
+
+def test_a_body_mode_seen_at_the_accelerometer_changes_the_acceleration_only(mean_params, base):
+    """accel_participation: with the accelerometer on a resonant bracket (phi = 0, s = 0.5) the strut forces
+    and strokes are the paper's model's exactly and the acceleration rings; with a body mode (phi 0.2)
+    a participation of 0.5 raises the acceleration's ringing against s = 0."""
+    legs = {1: mean_params, 3: mean_params}
+    mode = {"mass_fraction": 0.2, "frequency_hz": 40.0, "damping_ratio": 0.03}
+    bracket = simulate_drops(build_variant({"body_flexibility": {**mode, "mass_fraction": 0.0, "accel_participation": 0.5}}),
+                             legs, 0.10, TS)[1]
+    # against the same states without participation (the modal states alone change the solver's steps)
+    still = simulate_drops(build_variant({"body_flexibility": {**mode, "mass_fraction": 0.0}}), legs, 0.10, TS)[1]
+    for ch in ("stroke_m", "main_force_N", "aux_force_N"):
+        assert np.array_equal(bracket[ch], still[ch])
+    assert np.std(bracket["accel_m_s2"] - still["accel_m_s2"]) > 1.0
+    rigid_seat = simulate_drops(build_variant({"body_flexibility": mode}), legs, 0.10, TS)[1]
+    on_mode = simulate_drops(build_variant({"body_flexibility": {**mode, "accel_participation": 0.5}}), legs, 0.10, TS)[1]
+    after = TS > 0.15
+    ring = lambda r: np.std((r["accel_m_s2"] - base[1]["accel_m_s2"])[after])  # noqa: E731
+    assert ring(on_mode) > 1.5 * ring(rigid_seat)
+    assert np.allclose(on_mode["main_force_N"], rigid_seat["main_force_N"], rtol=0, atol=1e-6 * np.max(np.abs(base[1]["main_force_N"])))

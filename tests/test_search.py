@@ -25,8 +25,8 @@ def test_every_design_point_lies_inside_the_bounds(name):
     cand = CATALOGUE[name]
     points = cand.design(12, _evidence([55.0]))
     assert len(points) >= 12 and points == cand.design(12, _evidence([55.0]))  # deterministic
-    for v in points:
-        assert set(v) == set(cand.fit)
+    for i, v in enumerate(points):  # the design sets every fitted parameter, a physical start those it knows
+        assert set(v) == set(cand.fit) if i < 12 else set(v) <= set(cand.fit)
         for p, x in v.items():
             lo, hi = cand.bounds(p)
             assert lo <= x <= hi, (name, p, x)

@@ -290,12 +290,13 @@ def _tilt_hint(cand: Candidate, ev: Evidence) -> Optional[Hint]:
 
 def _build_catalogue() -> dict[str, Candidate]:
     cands = [
-        Candidate("body_flexibility", "main-body flexibility (one structural mode)", BodyMode, "landing",
-                  ("mass_fraction", "frequency_hz", "damping_ratio"),
+        Candidate("body_flexibility", "main-body flexibility (one structural mode, its shape at the accelerometer)", BodyMode,
+                  "landing", ("mass_fraction", "frequency_hz", "damping_ratio", "accel_participation"),
                   {"mass_fraction": (0.15, 0.35), "frequency_hz": (18.0, 40.0), "damping_ratio": (0.02, 0.08)},
-                  {"mass_fraction": 0.02, "frequency_hz": 30.0, "damping_ratio": 0.05}, log=("frequency_hz", "damping_ratio"),
-                  start_hint=_body_mode_hint, start_points=_body_mode_points,
-                  negligible={"mass_fraction": 0.01, "frequency_hz": float("inf"), "damping_ratio": float("inf")}),
+                  {"mass_fraction": 0.02, "frequency_hz": 30.0, "damping_ratio": 0.05, "accel_participation": 0.01},
+                  log=("frequency_hz", "damping_ratio"), start_hint=_body_mode_hint, start_points=_body_mode_points,
+                  negligible={"mass_fraction": 0.01, "frequency_hz": float("inf"), "damping_ratio": float("inf"),
+                              "accel_participation": 0.02}),
         Candidate("second_body_mode", "main-body flexibility: a second structural mode", SecondBodyMode, "landing",
                   ("mass_fraction", "frequency_hz", "damping_ratio"),
                   {"mass_fraction": (0.08, 0.15), "frequency_hz": (45.0, 75.0), "damping_ratio": (0.02, 0.05)},

@@ -12,6 +12,11 @@ ratio ``zeta``.  The modal mass is tracked in absolute coordinates ``(y_m, v_m)`
 so the total mass and momentum are those of the rigid model, and ``phi = 0`` is the rigid
 body exactly (the modal mass then feels the base motion but feeds nothing back).
 
+The mode's shape at the accelerometer: the accelerometer reads ``(1 - s) a_rigid + s a_modal``,
+``s`` the mode's participation where it is mounted (``accel_participation``; 0, the paper's
+accelerometer on the rigid part; the dynamics do not change).  With ``phi`` near 0 and ``s > 0``
+the same form is an accelerometer on a resonant bracket.
+
 Signature: drops only (the quasi-static test has no body); an oscillation at about ``f``
 (shifted by the coupling to the struts) after touchdown, strongest in the body acceleration,
 also in the main and aux strut forces, in phase across all legs; amplitude grows with the
@@ -40,7 +45,7 @@ class _Mode(Effect):
     """The dynamics shared by the body's modes (fields, name, ranges and signature in the final classes)."""
 
     equations: ClassVar[str] = "addition"
-    ports: ClassVar[tuple[str, ...]] = ("upper_mass_kg", "body_force_N")
+    ports: ClassVar[tuple[str, ...]] = ("upper_mass_kg", "body_force_N", "accel_participation", "accel_modal_m_s2")
     state_names: ClassVar[tuple[str, ...]] = ("modal_position_m", "modal_velocity_m_s")
     state_scales: ClassVar[tuple[float, ...]] = (1.0, 1.0)
 
@@ -57,21 +62,27 @@ class _Mode(Effect):
     def __call__(self, ctx, state, params):
         a = self._spring(ctx, state)  # modal spring force per unit modal mass
         force = self.mass_fraction * params.vehicle.upper_mass_kg * a
-        return {"body_force_N": force}, jnp.stack([state[1], -a - params.vehicle.gravity_m_s2])
+        modal_accel = -a - params.vehicle.gravity_m_s2
+        s = self.accel_participation
+        return ({"body_force_N": force, "accel_participation": s, "accel_modal_m_s2": s * modal_accel},
+                jnp.stack([state[1], modal_accel]))
 
 
 class BodyMode(_Mode):
-    """One body mode: modal mass fraction ``phi``, frequency ``f`` (Hz), damping ratio ``zeta``."""
+    """One body mode: modal mass fraction ``phi``, frequency ``f`` (Hz), damping ratio ``zeta``, participation
+    ``s`` at the accelerometer."""
 
     mass_fraction: jnp.ndarray = parameter(0.0)
     frequency_hz: jnp.ndarray = parameter(30.0)
     damping_ratio: jnp.ndarray = parameter(0.05)
+    accel_participation: jnp.ndarray = parameter(0.0)
 
     name: ClassVar[str] = "body_mode"
     parameters: ClassVar[dict] = {
         "mass_fraction": (0.0, 0.5, 0.0, "-"),
         "frequency_hz": (5.0, 150.0, 30.0, "Hz"),
         "damping_ratio": (0.005, 0.5, 0.05, "-"),
+        "accel_participation": (0.0, 1.0, 0.0, "-"),
     }
     signature: ClassVar[str] = ("drops only; a post-touchdown oscillation near the mode frequency, led by the body "
                                 "acceleration and seen in the strut forces of all legs in phase")
@@ -89,12 +100,14 @@ class SecondBodyMode(_Mode):
     mass_fraction: jnp.ndarray = parameter(0.0)
     frequency_hz: jnp.ndarray = parameter(60.0)
     damping_ratio: jnp.ndarray = parameter(0.05)
+    accel_participation: jnp.ndarray = parameter(0.0)
 
     name: ClassVar[str] = "second_body_mode"
     parameters: ClassVar[dict] = {
         "mass_fraction": (0.0, 0.3, 0.0, "-"),
         "frequency_hz": (40.0, 200.0, 60.0, "Hz"),
         "damping_ratio": (0.005, 0.5, 0.05, "-"),
+        "accel_participation": (0.0, 1.0, 0.0, "-"),
     }
     signature: ClassVar[str] = ("with a first body mode: a second post-touchdown oscillation above the first's "
                                 "frequency, led by the body acceleration, in phase across the legs")

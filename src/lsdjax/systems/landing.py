@@ -97,7 +97,7 @@ class Landing(eqx.Module):
         ctx.update({
             "main_force_N": out["damper_force_N"],
             "aux_force_N": jnp.zeros(()), "ground_normal_N": jnp.zeros(()), "ground_tangential_N": jnp.zeros(()),
-            "body_force_N": jnp.zeros(()),
+            "body_force_N": jnp.zeros(()), "accel_participation": jnp.zeros(()), "accel_modal_m_s2": jnp.zeros(()),
         })
         ctx, d_land = apply_effects(self.effects, ctx, eff_states, params)
         d_eff = {**d_eff, **d_land}
@@ -114,7 +114,8 @@ class Landing(eqx.Module):
             out,
             stroke_m=out["damper_stroke_m"], velocity_m_s=out["damper_velocity_m_s"], main_shortening_m=main.stroke_m,
             main_force_N=t_main, aux_force_N=t_aux, aux_stroke_m=aux.stroke_m,
-            accel_m_s2=ac, ground_normal_N=ctx["ground_normal_N"], ground_tangential_N=ctx["ground_tangential_N"],
+            # what the accelerometer reads: the rigid part's acceleration, or part of a mode's where it sits on one
+            accel_m_s2=(1.0 - ctx["accel_participation"]) * ac + ctx["accel_modal_m_s2"], ground_normal_N=ctx["ground_normal_N"], ground_tangential_N=ctx["ground_tangential_N"],
             main_angle_rad=main.angle_rad, aux_angle_rad=aux.angle_rad,
             yc_m=yc, vc_m_s=vc, xf_m=xf, yf_m=yf,
         )
