@@ -146,6 +146,9 @@ def test_an_extension_is_tried_only_with_what_it_extends():
     effects = ["body_flexibility", "second_body_mode", "strut_compliance", "compliant_ground"]
     assert pair_partners(("body_flexibility",), ranking, effects) == (["second_body_mode"], ["compliant_ground"])
     assert pair_partners(("compliant_ground",), ranking, effects) == ([], ["body_flexibility"])
+    # a candidate the located evidence started is re-examined with the winner, even below the best partners
+    assert pair_partners(("compliant_ground",), ranking, effects, ["strut_compliance"]) == ([], ["body_flexibility", "strut_compliance"])
+    assert pair_partners(("compliant_ground",), ranking, effects, ["compliant_ground", "second_body_mode"]) == ([], ["body_flexibility"])
 
 
 @pytest.mark.parametrize("phi, f0, zeta", [(0.3, 40.0, 0.02), (0.1, 60.0, 0.03)])

@@ -62,6 +62,9 @@ def word(note) -> str:
                 "ranges and their own physical starts; " + ", ".join(f"{e} {n} points" for e, n in v["points"].items()) + "): "
                 + "; ".join(f"{e} at " + ", ".join(f"{p} {x:.3g}" for p, x in vals.items()) + f" (chi2 {c0:.0f} -> {c:.0f})"
                             for e, vals, c0, c in v["entries"]) + ".")
+    if k == "reexamined":
+        return (f"{v['winner']} leaves chi2/N {v['reduced_chi2']:.2f}: {v['label']}, whose signature the located mismatch "
+                "showed but whose screening fit ended at neutral, is tried with it again from its physical start.")
     if k == "matched_not_fitted":
         where = "sits at its neutral value" if v["negligible"] else f"does not pass the criterion (delta BIC {v['delta_bic']:.0f})"
         return (f"{v['label']}: the located mismatch matches its signature and started its fit, but its best fit "

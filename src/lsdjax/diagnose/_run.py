@@ -278,12 +278,15 @@ def quasi_static_reference(sets: dict, carries) -> dict:
 PAIR_PARTNERS = 4  # screened candidates (best by the criterion) tried as the winner's second effect
 
 
-def pair_partners(winner: tuple, ranking, effects: Sequence[str]) -> tuple[list, list]:
+def pair_partners(winner: tuple, ranking, effects: Sequence[str], matched: Sequence[str] = ()) -> tuple[list, list]:
     """The second effects the pair stage tries with ``winner``: the candidates that extend it (a second
-    body mode, never screened alone), and the best :data:`PAIR_PARTNERS` other screened candidates
-    that did not fail (``ranking``: the screen's scores, baseline first)."""
+    body mode, never screened alone), the best :data:`PAIR_PARTNERS` other screened candidates
+    that did not fail (``ranking``: the screen's scores, baseline first), and any candidate the
+    located evidence started (``matched``) that is not among them: a winner that leaves the
+    misfit high is re-examined with the candidate whose signature the mismatch showed."""
     ext = [e for e in effects if CATALOGUE[e].extends and (CATALOGUE[e].extends,) == tuple(winner)]
     others = [s.names[0] for s in ranking[1:] if s.names != tuple(winner) and not s.failed][:PAIR_PARTNERS]
+    others += [e for e in matched if e not in others and (e,) != tuple(winner) and e in effects and not CATALOGUE[e].extends]
     return ext, others
 
 
@@ -608,7 +611,7 @@ def pair_stage(loop: Loop, b: BaselineStage, loc: LocateStage, scr: ScreenStage,
     best_fit = scr.fits[loc.members.index(winner.names)]
     model = scr.models[loc.members.index(best_fit.names)]
     red = best_fit.chi2 / n
-    ext, others = pair_partners(winner.names, held.ranking, loop.effects)
+    ext, others = pair_partners(winner.names, held.ranking, loop.effects, loc.matched)
     if not (red > COMBINE_IF_REDUCED_CHI2 and (ext or others)):
         return PairStage(winner, best_fit, loc.width, model, None)
     t = time.perf_counter()
@@ -620,6 +623,11 @@ def pair_stage(loop: Loop, b: BaselineStage, loc: LocateStage, scr: ScreenStage,
     # each pair starts from the winner's fit and the second effect's own screening fit; an
     # extension (never screened) from its catalogue start, or its own hint from the winner's residuals
     own = {o: layout.starts_of(scr.fits[loc.members.index((o,))].theta, (o,), cd_scale=False) for o in others}
+    # a candidate the evidence matched whose screening fit ended at neutral starts again from its physical start
+    for o in others:
+        if o in loc.matched and CATALOGUE[o].is_negligible({p: own[o][f"{o}.{p}"] for p in CATALOGUE[o].fit}):
+            own[o] = {k: v for k, v in loc.starts[loc.members.index((o,))].items() if k != "cd_scale"}
+            loop.note("pairs", "reexamined", label=o, winner=winner.label, reduced_chi2=red)
     winner_model = scr.models[loc.members.index(winner.names)]
     evidence = Evidence(loop.dataset.drops(), loop.legs, float(loop.base.vehicle.gravity_m_s2),
                         lambda: accel_peaks(L.locate(_residuals(b.records, winner_model, loc.test_ids), loc.phases)))
