@@ -81,8 +81,8 @@ def word(note) -> str:
                 "negligible size (the catalogue's stated smallest size that matters): not named.")
     if k == "spoils":
         worse = ", ".join(f"{CH_LABEL.get(ch, ch)} chi2 {v['before'][ch]:.0f} -> {v['after'][ch]:.0f}" for ch in v["channels"])
-        return (f"{v['label']} lowers the criterion by {-v['delta_bic']:.0f} but makes channels the model it is added to "
-                f"fitted better worse beyond their noise ({worse}): a physical effect that spoils them is not the "
+        return (f"{v['label']} lowers the criterion by {-v['delta_bic']:.0f} but leaves channels worse than the model it is "
+                f"added to did, beyond their noise ({worse}): a physical effect that spoils them is not the "
                 "explanation; ranked below those that do not, not named.")
     if k == "pair_not_reproducible":
         words = ", ".join(f"{key} {100 * g:.1f} %" for key, g in v["gains"].items())
