@@ -103,7 +103,7 @@ def test_improved_params_carry_the_effect(bundled):
 
     got = effects_of(load_parameter_set(bundled / "params.toml"))
     model = _doc(bundled)["model"]["parameters"]
-    assert got == {"body_flexibility": {p: model[f"body_flexibility.{p}"] for p in ("mass_fraction", "frequency_hz", "damping_ratio")}}
+    assert got == {"body_flexibility": {p: model[f"body_flexibility.{p}"] for p in CATALOGUE["body_flexibility"].fit}}
     assert effects_of(load_parameter_set(bundled / "baseline_params.toml")) == {}
 
 
