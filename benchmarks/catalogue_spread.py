@@ -87,7 +87,8 @@ CASES = {
     "ground_exponent": ({"compliant_ground": {"stiffness_factor": 0.03, "damping_factor": 3.0, "exponent_ratio": 1.3}}, (), "ground"),
     "force_resonance": ({"transducer_resonance": {"force_period_s": 3.0e-4, "force_damping_ratio": 0.15}}, (), "sensors"),
     "force_lag": ({"transducer_dynamics": {"force_lag_s": 1.5e-3}}, (), "sensors"),
-    "hunt_crossley": (None, (HuntCrossleyGround(),), "ground"),
+    "hunt_crossley": (None, (HuntCrossleyGround(),), "ground"),  # sand: 8.5 mm under the static load (the paper's pad 1.2 mm)
+    "hunt_crossley_mild": (None, (HuntCrossleyGround(stiffness_N_m=2.0e7, exponent=1.4, alpha_s_m=0.5),), "ground"),  # 2.3 mm
     "hardening_mode": (None, (HardeningBodyMode(mass_fraction=0.25, frequency_hz=45.0, damping_ratio=0.03),), "body"),
     "none": (None, (), "none"),
 }
