@@ -430,7 +430,8 @@ def build_variant(values: Mapping[str, Mapping[str, Any]], base_damper: DamperMo
     for name, vals in values.items():
         cand = get(name)
         slots[cand.where].append(cand.make(vals))
-    sensors = slots["sensors"][0] if len(slots["sensors"]) == 1 else (SensorChain(tuple(slots["sensors"])) if slots["sensors"] else None)
+    sens = slots["sensors"]
+    sensors = None if not sens else sens[0] if len(sens) == 1 else SensorChain(tuple(sens))
     return model_variant(slots["damper"], slots["landing"], sensors=sensors,
                          asymmetry=(slots["initial"] or [None])[-1], base_damper=base_damper,
                          base_landing_effects=base_landing_effects)

@@ -508,7 +508,7 @@ def locate_stage(loop: Loop, b: BaselineStage) -> LocateStage:
         loop.note("locate", "design", points={e: len(v) for e, v in designs.items()},
                   entries=[(e, vals, c0, c) for e, (vals, c, c0) in designed.items()])
     # the candidates the located evidence pointed at (a hint or a physical start): reported if they end at neutral
-    matched = [e for e in screened if hints.get(e) or (CATALOGUE[e].start_points and CATALOGUE[e].start_points(CATALOGUE[e], evidence))]
+    matched = [e for e in screened if hints.get(e) or len(designs.get(e, ())) > DESIGN_POINTS]
     loop.timings["locate"] = time.perf_counter() - t - loop.timings["start scan"] - loop.timings["global stage"]
     return LocateStage(layout, screened, members, width, data, test_ids, phases, qs_res, located, starts, matched)
 
@@ -546,6 +546,14 @@ def screen_stage(loop: Loop, b: BaselineStage, loc: LocateStage) -> ScreenStage:
     return ScreenStage(fits, models, chi_ch, top)
 
 
+def _note_spoilers(loop: Loop, stage: str, scores) -> None:
+    """A note for every member of ``scores`` (its reference first) that passes the criterion but spoils a channel."""
+    for s in scores[1:]:
+        if s.spoils and s.delta_bic < -S.BIC_THRESHOLD:
+            loop.note(stage, "spoils", label=s.label, channels=list(s.spoils), delta_bic=s.delta_bic,
+                      before={ch: scores[0].chi2_channels[ch] for ch in s.spoils}, after={ch: s.chi2_channels[ch] for ch in s.spoils})
+
+
 @dataclasses.dataclass
 class HeldoutStage:
     """The best few members' held-out prediction, the ranking it completes, and the single winner (or ``None``)."""
@@ -578,10 +586,7 @@ def heldout_stage(loop: Loop, b: BaselineStage, loc: LocateStage, scr: ScreenSta
     loop.timings["held-out fits"] = time.perf_counter() - t
     ranking = S.score(scr.fits, b.records.n_residuals, heldout, scr.chi2_channels, loc.layout, b.records.n_channel)
     failed = [s.label for s in ranking if s.failed]
-    for s in ranking[1:]:
-        if s.spoils and s.delta_bic < -S.BIC_THRESHOLD:
-            loop.note("heldout", "spoils", label=s.label, channels=list(s.spoils), delta_bic=s.delta_bic,
-                      before={ch: ranking[0].chi2_channels[ch] for ch in s.spoils}, after={ch: s.chi2_channels[ch] for ch in s.spoils})
+    _note_spoilers(loop, "heldout", ranking)
     for s in ranking[1:]:
         if len(s.names) == 1 and s.names[0] in loc.matched and (s.negligible or not s.delta_bic < -S.BIC_THRESHOLD):
             loop.note("heldout", "matched_not_fitted", label=s.label, delta_bic=s.delta_bic, negligible=bool(s.negligible),
@@ -642,10 +647,7 @@ def pair_stage(loop: Loop, b: BaselineStage, loc: LocateStage, scr: ScreenStage,
         if s.negligible and s.delta_bic < -S.BIC_THRESHOLD:
             loop.note("pairs", "pair_negligible", pair=s.label, small=list(s.negligible), delta_bic=s.delta_bic)
     # a pair takes the held-out test too (fit on one drop condition, predict the other), against the winner alone
-    for s in pscore[1:]:
-        if s.spoils and s.delta_bic < -S.BIC_THRESHOLD:
-            loop.note("pairs", "spoils", label=s.label, channels=list(s.spoils), delta_bic=s.delta_bic,
-                      before={ch: pscore[0].chi2_channels[ch] for ch in s.spoils}, after={ch: s.chi2_channels[ch] for ch in s.spoils})
+    _note_spoilers(loop, "pairs", pscore)
     passing = [s for s in pscore[1:] if s.delta_bic < -S.BIC_THRESHOLD and not s.negligible and not s.spoils][:2]
     second = None
     if passing and len(b.records.conditions) > 1:
