@@ -178,7 +178,7 @@ def test_lm_resumes_between_iterations_to_the_same_bits():
 def test_lm_in_chunks_steps_only_the_unfinished_members_to_the_same_bits(monkeypatch):
     """Stepping the members two at a time in two threads, and only those not yet done, ends where one
     call over the whole batch ends (the members are independent problems), with fewer members
-    stepped as they finish; a failed member is never stepped."""
+    stepped as they finish; a failed member is not stepped after the first call finds it failed."""
     import jax.numpy as jnp
 
     from lsdjax import optimize as O
@@ -201,7 +201,7 @@ def test_lm_in_chunks_steps_only_the_unfinished_members_to_the_same_bits(monkeyp
     assert np.array_equal(chunked.u, whole.u) and np.array_equal(chunked.cost, whole.cost, equal_nan=True)
     assert np.array_equal(chunked.history, whole.history, equal_nan=True) and chunked.iterations == whole.iterations
     assert list(chunked.converged) == list(whole.converged) and list(chunked.failed) == [False, False, True, False, False]
-    steps = stepped[1:]  # the first call is the starting cost of every member
+    steps = stepped[1:]  # the first call steps every member (and finds its starting cost)
     assert stepped[0] == [0, 1, 2, 3, 4] and all(2 not in s for s in steps)
     assert all(set(b) <= set(a_) for a_, b in zip(steps, steps[1:])) and len(steps[-1]) < len(steps[0])
 

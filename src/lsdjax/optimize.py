@@ -80,42 +80,64 @@ class FitResult(NamedTuple):
     history: np.ndarray  # (iterations + 1, batch) cost
 
 
+def value_and_jacfwd(fn: Callable, u, args):
+    """``fn(u, args)`` and its Jacobian in ``u`` from one forward-mode pass: the pushforwards of
+    ``u``'s basis vectors (what :func:`jax.jacfwd` computes), keeping the primal it discards, so a
+    caller wanting both integrates the model once, not twice."""
+    basis = jnp.eye(jnp.shape(u)[0], dtype=jnp.result_type(u))
+    y, jac_t = jax.vmap(lambda t: jax.jvp(lambda x: fn(x, args), (u,), (t,)), out_axes=(None, 0))(basis)
+    return y, jac_t.T
+
+
 @functools.lru_cache(maxsize=32)  # one compiled step per residual function: repeated runs do not recompile
 def _make_step(residual: Callable, ftol: float, trials: tuple = (1.0,), max_step: float = float("inf"), lam_max: float = 1e12,
                ptol: float = None):
+    """The batched Levenberg-Marquardt iteration, jitted: ``step(u, cost, lam, done, failed, args)``.
+
+    The model is integrated once for the residual and its Jacobian together
+    (:func:`value_and_jacfwd`) and once per trial; the trials are independent integrations, which
+    XLA's CPU runtime may run at once.  The cost at ``u`` comes from that residual: ``cost`` (the
+    previous iteration's accepted trial, ``nan`` before the first) is only passed through for a
+    member already done.
+    """
     ptol = 100.0 * ftol if ptol is None else ptol
+    trial_factors = jnp.asarray(trials, dtype=jnp.float64)
+
     def cost_of(u, args):
         r = residual(u, args)
         c = jnp.sum(r * r)
         return jnp.where(jnp.isfinite(c), c, jnp.inf)
 
     def step(u, cost, lam, done, failed, args):
-        r = residual(u, args)
-        jac = jax.jacfwd(residual)(u, args)
+        r, jac = value_and_jacfwd(residual, u, args)
+        here = jnp.sum(r * r)
+        valid = jnp.isfinite(here)  # a member whose residual is not finite here is failed: never stepped
+        here = jnp.where(valid, here, jnp.inf)
         jac = jnp.where(jnp.isfinite(jac), jac, 0.0)
+        r = jnp.where(jnp.isfinite(r), r, 0.0)
         g = jac.T @ r
         h = jac.T @ jac
         d = jnp.diag(h) + 1e-12 * jnp.max(jnp.diag(h)) + 1e-30
         # one Jacobian, several damping levels tried (``trials`` multiply lambda): a rejected step
         # then costs a cost evaluation instead of a whole iteration with a new Jacobian
-        deltas = jnp.stack([jnp.linalg.solve(h + lam * m * jnp.diag(d), -g) for m in trials])
+        deltas = jax.vmap(lambda m: jnp.linalg.solve(h + lam * m * jnp.diag(d), -g))(trial_factors)
         # a trust region in the unconstrained coordinates: no step longer than ``max_step``
         deltas = deltas * jnp.minimum(1.0, max_step / (jnp.max(jnp.abs(deltas), axis=1, keepdims=True) + 1e-300))
-        costs = jnp.stack([cost_of(u + dl, args) for dl in deltas])
+        costs = jnp.stack([cost_of(u + deltas[i], args) for i in range(len(trials))])
         best = jnp.argmin(costs)
-        delta, c_new, m_best = deltas[best], costs[best], jnp.asarray(trials)[best]
+        delta, c_new, m_best = deltas[best], costs[best], trial_factors[best]
         u_new = u + delta
-        better = c_new < cost
-        predicted = cost - jnp.sum((r + jac @ delta) ** 2)  # decrease the linear model promises
+        better = valid & (c_new < here)
+        predicted = here - jnp.sum((r + jac @ delta) ** 2)  # decrease the linear model promises
         tiny_step = jnp.max(jnp.abs(delta)) <= 1e-7 * (1.0 + jnp.max(jnp.abs(u)))
         # stop when an accepted step gains < ftol, or when the local model promises < 100 ftol (relative):
         # at the noise floor the remaining promise is below the cost's own solver-level roughness
-        small = (better & (cost - c_new <= ftol * cost)) | (predicted <= ptol * cost) | tiny_step
+        small = (better & (here - c_new <= ftol * here)) | (predicted <= ptol * here) | tiny_step
         u_out = jnp.where(better & ~done, u_new, u)
-        c_out = jnp.where(better & ~done, c_new, cost)
+        c_out = jnp.where(done, cost, jnp.where(better, c_new, here))
         lam_out = jnp.where(better, lam * m_best / 3.0, lam * trials[-1] * 4.0)
-        done_out = done | small | (lam_out > lam_max)
-        return u_out, c_out, jnp.where(done, lam, lam_out), done_out, failed | ~jnp.isfinite(cost)
+        done_out = done | small | (lam_out > lam_max) | ~valid
+        return u_out, c_out, jnp.where(done, lam, lam_out), done_out, failed | ~valid, here
 
     return jax.jit(jax.vmap(step)), jax.jit(jax.vmap(cost_of))
 
@@ -179,17 +201,23 @@ def levenberg_marquardt(residual: Callable, u0, args, *, max_iterations: int = 4
             failed = np.array(state["failed"]) if "failed" in state else ~np.isfinite(cost)
         else:
             u = np.array(u0, dtype=np.float64)
-            cost = map_chunks(cost_fn, (u, args), everyone, width, pool)
+            cost = np.full(b, np.nan)  # the first step finds each member's cost at its start
             lam = np.full(b, 1e-3, dtype=u.dtype)  # strongly typed, as the step returns it: no second compile
-            failed = ~np.isfinite(cost)
-            done = failed.copy()
-            it, history = 0, [cost.copy()]
-            if progress:
-                progress(0, cost.copy())
+            failed = np.zeros(b, dtype=bool)
+            done = np.zeros(b, dtype=bool)
+            it, history = 0, []
+            if max_iterations <= 0:
+                cost = map_chunks(cost_fn, (u, args), everyone, width, pool)
+                failed = ~np.isfinite(cost)
+                history = [cost.copy()]
         while it < max_iterations and not bool(np.all(done)):
             # without ``chunk`` every member is stepped (a done one is left as it is by the step itself)
             active = everyone if chunk is None else np.flatnonzero(~done)
-            out = map_chunks(step, (u, cost, lam, done, failed, args), active, width, pool)
+            *out, here = map_chunks(step, (u, cost, lam, done, failed, args), active, width, pool)
+            if not history:  # the first iteration: the starts' costs, from the same integration as the first Jacobian
+                history.append(here.copy())
+                if progress:
+                    progress(0, here.copy())
             for arr, new in zip((u, cost, lam, done, failed), out):
                 arr[active] = new
             it += 1
@@ -251,8 +279,8 @@ def gauss_newton_covariance(residual: Callable, u, args, n_effective, dtheta_du)
     so an unidentifiable direction gets a huge variance, never a spuriously small one.
     Returns the covariance of ``log theta`` (relative standard errors on its diagonal).
     """
-    r = residual(u, args)
-    jac = jax.jacfwd(residual)(u, args) / dtheta_du[None, :]
+    r, jac = value_and_jacfwd(residual, u, args)
+    jac = jac / dtheta_du[None, :]
     jac = jnp.where(jnp.isfinite(jac), jac, 0.0)
     h = jac.T @ jac
     w, v = jnp.linalg.eigh(h)

@@ -102,10 +102,18 @@ def fit_members(layout: P.Layout, members: Sequence[tuple], data: P.Data, *, wid
     """Fit every member (a tuple of candidate names; () is the baseline) together, ``chunk`` members per
     compiled call and ``workers`` calls at once (:data:`CHUNK`, :data:`WORKERS`; ``chunk=None``: all in
     one call); ``tol``: the relative stopping tolerance on an accepted step's gain (:data:`FIT_TOL`, or
-    :data:`RANK_TOL` where a fit only ranks; the linear model's promise is always held to :data:`FIT_TOL`)."""
+    :data:`RANK_TOL` where a fit only ranks; the linear model's promise is always held to :data:`FIT_TOL`).
+    ``data``: what every member is fitted to, or a list of it, one per member (all of one shape: the
+    drop conditions of a held-out test fitted as one batch)."""
     member, u0, k = members_arrays(layout, members, width, starts)
     b = len(members)
-    args = (member, _batch(data, b), jnp.asarray(u0))
+    if isinstance(data, list):
+        if len(data) != b:
+            raise ValueError(f"fit_members: {len(data)} data for {b} members")
+        batched = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *data)
+    else:
+        batched = _batch(data, b)
+    args = (member, batched, jnp.asarray(u0))
     # ftol = tol, ptol = FIT_TOL (1e-5 by default): a member stops when an iteration gains, or the linear model promises,
     # < 1e-5 of its chi-square (~1 for the bundled campaign, far below the significance
     # threshold of 50); steps capped at 1.5 in the
@@ -376,25 +384,30 @@ def heldout_chi2(layout, members, records: P.DropRecords, params_by_leg, width, 
                  max_iterations: int = 12, iterations=None, carries=()) -> dict:
     """Fit on each condition alone, predict the others: ``{'c1->c2': [per-channel chi-square or None, per member]}``.
 
-    ``None`` marks a member whose prediction failed to integrate.  ``iterations(name) ->
-    (checkpoint, resume)`` (optional) checkpoints each fit between its iterations (names
-    ``heldout.cN``); ``carries``: the layout's quasi-static carries (:func:`._problem.make_data`).  :func:`heldout_gains` turns the result into gains against the baseline
-    (``members[0]``)."""
+    The fits on every condition are one batch (members x conditions, each condition's records of
+    one shape), so its chunks keep the cores busy however few the members.  ``None`` marks a
+    member whose prediction failed to integrate.  ``iterations(name) -> (checkpoint, resume)``
+    (optional) checkpoints the fit between its iterations (name ``heldout``); ``carries``: the
+    layout's quasi-static carries (:func:`._problem.make_data`).  :func:`heldout_gains` turns the
+    result into gains against the baseline (``members[0]``)."""
     out = {}
     conds = records.conditions
     if len(conds) < 2:
         return out
-    for c in conds:
-        ck, state = iterations(f"heldout.c{c}") if iterations else (None, None)
-        fits = fit_members(layout, members, P.make_data(records.subset([c]), params_by_leg, carries), width=width, starts=starts,
-                           max_iterations=max_iterations, tol=RANK_TOL,
-                           progress=(lambda i, cost, c=c: progress(f"fit on c{c}", i, cost)) if progress else None,
-                           checkpoint=ck, resume=state)
+    ck, state = iterations("heldout") if iterations else (None, None)
+    on = {c: P.make_data(records.subset([c]), params_by_leg, carries) for c in conds}
+    m = len(members)
+    fits = fit_members(layout, [x for _ in conds for x in members], [on[c] for c in conds for _ in members], width=width,
+                       starts=None if starts is None else [s for _ in conds for s in starts],
+                       max_iterations=max_iterations, tol=RANK_TOL,
+                       progress=(lambda i, cost: progress("fit on each condition", i, cost)) if progress else None,
+                       checkpoint=ck, resume=state)
+    for j, c in enumerate(conds):
         for other in conds:
             if other != c:
                 test = records.subset([other])
-                model, ok = channels(layout, fits, P.make_data(test, params_by_leg, carries), width)
-                out[f"c{c}->c{other}"] = [chi2_of(m, test) if o else None for m, o in zip(model, ok)]
+                model, ok = channels(layout, fits[j * m:(j + 1) * m], on[other], width)
+                out[f"c{c}->c{other}"] = [chi2_of(m_, test) if o else None for m_, o in zip(model, ok)]
     return out
 
 
