@@ -13,9 +13,7 @@ stages.  Two forms of the step are compiled (no persistent compilation cache) an
   evaluation per damping trial, each a separate copy of the solver in the program, plus a
   separate compiled cost function for the starting cost;
 * ``after``: ``lsdjax.optimize``'s step: the residual and its Jacobian from one forward-mode
-  pass (no separate primal integration), the starting cost from the first step;
-* ``after, trials in lax.map``: the same with the trials' integrations in one ``lax.map``
-  (one solver copy for every trial, run one after the other).
+  pass (no separate primal integration), the starting cost from the first step.
 
 Each compiled step is timed alone and two calls at once in threads (as the diagnosis's fits run
 them).
@@ -78,44 +76,6 @@ def reference_step(residual, ftol, trials, max_step, lam_max, ptol):
     return jax.jit(jax.vmap(step)), jax.jit(jax.vmap(cost_of))
 
 
-def mapped_trials_step(residual, ftol, trials, max_step, lam_max, ptol):
-    """The library's step with its trial costs in one ``lax.map`` (one solver copy for all trials), for comparison."""
-    from lsdjax.optimize import value_and_jacfwd
-
-    factors = jnp.asarray(trials)
-
-    def cost_of(u, args):
-        r = residual(u, args)
-        c = jnp.sum(r * r)
-        return jnp.where(jnp.isfinite(c), c, jnp.inf)
-
-    def step(u, cost, lam, done, failed, args):
-        r, jac = value_and_jacfwd(residual, u, args)
-        here = jnp.sum(r * r)
-        valid = jnp.isfinite(here)
-        here = jnp.where(valid, here, jnp.inf)
-        jac = jnp.where(jnp.isfinite(jac), jac, 0.0)
-        r = jnp.where(jnp.isfinite(r), r, 0.0)
-        g, h = jac.T @ r, jac.T @ jac
-        d = jnp.diag(h) + 1e-12 * jnp.max(jnp.diag(h)) + 1e-30
-        deltas = jax.vmap(lambda m: jnp.linalg.solve(h + lam * m * jnp.diag(d), -g))(factors)
-        deltas = deltas * jnp.minimum(1.0, max_step / (jnp.max(jnp.abs(deltas), axis=1, keepdims=True) + 1e-300))
-        costs = jax.lax.map(lambda dl: cost_of(u + dl, args), deltas)
-        best = jnp.argmin(costs)
-        delta, c_new, m_best = deltas[best], costs[best], factors[best]
-        better = valid & (c_new < here)
-        predicted = here - jnp.sum((r + jac @ delta) ** 2)
-        tiny_step = jnp.max(jnp.abs(delta)) <= 1e-7 * (1.0 + jnp.max(jnp.abs(u)))
-        small = (better & (here - c_new <= ftol * here)) | (predicted <= ptol * here) | tiny_step
-        u_out = jnp.where(better & ~done, u + delta, u)
-        c_out = jnp.where(done, cost, jnp.where(better, c_new, here))
-        lam_out = jnp.where(better, lam * m_best / 3.0, lam * trials[-1] * 4.0)
-        done_out = done | small | (lam_out > lam_max) | ~valid
-        return u_out, c_out, jnp.where(done, lam, lam_out), done_out, failed | ~valid, here
-
-    return jax.jit(jax.vmap(step)), jax.jit(jax.vmap(cost_of))
-
-
 def timed(fn):
     t = time.perf_counter()
     out = fn()
@@ -150,7 +110,7 @@ def main():
     u = np.asarray(u0, dtype=np.float64)
     lam, done, failed = np.full(2, 1e-3), np.zeros(2, bool), np.zeros(2, bool)
     rows, outs = [], {}
-    variants = (("before", reference_step), ("after", _make_step), ("after, trials in lax.map", mapped_trials_step))
+    variants = (("before", reference_step), ("after", _make_step))
     for label, make in variants:
         step, cost_fn = make(residual, *hyper)
         if label == "before":  # its starting cost comes from a program of its own

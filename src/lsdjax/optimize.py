@@ -114,7 +114,6 @@ def _make_step(residual: Callable, ftol: float, trials: tuple = (1.0,), max_step
         valid = jnp.isfinite(here)  # a member whose residual is not finite here is failed: never stepped
         here = jnp.where(valid, here, jnp.inf)
         jac = jnp.where(jnp.isfinite(jac), jac, 0.0)
-        r = jnp.where(jnp.isfinite(r), r, 0.0)
         g = jac.T @ r
         h = jac.T @ jac
         d = jnp.diag(h) + 1e-12 * jnp.max(jnp.diag(h)) + 1e-30

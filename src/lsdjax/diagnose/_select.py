@@ -395,7 +395,8 @@ def heldout_chi2(layout, members, records: P.DropRecords, params_by_leg, width, 
     if len(conds) < 2:
         return out
     ck, state = iterations("heldout") if iterations else (None, None)
-    on = {c: P.make_data(records.subset([c]), params_by_leg, carries) for c in conds}
+    sub = {c: records.subset([c]) for c in conds}
+    on = {c: P.make_data(sub[c], params_by_leg, carries) for c in conds}
     m = len(members)
     fits = fit_members(layout, [x for _ in conds for x in members], [on[c] for c in conds for _ in members], width=width,
                        starts=None if starts is None else [s for _ in conds for s in starts],
@@ -405,9 +406,8 @@ def heldout_chi2(layout, members, records: P.DropRecords, params_by_leg, width, 
     for j, c in enumerate(conds):
         for other in conds:
             if other != c:
-                test = records.subset([other])
                 model, ok = channels(layout, fits[j * m:(j + 1) * m], on[other], width)
-                out[f"c{c}->c{other}"] = [chi2_of(m_, test) if o else None for m_, o in zip(model, ok)]
+                out[f"c{c}->c{other}"] = [chi2_of(m_, sub[other]) if o else None for m_, o in zip(model, ok)]
     return out
 
 
