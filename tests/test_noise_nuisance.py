@@ -13,6 +13,8 @@ from lsdjax.data import (ChannelNoise, PrepError, estimate_noise, free_fall_end_
                          long_run_covariance, remove_offsets)
 from lsdjax.nuisance import Nuisances, nuisance_estimates, profile, whiten
 
+from conftest import ROOT  # noqa: E402
+
 FS = 5000.0
 
 
@@ -180,6 +182,45 @@ def test_whiten_matches_the_channel_noise_filter():
     m = estimate_noise([coloured(rng, 700)])
     x = rng.standard_normal((3, 800))
     np.testing.assert_allclose(whiten(x, np.tile(m.filter(), (3, 1))), m.whiten(x), rtol=1e-12, atol=1e-12)
+
+
+def test_traced_whitening_is_the_numpy_filter_for_every_tap():
+    """The traced whitening (one grouped convolution) against the host-side sum of shifted copies, for
+    full 33-tap filters on legs' series ``(tests, legs, n)`` and the body's ``(tests, n)``, jitted and
+    with its forward-mode derivative."""
+    rng = np.random.default_rng(8)
+    for shape in ((2, 4, 300), (2, 300)):
+        x = rng.standard_normal(shape)
+        filt = rng.standard_normal(shape[:-1] + (33,))
+        want = whiten(x, filt)
+        got = jax.jit(lambda a, f: whiten(a, f, jnp))(jnp.asarray(x), jnp.asarray(filt))
+        np.testing.assert_allclose(np.asarray(got), want, rtol=1e-12, atol=1e-12)
+        d = jax.jacfwd(lambda s: whiten(s * jnp.asarray(x), jnp.asarray(filt), jnp))(2.0)
+        np.testing.assert_allclose(np.asarray(d), want, rtol=1e-12, atol=1e-12)  # linear in x: the derivative is W x
+    # a filter shorter than the record's first samples: the samples before the start count as zero
+    x = rng.standard_normal((1, 5))
+    f = rng.standard_normal((1, 33))
+    np.testing.assert_allclose(np.asarray(whiten(jnp.asarray(x), jnp.asarray(f), jnp)), whiten(x, f), rtol=1e-12, atol=1e-12)
+
+
+def test_white_and_coloured_records_give_one_problem_shape():
+    """The diagnosis's stacked records keep every whitening tap, so a campaign with white noise and one
+    whose hum needs a long filter have arrays of one shape: the compiled residuals serve both."""
+    from lsdjax.data import MAX_ORDER
+    from lsdjax.diagnose._problem import drop_records
+
+    ds = load_dataset(ROOT / "data" / "synthetic-campaign")
+    rng = np.random.default_rng(9)
+    tests = []
+    for t in ds.tests:
+        if t.kind == "drop":
+            t = dataclasses.replace(t, main_force_N={k: v + 10 * coloured(rng, len(v)) for k, v in t.main_force_N.items()})
+        tests.append(t)
+    hum = dataclasses.replace(ds, tests=tuple(tests))
+    white, col = drop_records(ds, [1, 2, 3, 4]), drop_records(hum, [1, 2, 3, 4])
+    assert max(m.order for m in white.noise.values()) == 0 and max(m.order for m in col.noise.values()) > 2
+    for ch in white.filters:
+        assert white.filters[ch].shape == col.filters[ch].shape and white.filters[ch].shape[-1] == MAX_ORDER + 1, ch
 
 
 def test_nuisances_describe_what_is_profiled():

@@ -67,7 +67,10 @@ def whiten(x, filt, xp=np):
 
     ``filt`` has one filter per series (``x``'s leading axes), already divided by the noise's
     ``sigma`` (:meth:`lsdjax.data.ChannelNoise.filter`); a filter ``(1/sigma, 0, ...)`` is the plain
-    white-noise normalisation."""
+    white-noise normalisation.  Traced (``xp`` is ``jax.numpy``) it is one grouped convolution, so
+    the compiled program's size does not grow with the number of taps."""
+    if xp is not np:
+        return _whiten_traced(x, filt)
     n = x.shape[-1]
     taps = filt.shape[-1]
     out = x * filt[..., :1]
@@ -77,6 +80,21 @@ def whiten(x, filt, xp=np):
         shifted = xp.concatenate([xp.zeros(x.shape[:-1] + (k,), dtype=x.dtype), x[..., : n - k]], axis=-1)
         out = out + shifted * filt[..., k:k + 1]
     return out
+
+
+def _whiten_traced(x, filt):
+    """:func:`whiten` as a depthwise causal convolution (one filter per series) for ``jax.numpy`` arrays."""
+    import jax.numpy as jnp
+    from jax import lax
+
+    lead, n, taps = x.shape[:-1], x.shape[-1], filt.shape[-1]
+    filt = jnp.broadcast_to(filt, lead + (taps,))
+    series = int(np.prod(lead, dtype=int))
+    lhs = jnp.reshape(x, (1, series, n))
+    rhs = jnp.reshape(filt, (series, 1, taps))[..., ::-1]  # the convolution is a correlation: flip the filter
+    out = lax.conv_general_dilated(lhs, rhs, window_strides=(1,), padding=[(taps - 1, 0)], feature_group_count=series,
+                                   dimension_numbers=("NCH", "OIH", "NCH"))
+    return jnp.reshape(out, lead + (n,))
 
 
 def _dot(a, b, xp):

@@ -117,7 +117,7 @@ def _parse_conditions(text: str) -> list[int]:
 def _run(args) -> int:
     import tempfile
 
-    from ._cli import check_dataset_out, load_parameter_set_arg
+    from ._cli import check_dataset_out, enable_compilation_cache, load_parameter_set_arg
     from .catalogue import effects_of
     from .data import write_dataset
 
@@ -128,6 +128,7 @@ def _run(args) -> int:
     conditions = _parse_conditions(args.conditions)
     effects = effects_of(pset)
     out = check_dataset_out(args.out, args.overwrite, "--out", keep=(OVERVIEW,))
+    enable_compilation_cache()  # a second run with the same shapes loads its compiled solves instead of recompiling
 
     tests, drops, qs, heads = build_campaign(pset, dampers, conditions, args.quasi_static, effects)
     label = "mean damper on every leg" if dampers == ["mean"] else f"dampers {dampers}"

@@ -1080,7 +1080,7 @@ def main(argv=None) -> int:
 
 def _run(args) -> int:
     """Check every option, then ``--out``, then simulate and write the campaign; returns 0."""
-    from ._cli import check_dataset_out, load_parameter_set_arg
+    from ._cli import check_dataset_out, enable_compilation_cache, load_parameter_set_arg
 
     # every option first, then --out, and only then the simulation (which takes seconds)
     seed = _check_seed(args.seed, "--seed")
@@ -1091,6 +1091,7 @@ def _run(args) -> int:
     if args.config:
         load_parameter_set_arg(Path(args.config), "--config")
     out = check_dataset_out(args.out, args.overwrite, "--out")
+    enable_compilation_cache()  # a second run with the same shapes loads its compiled solves instead of recompiling
     path = make_campaign(out, config=args.config, noise=noise, seed=seed, overwrite=args.overwrite, conceal=conceal,
                          sensors=sensors, model_form=model_form)
     print(f"wrote SYNTHETIC campaign {path}")

@@ -137,9 +137,8 @@ def drop_records(dataset, legs: Sequence[int], nuisances: Nuisances = Nuisances(
             if x is not None:
                 m[i], s[i], ww[i], f[i] = x, max(nm.sigma, 1e-12), 1.0, nm.filter()
     meas["accel_m_s2"], sig["accel_m_s2"], w["accel_m_s2"], filt["accel_m_s2"] = m, s, ww, f
-    # the filters' taps beyond the longest model are zeros: trimmed, so white records cost one tap (memory, time)
-    taps = 1 + max((nm_.order for nm_ in noise.values()), default=0)
-    filt = {k: v[..., :taps] for k, v in filt.items()}
+    # every campaign keeps MAX_ORDER + 1 taps (zeros beyond its longest model), so the compiled
+    # residuals of white and coloured records are one program
     return DropRecords([t.condition for t in drops], np.asarray([t.drop_height_m for t in drops]), list(legs), t0, meas, sig, w,
                        filt, noise, nuisances)
 
