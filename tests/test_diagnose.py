@@ -26,9 +26,10 @@ pytestmark = pytest.mark.slow
 ROOT = Path(__file__).resolve().parents[1]
 BUNDLED = ROOT / "data" / "synthetic-campaign"
 EFFECTS = "body_flexibility,strut_compliance"
-# the null campaign also tests the candidate that carries the quasi-static tests along (a false
-# positive there would be the carry's: its refitted sets cannot buy a fit the rigid walls do not give)
-NULL_EFFECTS = "strut_compliance,wall_compliance"
+# the null campaign is tested for the same candidates: its records have the bundled campaign's shapes
+# (the whitening filters are padded to one length), so its fits reuse the programs compiled for the
+# bundled one; the candidate that carries the quasi-static tests along is tested in tests/test_carry.py
+NULL_EFFECTS = EFFECTS
 FAST = ["--max-iterations", "6"]  # the fits converge in about 6 iterations here (the default 10 is for harder campaigns)
 
 
@@ -125,10 +126,7 @@ def test_null_campaign_answers_none(null):
     assert doc["ranking"][0]["chi2_per_sample"] < 1.1
     assert "unexplained" not in doc or not doc["unexplained"]["significant"]
     assert "No missing physics found" in (null / "report.md").read_text()
-    # the wall was tested with the quasi-static tests carried along, and they hold it near zero
-    assert any("wall_compliance carries the quasi-static tests along" in n for n in doc["notes"])
-    wall = next(r for r in doc["ranking"] if r["label"] == "wall_compliance")
-    assert wall["parameters"]["wall_compliance.wall_compliance_per_Pa"] < 1.0e-10  # a steel wall is 8e-11
+    assert {r["label"] for r in doc["ranking"]} == {"baseline", *NULL_EFFECTS.split(",")}
 
 
 def test_resume_reuses_checkpoints(bundled, baseline, capsys):

@@ -8,7 +8,9 @@ Gauss-Newton standard errors -> :mod:`._report`.
 
 from __future__ import annotations
 
+import collections
 import dataclasses
+import functools
 from typing import Callable, Optional
 
 import jax
@@ -31,6 +33,30 @@ from ..optimize import gauss_newton_covariance, levenberg_marquardt, stack
 PRIOR_WEIGHT = 1.0e-4
 
 
+_STABLE: "collections.OrderedDict" = collections.OrderedDict()
+_STABLE_SIZE = 32
+
+
+def _stable(kind: tuple, make: Callable, *trees):
+    """``make()``, or the function an earlier call made for equal ``kind`` and equal ``trees`` (pytrees
+    compared by structure and by the bytes of their leaves).
+
+    A stage's residual closes over the fixed parameters and the test machine; made afresh by every
+    :func:`lsdjax.identify` call it would be a new function each time, and everything compiled from it
+    (the Levenberg-Marquardt step, the covariance, the curves) would be traced and lowered again.
+    Equal values give the same function, so a second identification in one process reuses them."""
+    leaves, treedef = jax.tree_util.tree_flatten(trees)
+    key = (kind, treedef, tuple((np.asarray(x).dtype.str, np.shape(x), np.asarray(x).tobytes()) for x in leaves))
+    fn = _STABLE.get(key)
+    if fn is None:
+        fn = _STABLE[key] = make()
+        while len(_STABLE) > _STABLE_SIZE:
+            _STABLE.popitem(last=False)
+    _STABLE.move_to_end(key)
+    return fn
+
+
+@functools.lru_cache(maxsize=32)
 def _with_prior(data_residual):
     def residual(u, a):
         u_start = a[-1]
@@ -39,13 +65,19 @@ def _with_prior(data_residual):
     return residual
 
 
-def _covariances(data_residual, names, u, args, n_eff):
-    """Relative (log) covariance per batch member and the standard errors in physical units."""
+@functools.lru_cache(maxsize=32)
+def _covariance_fn(data_residual, names):
+    """The jitted, vmapped Gauss-Newton covariance of ``data_residual`` (one per residual function)."""
     def one(uu, a, n):
         dlog = jnp.stack([jax.grad(lambda x, k=k: jnp.log(T.to_physical(k, x)))(uu[i]) for i, k in enumerate(names)])
         return gauss_newton_covariance(data_residual, uu, a, n, dlog)
 
-    return np.asarray(jax.jit(jax.vmap(one))(jnp.asarray(u), args, jnp.asarray(n_eff)))
+    return jax.jit(jax.vmap(one))
+
+
+def _covariances(data_residual, names, u, args, n_eff):
+    """Relative (log) covariance per batch member and the standard errors in physical units."""
+    return np.asarray(_covariance_fn(data_residual, tuple(names))(jnp.asarray(u), args, jnp.asarray(n_eff)))
 
 
 @dataclasses.dataclass
@@ -100,10 +132,14 @@ def qs_stage(dataset: Dataset, dampers: list[int], base: Parameters, *, starts: 
     bases = stack([start_d] * (n_d * starts))
     args = (bases, rep(data))
 
-    def data_residual(u, a):
-        d0, dat = a
-        return P.qs_residual(base.replace(damper=T.unpack(u, names, d0)), system, dat)
+    def make():
+        def data_residual(u, a):
+            d0, dat = a
+            return P.qs_residual(base.replace(damper=T.unpack(u, names, d0)), system, dat)
 
+        return data_residual
+
+    data_residual = _stable(("qs", names), make, base, system)
     args = args + (jnp.asarray(u0),)
     res = levenberg_marquardt(_with_prior(data_residual), u0, args, progress=progress, checkpoint=checkpoint, state=resume)
     u, cost, reach, best, hist = _best_of_starts(res, n_d, starts)
@@ -156,10 +192,14 @@ def drop_stage(dataset: Dataset, dampers: list[int], base: Parameters, qs: Stage
     rep = lambda tree: jax.tree_util.tree_map(lambda x: jnp.repeat(x, starts, axis=0), tree)
     args = (rep(stack(bases)), rep(data))
 
-    def residual(u, a):
-        d0, dat = a
-        return P.drop_residual(base.replace(damper=T.unpack(u, names, d0)), dat)
+    def make():
+        def residual(u, a):
+            d0, dat = a
+            return P.drop_residual(base.replace(damper=T.unpack(u, names, d0)), dat)
 
+        return residual
+
+    residual = _stable(("drop", names), make, base)
     args = args + (jnp.asarray(u0),)
     res = levenberg_marquardt(_with_prior(residual), u0, args, progress=progress, checkpoint=checkpoint, state=resume)
     u, cost, reach, _, hist = _best_of_starts(res, n_d, starts)
@@ -168,7 +208,7 @@ def drop_stage(dataset: Dataset, dampers: list[int], base: Parameters, qs: Stage
     cov = _covariances(residual, names, u, args_best, n_eff)
     params, se = _collect(names, dampers, u, cov)
     # per-condition RRMS at the optimum and at the start
-    per_c = jax.jit(jax.vmap(lambda uu, a: residual(uu, a).reshape(len(tests), -1)))
+    per_c = _per_condition_fn(residual, len(tests))
     r_opt = np.asarray(per_c(jnp.asarray(u), args_best))
     r_start = np.asarray(per_c(jnp.asarray(u_starts[0:1].repeat(n_d, 0)), args_best))
     rr, rr0 = {}, {}
@@ -180,6 +220,12 @@ def drop_stage(dataset: Dataset, dampers: list[int], base: Parameters, qs: Stage
     conv = res.converged.reshape(n_d, starts).any(axis=1) & ~res.failed.reshape(n_d, starts).all(axis=1)
     return StageResult("drop", names, dampers, params, se, rr, rr0, {d: bool(c) for d, c in zip(dampers, conv) if d not in skipped},
                        res.iterations, {d: int(k) for d, k in zip(dampers, reach)}, starts, hist, skipped)
+
+
+@functools.lru_cache(maxsize=8)
+def _per_condition_fn(residual, n_conditions: int):
+    """The drop residuals of each member per condition, jitted (one per residual function)."""
+    return jax.jit(jax.vmap(lambda uu, a: residual(uu, a).reshape(n_conditions, -1)))
 
 
 def combine(dampers, qs: StageResult, drop: Optional[StageResult], joint: Optional[StageResult] = None):
@@ -238,7 +284,8 @@ def qs_curves(dataset: Dataset, dampers, base: Parameters, sets: dict, model: Da
     system = dataclasses.replace(P.qs_motion(tests), model=model)
     data = P.qs_data(tests, system)
     params = stack([DamperParams(**sets[t.damper]) for t in tests])
-    force = jax.jit(jax.vmap(lambda d, ts: P.qs_model_force(base.replace(damper=d), system, ts)[0]))(params, data.ts)
+    make = lambda: jax.jit(jax.vmap(lambda d, ts: P.qs_model_force(base.replace(damper=d), system, ts)[0]))  # noqa: E731
+    force = _stable(("qs curves",), make, base, system)(params, data.ts)
     return {t.damper: (t.stroke_m, t.force_N, np.asarray(force[i])[: t.n_samples]) for i, t in enumerate(tests)}
 
 
@@ -250,10 +297,13 @@ def local_curves(dataset: Dataset, dampers, base: Parameters, sets: dict, window
     data, available = P.drop_data(tests, dampers, model, window)
     params = stack([DamperParams(**sets[d]) for d in dampers])
 
-    def per_damper(d, dat):
-        return jax.vmap(lambda s, ts, t0: P.local_force(base.replace(damper=d), s, ts, t0)[0])(dat.system, dat.ts, dat.t_start)
+    def make():
+        def per_damper(d, dat):
+            return jax.vmap(lambda s, ts, t0: P.local_force(base.replace(damper=d), s, ts, t0)[0])(dat.system, dat.ts, dat.t_start)
 
-    force = np.asarray(jax.jit(jax.vmap(per_damper))(params, data))
+        return jax.jit(jax.vmap(per_damper))
+
+    force = np.asarray(_stable(("local curves",), make, base)(params, data))
     out = {}
     for i, d in enumerate(dampers):
         for k, t in enumerate(tests):
