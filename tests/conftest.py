@@ -25,23 +25,6 @@ from lsdjax import _x64  # noqa: E402,F401  (float64 before any test makes an ar
 
 DROP_TS = np.linspace(0.0, 0.5, 2501)
 
-# The longest files first (xdist's --dist loadfile hands whole files to its workers in collection
-# order): the two longest start at once on the two workers instead of one of them starting late
-# and running alone at the end, and the rest fills in around them (benchmarks/RESULTS.md,
-# "The test suite under 20 minutes").  test_diagnose.py comes fourth so that the worker which does
-# not run the shared fit has a file of its own to run while it is made.
-LONGEST_FIRST = ("test_fit.py", "test_sweep.py", "test_notebooks.py", "test_diagnose.py")
-
-
-def pytest_configure(config):
-    if hasattr(config.option, "loadscopereorder"):  # xdist would otherwise put files with the most tests first
-        config.option.loadscopereorder = False
-
-
-def pytest_collection_modifyitems(config, items):
-    rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
-    items.sort(key=lambda item: rank.get(Path(str(item.fspath)).name, len(LONGEST_FIRST)))  # stable: the rest in order
-
 
 @pytest.fixture(scope="session")
 def paper_set():
