@@ -46,7 +46,8 @@ def _stable(kind: tuple, make: Callable, *trees):
     (the Levenberg-Marquardt step, the covariance, the curves) would be traced and lowered again.
     Equal values give the same function, so a second identification in one process reuses them."""
     leaves, treedef = jax.tree_util.tree_flatten(trees)
-    key = (kind, treedef, tuple((np.asarray(x).dtype.str, np.shape(x), np.asarray(x).tobytes()) for x in leaves))
+    arrays = [np.asarray(x) for x in leaves]
+    key = (kind, treedef, tuple((a.dtype.str, a.shape, a.tobytes()) for a in arrays))
     fn = _STABLE.get(key)
     if fn is None:
         fn = _STABLE[key] = make()
