@@ -30,7 +30,7 @@ from typing import ClassVar
 import jax.numpy as jnp
 
 import lsdjax  # noqa: F401  (float64)
-from lsdjax.physics import Effect, ground, smooth
+from lsdjax.physics import Effect, smooth
 from lsdjax.physics.body_flexibility import BodyMode
 
 FAMILY = {"body_flexibility": "body", "second_body_mode": "body", "compliant_ground": "ground",
@@ -44,26 +44,22 @@ class HuntCrossleyGround(Effect):
     """Test effect (a second ground form): the footpad's normal force ``k d^n (1 + alpha d')`` (Hunt and
     Crossley's law, damping proportional to the spring force) in place of the paper's eq 36.
 
-    It adds the difference between the two laws to the ground's normal-force port, so it must come
-    after the paper's ground contact; ground friction keeps seeing the paper's normal force (the
-    footpad's horizontal motion is small)."""
+    Named ``ground_contact``, so :func:`lsdjax.synth.simulate_campaign` puts it in the paper's ground
+    contact's place: the ground friction after it sees this law's normal force, as on a real pad."""
 
     stiffness_N_m: float = 2.0e6
     exponent: float = 1.3
     alpha_s_m: float = 2.0
 
-    name: ClassVar[str] = "hunt_crossley_ground"
+    name: ClassVar[str] = "ground_contact"
     equations: ClassVar[str] = "test effect (replaces eq 36)"
     ports: ClassVar[tuple[str, ...]] = ("ground_normal_N",)
 
     def __call__(self, ctx, state, params):
-        v, w = params.vehicle, params.smoothing
+        w = params.smoothing
         depth = smooth.positive_part(ctx["penetration_m"], w.contact_width_m)
         spring = self.stiffness_N_m * depth**self.exponent
-        hc = smooth.ramp(spring * (1.0 + self.alpha_s_m * ctx["penetration_rate_m_s"]), w.contact_force_width_N)
-        paper = ground.normal_force_N(ctx["penetration_m"], ctx["penetration_rate_m_s"], v.ground_stiffness_N_m, v.ground_exponent,
-                                      v.ground_max_damping_N_s_m, v.ground_ramp_depth_m, w.contact_width_m, w.contact_force_width_N)
-        return {"ground_normal_N": hc - paper}, state
+        return {"ground_normal_N": smooth.ramp(spring * (1.0 + self.alpha_s_m * ctx["penetration_rate_m_s"]), w.contact_force_width_N)}, state
 
 
 class HardeningBodyMode(BodyMode):

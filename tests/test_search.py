@@ -87,3 +87,19 @@ def test_a_candidate_that_spoils_a_channel_ranks_below_and_is_not_named():
     # without sample counts the old order (by delta BIC alone) and both significant
     plain = S.score(fits, 45000, heldout, [base, ground, sensor], layout)
     assert [s.label for s in plain][1] == "compliant_ground" and plain[1].significant
+
+
+def test_a_finding_that_leaves_chi2_far_above_the_noise_is_partial():
+    """``explained``: the share of the baseline's excess over the noise a finding removes, and ``partial``
+    when it leaves chi2/N above the threshold; the report's sentence says both numbers."""
+    from lsdjax.diagnose import _report, _run
+
+    n = 1000
+    whole = _run.explained(50.0 * n, 1.02 * n, n)
+    assert not whole["partial"] and abs(whole["explained_fraction"] - (50 - 1.02) / 49) < 1e-12
+    part = _run.explained(6291.0 * n, 5462.0 * n, n)
+    assert part["partial"] and abs(part["explained_fraction"] - 829 / 6290) < 1e-12
+    line = _report.partial_line(part, "reynolds_discharge")
+    assert "partial finding" in line and "5.46e+03" in line and "13 %" in line
+    assert _run.explained(50.0 * n, None, n) == {}
+    assert not _run.explained(3.0 * n, (_run.PARTIAL_IF_REDUCED_CHI2 - 1e-9) * n, n)["partial"]

@@ -103,3 +103,28 @@ def test_bundled_campaign_is_the_documented_command():
     assert ds.synthetic
     truth = tomllib.loads((ROOT / "data" / "synthetic-campaign" / "truth.toml").read_text())
     assert truth["seed"] == 1 and truth["config"] == "paper.toml"
+
+
+def test_an_effect_named_like_the_papers_replaces_it_in_place():
+    """A test ground law named ``ground_contact`` takes the paper's contact's place (the friction after
+    it sees its normal force); other added effects go after the paper's; a name given twice is refused."""
+    from lsdjax.errors import LsdjaxError
+    from lsdjax.physics import Effect
+    from lsdjax.systems import Landing
+
+    class Ground(Effect):
+        name = "ground_contact"
+
+        def __call__(self, ctx, state, params):
+            return {"ground_normal_N": 0.0 * ctx["penetration_m"]}, state
+
+    class Extra(Effect):
+        name = "extra"
+
+    base = Landing().effects
+    out = synth._compose(base, (Extra(), Ground()))
+    assert [e.name for e in out] == [e.name for e in base] + ["extra"]
+    assert isinstance(out[[e.name for e in base].index("ground_contact")], Ground)
+    assert synth._compose(base, ()) == tuple(base)
+    with pytest.raises(LsdjaxError, match="named twice: extra"):
+        synth._compose(base, (Extra(), Extra()))

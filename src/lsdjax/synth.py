@@ -160,6 +160,19 @@ def parse_conceal(text: str, seed: int) -> dict[str, dict[str, float]]:
     return out
 
 
+def _compose(base: Sequence[Effect], added: Sequence[Effect]) -> tuple:
+    """``base`` with each effect of ``added`` that shares a base effect's name in that one's place (so the
+    effects after it see its forces), then the rest of ``added`` in order."""
+    added = tuple(added)
+    names = [e.name for e in added]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise LsdjaxError(f"simulate_campaign: effects named twice: {', '.join(dup)}")
+    swap = {e.name: e for e in added}
+    base_names = {e.name for e in base}
+    return tuple(swap.get(e.name, e) for e in base) + tuple(e for e in added if e.name not in base_names)
+
+
 def simulate_campaign(pset: ParameterSet, legs: Sequence, *, conditions: Sequence[int] = (1, 2), quasi_static: bool = True,
                       damper_effects: Sequence[Effect] = (), landing_effects: Sequence[Effect] = (),
                       conceal: Optional[dict] = None, solver=None):
@@ -169,6 +182,9 @@ def simulate_campaign(pset: ParameterSet, legs: Sequence, *, conditions: Sequenc
     is recorded as damper ``k`` (1-based) when ``legs == ["mean"]*4``, else as the damper
     number itself. ``solver``: the drops' :class:`lsdjax.solver.SolverConfig` (``None``: the
     explicit reference, rtol 1e-6; :meth:`ModelForm.solver` for a model-form perturbation).
+    ``damper_effects`` and ``landing_effects`` are added after the paper's; one named like one of
+    the paper's effects (``ground_contact``, ``seal_friction``, ...) replaces it where it stands,
+    so the effects after it (the ground friction after the ground contact) see what it computes.
     Returns ``(tests, raw)`` where ``raw`` maps test id to the full simulator outputs of the
     first leg (for plots and headline numbers).
     """
@@ -181,8 +197,8 @@ def simulate_campaign(pset: ParameterSet, legs: Sequence, *, conditions: Sequenc
 
     from .catalogue import build_variant
 
-    variant = build_variant(conceal or {}, base_damper=DamperModel(effects=DamperModel().effects + tuple(damper_effects)),
-                            base_landing_effects=Landing().effects + tuple(landing_effects))
+    variant = build_variant(conceal or {}, base_damper=DamperModel(effects=_compose(DamperModel().effects, damper_effects)),
+                            base_landing_effects=_compose(Landing().effects, landing_effects))
     damper, landing = variant.landing.damper, variant.landing
     numbers = list(range(1, len(legs) + 1)) if all(l == "mean" for l in legs) else [int(l) for l in legs]
     # the campaign's truth is integrated with the explicit reference solver (rtol 1e-6), whatever

@@ -90,7 +90,8 @@ def _run(args, progress) -> int:
                     gains=not args.no_gains, noise_model=args.noise_model)
     files = diag.save(out)
     finish_checkpoints(ck)
-    progress.message(f"finding: {diag.finding}")
+    progress.message(f"finding: {diag.finding}" + (f" (partial: chi2/N {diag.explained['chi2_per_sample_after']:.3g} left)"
+                                                  if diag.partial else ""))
     for line in diag.located.findings[:3]:
         progress.message(f"located: {line}")
     progress.message(f"wrote {', '.join(str(f) for f in files)} ({diag.timings['total']:.0f} s)")

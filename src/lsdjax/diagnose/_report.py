@@ -36,6 +36,17 @@ def criterion_line(baseline, w, combination, n: int) -> str:
     return head + f" (chi2/N {baseline.chi2 / n:.3f} -> {w.chi2 / n:.3f});"
 
 
+def partial_line(e: dict, finding: str) -> str:
+    """The report's warning for a partial finding (:attr:`Diagnosis.partial`)."""
+    frac = e["explained_fraction"]
+    share = f"{100 * frac:.0f} %" if np.isfinite(frac) else "an unknown share"
+    return (f"**A partial finding**: with {finding} the model still leaves chi2/N {e['chi2_per_sample_after']:.3g} "
+            f"(the paper's model {e['chi2_per_sample_before']:.3g}; 1 is the noise), so it explains {share} of the mismatch "
+            "above the noise. Most of what is missing is something else, outside the catalogue or in a form its families "
+            "cannot reach: read the located mismatch after modelling it, and the candidates that spoil channels, before "
+            "taking this effect as the explanation.")
+
+
 def _finite(x, default="inf"):
     return float(x) if np.isfinite(x) else default
 
@@ -148,6 +159,8 @@ def toml_document(diag, data_dir, effects) -> dict:
         "timings_s": {k: float(v) for k, v in diag.timings.items()},
         "notes": [str(x) for x in diag.notes],
     }
+    if diag.explained:
+        doc["explained"] = dict(diag.explained)
     if diag.unexplained is not None:
         u = diag.unexplained
         doc["unexplained"] = {"significant": u.significant, "port": u.port, "inputs": list(u.inputs),
@@ -235,6 +248,8 @@ def write_outputs(out: Path, diag, *, dataset, data_dir, effects, pset) -> list[
         pool = list(diag.ranking) + list(diag.combination or [])
         w = next((s for s in pool if s.label == diag.finding), None)
         lines += [f"**{diag.finding}**" + (f" ({CATALOGUE[diag.finding].title})" if diag.finding in CATALOGUE else ""), ""]
+        if diag.partial:
+            lines += [partial_line(diag.explained, diag.finding), ""]
         if w is not None:
             lines.append(criterion_line(diag.ranking[0], w, diag.combination, n))
             single = diag.combination[0] if diag.combination and any(w is s for s in diag.combination) else None

@@ -63,6 +63,12 @@ class Diagnosis:
     nuisances: dict = dataclasses.field(default_factory=dict)  # "baseline"/"model" -> _problem.nuisance_rows
     noise: dict = dataclasses.field(default_factory=dict)  # "channel leg N" -> lsdjax.data.ChannelNoise.to_dict()
     nuisance_model: str = ""  # in words: what was profiled
+    explained: dict = dataclasses.field(default_factory=dict)  # how much of the baseline's excess the finding removes (:func:`explained`)
+
+    @property
+    def partial(self) -> bool:
+        """The finding leaves chi2/N above :data:`PARTIAL_IF_REDUCED_CHI2`: it explains part of the mismatch only."""
+        return bool(self.explained.get("partial", False))
 
     @property
     def located(self):
@@ -823,7 +829,25 @@ def diagnose_loop(dataset, base, effects: Sequence[str], *, progress: Optional[C
                    **({"model": P.nuisance_rows(nm.model, records, loc.test_ids)} if nm.model is not None else {})},
         noise={f"{ch}{'' if leg is None else f' leg {leg}'}": nm_.to_dict() for (ch, leg), nm_ in records.noise.items()},
         nuisance_model=records.nuisances.describe(),
+        explained=explained(held.ranking[0].chi2, nm.best_fit.chi2 if pair.winner is not None else None, n),
     )
+
+
+PARTIAL_IF_REDUCED_CHI2 = 2.0  # a finding that leaves the residuals above the noise by as much as the noise itself is partial
+
+
+def explained(chi2_baseline: float, chi2_finding: Optional[float], n: int) -> dict:
+    """What a finding explains: chi2/N before and after, the fraction of the baseline's excess over the noise
+    (``chi2/N - 1``) it removes, and ``partial`` when it leaves chi2/N above :data:`PARTIAL_IF_REDUCED_CHI2`
+    (what remains is as large as the noise or larger, so part of the mismatch is still unexplained).
+    Empty when nothing was found."""
+    if chi2_finding is None:
+        return {}
+    before, after = chi2_baseline / n, chi2_finding / n
+    excess = before - 1.0
+    frac = (before - after) / excess if excess > 0 else float("nan")
+    return {"chi2_per_sample_before": float(before), "chi2_per_sample_after": float(after),
+            "explained_fraction": float(frac), "partial": bool(after > PARTIAL_IF_REDUCED_CHI2)}
 
 
 # ----------------------------------------------------------------------------- beyond the catalogue
