@@ -1,6 +1,7 @@
 """The catalogue search on effects spread over their ranges, and on effect forms the catalogue does not have.
 
-    python benchmarks/catalogue_spread.py --out DIR [--cases a,b,...] [--seeds 31,32] [--baseline params.toml] [--table]
+    python benchmarks/catalogue_spread.py --out DIR [--cases a,b,...] [--seeds 31,32] [--baseline params.toml]
+    python benchmarks/catalogue_spread.py --out DIR[,DIR2,...] --table | --confusion
 
 Each case conceals one effect in a synthetic campaign (``lsdjax.synth``, default white noise) and
 diagnoses it with every catalogue candidate (``--learn never``: the catalogue path only).  Two kinds:
@@ -87,6 +88,21 @@ CASES = {
     "hunt_crossley_mild": (None, (HuntCrossleyGround(stiffness_N_m=2.0e7, exponent=1.4, alpha_s_m=0.5),), "ground"),  # 2.3 mm
     "hardening_mode": (None, (HardeningBodyMode(mass_fraction=0.25, frequency_hz=45.0, damping_ratio=0.03),), "body"),
     "none": (None, (), "none"),
+    # every other family at an end of its concealment range (or beyond it)
+    "body_80hz": ({"body_flexibility": {"mass_fraction": 0.4, "frequency_hz": 80.0, "damping_ratio": 0.03}}, (), "body"),
+    "strut_high": ({"strut_compliance": {"compliance_m_N": 1.0e-6}}, (), "strut"),
+    "strut_low": ({"strut_compliance": {"compliance_m_N": 3.0e-7}}, (), "strut"),
+    "main_freeplay_low": ({"main_joint_freeplay": {"gap_m": 0.7e-3}}, (), "freeplay"),
+    "aux_freeplay_high": ({"aux_joint_freeplay": {"gap_m": 3.0e-3}}, (), "freeplay"),
+    "tilt": ({"asymmetric_landing": {"tilt_x_m": 0.012, "tilt_y_m": -0.004}}, (), "tilt"),
+    "reynolds_low": ({"reynolds_discharge": {"transition_reynolds": 800.0}}, (), "orifice"),
+    "reynolds_high": ({"reynolds_discharge": {"transition_reynolds": 3000.0}}, (), "orifice"),
+    "air_low": ({"air_release": {"rate_per_s": 30.0}}, (), "air"),
+    "air_high": ({"air_release": {"rate_per_s": 150.0}}, (), "air"),
+    "wall_low": ({"wall_compliance": {"wall_compliance_per_Pa": 4.0e-10}}, (), "wall"),
+    "wall_high": ({"wall_compliance": {"wall_compliance_per_Pa": 1.2e-9}}, (), "wall"),
+    "seal_low": ({"viscous_seal_friction": {"viscous_coefficient_N_s_m": 300.0}}, (), "seal"),
+    "seal_high": ({"viscous_seal_friction": {"viscous_coefficient_N_s_m": 1000.0}}, (), "seal"),
 }
 
 
@@ -135,6 +151,21 @@ def table(results: list) -> str:
     return "\n".join(lines)
 
 
+def confusion(results: list) -> str:
+    """The concealed family (rows) against the families found (columns; a pair counts in each of its
+    families), over the finished runs."""
+    rows = sorted({r["family"] for r in results})
+    found = [sorted(family(r["finding"])) for r in results]
+    cols = sorted({f for fs in found for f in fs} | set(rows))
+    lines = ["| concealed \\ found | " + " | ".join(cols) + " | runs | right alone |", "|---|" + "---|" * (len(cols) + 2)]
+    for fam in rows:
+        mine = [(r, fs) for r, fs in zip(results, found) if r["family"] == fam]
+        cells = [str(sum(c in fs for _, fs in mine)) for c in cols]
+        alone = sum(fs == [fam] for _, fs in mine)
+        lines.append(f"| {fam} | " + " | ".join(cells) + f" | {len(mine)} | {alone} |")
+    return "\n".join(lines)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--out", required=True)
@@ -142,14 +173,20 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", default="31")
     ap.add_argument("--baseline", default=None)
     ap.add_argument("--table", action="store_true", help="print the table of the finished runs and exit")
+    ap.add_argument("--confusion", action="store_true", help="print the families' confusion matrix of the finished runs and exit")
     args = ap.parse_args(argv)
+    if args.table or args.confusion:  # --out may list several result folders, comma-separated
+        merged = {}  # a (case, seed) run in a later folder replaces an earlier one's
+        for d in args.out.split(","):
+            if (Path(d) / "results.json").exists():
+                merged.update({(r["case"], r["seed"]): r for r in json.loads((Path(d) / "results.json").read_text())})
+        results = list(merged.values())
+        print(table(results) if args.table else confusion(results))
+        return 0
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     path = out / "results.json"
     results = json.loads(path.read_text()) if path.exists() else []
-    if args.table:
-        print(table(results))
-        return 0
     done = {(r["case"], r["seed"]) for r in results}
     for case in args.cases.split(","):
         if case not in CASES:
