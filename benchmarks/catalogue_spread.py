@@ -76,7 +76,44 @@ class HardeningBodyMode(BodyMode):
         return w * w * x * (1.0 + (x / self.reference_m) ** 2) + 2.0 * self.damping_ratio * w * (state[1] - ctx["body_v_m_s"])
 
 
-# name -> (concealed catalogue effects, test landing effects, family)
+class BushingAuxFreeplay(Effect):
+    """Test effect (a second dead-band form): the aux joint's clearance taken up through an elastomer
+    bushing, gradually, ``s_eff = s - (g/2) tanh(2 s / g)``: stiffness zero at the free length, full
+    beyond about the gap (the catalogue's law switches within 10 um)."""
+
+    gap_m: float = 2.0e-3
+
+    name: ClassVar[str] = "bushing_aux_freeplay"
+    equations: ClassVar[str] = "test effect"
+    ports: ClassVar[tuple[str, ...]] = ("aux_stroke_m", "aux_velocity_m_s")
+
+    def modify(self, ctx, state, params):
+        half = 0.5 * self.gap_m
+        u = jnp.tanh(ctx["aux_stroke_m"] / half)
+        return {"aux_stroke_m": -half * u, "aux_velocity_m_s": -(1.0 - u * u) * ctx["aux_velocity_m_s"]}
+
+
+class FilmSealDrag(Effect):
+    """Test effect (a second seal-drag form): a drag growing as the square root of the stroke rate,
+    ``F = c sqrt(|v| v_0) sign(v)`` (a film that thins as it speeds up), reaching ``c v_0`` at ``v_0``;
+    smoothed below 1 mm/s (the catalogue's drag is linear, ``c_v v``)."""
+
+    coefficient_N_s_m: float = 700.0
+    reference_m_s: float = 0.5
+
+    name: ClassVar[str] = "film_seal_drag"
+    where: ClassVar[str] = "damper"
+    equations: ClassVar[str] = "test effect"
+    ports: ClassVar[tuple[str, ...]] = ("damper_force_N", "friction_force_N")
+
+    def __call__(self, ctx, state, params):
+        v = ctx["velocity_m_s"]
+        f = self.coefficient_N_s_m * v * jnp.sqrt(self.reference_m_s) / (v * v + 1.0e-6) ** 0.25
+        return {"damper_force_N": f, "friction_force_N": f}, state
+
+
+# name -> (concealed catalogue effects, test effects, family); a test effect acts in the damper when it
+# says so (``where = "damper"``), else in the landing
 CASES = {
     "body_60hz": ({"body_flexibility": {"mass_fraction": 0.35, "frequency_hz": 60.0, "damping_ratio": 0.02}}, (), "body"),
     "body_22hz": ({"body_flexibility": {"mass_fraction": 0.12, "frequency_hz": 22.0, "damping_ratio": 0.05}}, (), "body"),
@@ -88,6 +125,8 @@ CASES = {
     "hunt_crossley_mild": (None, (HuntCrossleyGround(stiffness_N_m=2.0e7, exponent=1.4, alpha_s_m=0.5),), "ground"),  # 2.3 mm
     "hardening_mode": (None, (HardeningBodyMode(mass_fraction=0.25, frequency_hz=45.0, damping_ratio=0.03),), "body"),
     "none": (None, (), "none"),
+    "bushing_aux": (None, (BushingAuxFreeplay(),), "freeplay"),
+    "film_seal": (None, (FilmSealDrag(),), "seal"),
     # every other family at an end of its concealment range (or beyond it)
     "body_80hz": ({"body_flexibility": {"mass_fraction": 0.4, "frequency_hz": 80.0, "damping_ratio": 0.03}}, (), "body"),
     "strut_high": ({"strut_compliance": {"compliance_m_N": 1.0e-6}}, (), "strut"),
@@ -117,7 +156,9 @@ def run(case: str, seed: int, out: Path, baseline) -> dict:
     conceal, landing, fam = CASES[case]
     camp = out / f"{case}-{seed}" / "campaign"
     camp.parent.mkdir(parents=True, exist_ok=True)
-    make_campaign(camp, seed=seed, conceal=conceal, landing_effects=landing, overwrite=True)
+    damper = tuple(e for e in landing if getattr(e, "where", "landing") == "damper")
+    make_campaign(camp, seed=seed, conceal=conceal, damper_effects=damper,
+                  landing_effects=tuple(e for e in landing if e not in damper), overwrite=True)
     t = time.perf_counter()
     argv = ["--data", str(camp), "--out", str(camp.parent / "diagnosis"), "--learn", "never"]
     rc = diagnose(argv + (["--baseline", str(baseline)] if baseline else []))
