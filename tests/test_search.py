@@ -100,6 +100,8 @@ def test_a_finding_that_leaves_chi2_far_above_the_noise_is_partial():
     part = _run.explained(6291.0 * n, 5462.0 * n, n)
     assert part["partial"] and abs(part["explained_fraction"] - 829 / 6290) < 1e-12
     line = _report.partial_line(part, "reynolds_discharge")
-    assert "partial finding" in line and "5.46e+03" in line and "13 %" in line
+    assert "partial finding" in line and "5.46e+03" in line and "13 %" in line and "most of what is missing" in line
+    mostly = _report.partial_line(_run.explained(202.0 * n, 8.87 * n, n), "compliant_ground")
+    assert "96 %" in mostly and "most of what is missing" not in mostly and "the rest is something else" in mostly
     assert _run.explained(50.0 * n, None, n) == {}
     assert not _run.explained(3.0 * n, (_run.PARTIAL_IF_REDUCED_CHI2 - 1e-9) * n, n)["partial"]

@@ -40,11 +40,13 @@ def partial_line(e: dict, finding: str) -> str:
     """The report's warning for a partial finding (:attr:`Diagnosis.partial`)."""
     frac = e["explained_fraction"]
     share = f"{100 * frac:.0f} %" if np.isfinite(frac) else "an unknown share"
+    rest = ("most of what is missing is something else, outside the catalogue or in a form its families cannot reach"
+            if not frac >= 0.5 else
+            "the rest is something else as well, or a form of this effect its family cannot reach exactly")
     return (f"**A partial finding**: with {finding} the model still leaves chi2/N {e['chi2_per_sample_after']:.3g} "
-            f"(the paper's model {e['chi2_per_sample_before']:.3g}; 1 is the noise), so it explains {share} of the mismatch "
-            "above the noise. Most of what is missing is something else, outside the catalogue or in a form its families "
-            "cannot reach: read the located mismatch after modelling it, and the candidates that spoil channels, before "
-            "taking this effect as the explanation.")
+            f"(the paper's model {e['chi2_per_sample_before']:.3g}; 1 is the noise). It explains {share} of the mismatch "
+            f"above the noise; {rest}: read the located mismatch after modelling it, and the candidates that spoil "
+            "channels, before taking it as the whole explanation.")
 
 
 def _finite(x, default="inf"):
