@@ -18,7 +18,7 @@ import numpy as np
 from ..catalogue import CATALOGUE, parse_effects
 from ..errors import LsdjaxError
 from ..params import IDENTIFIED, ParameterSet
-from ._run import Diagnosis, diagnose_loop
+from ._run import Diagnosis, diagnose_loop, memory_budget_gb
 
 LEARN = ("auto", "always", "never")
 
@@ -143,6 +143,7 @@ def diagnose(dataset, *, effects: Union[str, Sequence[str]] = "all", baseline=No
     ``.save(out_dir)``.  Every option is checked before any work.
     """
     check_options(max_iterations=max_iterations, learn=learn, learn_steps=learn_steps)
+    memory_budget_gb()  # a malformed $LSDJAX_MEMORY_BUDGET_GB fails here, before any work
     for key, value in (("offsets", offsets), ("gains", gains)):
         if not isinstance(value, bool):
             raise LsdjaxError(f"{key} {value!r}: expected True or False")

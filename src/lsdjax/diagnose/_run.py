@@ -320,15 +320,55 @@ def baseline_sets(dataset, legs, base, progress=None, offsets: bool = True):
     return sets
 
 
-def release_compiled() -> None:
-    """Drop JAX's in-memory compiled programs and traces between stages (``jax.clear_caches``).
+MEMORY_BUDGET_GB = 1.5  # default resident set above which compiled programs are released between stages
+
+
+def resident_gb() -> Optional[float]:
+    """This process's resident set in GB (``VmRSS`` of ``/proc/self/status``), or ``None`` where that is not available."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmRSS:"):
+                    return float(line.split()[1]) / 1.0e6  # kB
+    except OSError:
+        pass
+    return None
+
+
+def memory_budget_gb() -> float:
+    """The resident set (GB) above which :func:`release_compiled` releases: ``$LSDJAX_MEMORY_BUDGET_GB`` or
+    :data:`MEMORY_BUDGET_GB`."""
+    import os
+
+    text = os.environ.get("LSDJAX_MEMORY_BUDGET_GB", "")
+    if not text:
+        return MEMORY_BUDGET_GB
+    try:
+        value = float(text)
+    except ValueError:
+        raise LsdjaxError(f"LSDJAX_MEMORY_BUDGET_GB={text!r}: expected a number of GB") from None
+    if not value >= 0:
+        raise LsdjaxError(f"LSDJAX_MEMORY_BUDGET_GB={text!r}: expected a number of GB >= 0")
+    return value
+
+
+def release_compiled() -> bool:
+    """Drop JAX's in-memory compiled programs and traces between stages (``jax.clear_caches``) when the
+    process's resident set is above :func:`memory_budget_gb`; returns whether it did.
 
     Each stage compiles programs of its own shapes (one drop condition, another layout); keeping
-    every earlier stage's programs is what made a diagnosis's memory grow.  Called only when a
-    persistent compilation cache is set (the command line sets one), which gives a program a
-    later stage needs again back from disk instead of compiling it anew."""
-    if jax.config.jax_compilation_cache_dir:
-        jax.clear_caches()
+    every earlier stage's programs is what made a diagnosis's memory grow.  Below the budget they are
+    kept, so a later stage or a second diagnosis in the same process reuses them without tracing
+    again.  Called only when a persistent compilation cache is set (the command line sets one),
+    which gives a released program a later stage needs back from disk instead of compiling it anew.
+    Where the resident set cannot be read, it always releases."""
+    if not jax.config.jax_compilation_cache_dir:
+        return False
+    rss = resident_gb()
+    if rss is not None and rss <= memory_budget_gb():
+        return False
+    jax.clear_caches()
+    return True
 
 
 @dataclasses.dataclass(frozen=True)
