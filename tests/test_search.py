@@ -105,3 +105,31 @@ def test_a_finding_that_leaves_chi2_far_above_the_noise_is_partial():
     assert "96 %" in mostly and "most of what is missing" not in mostly and "the rest is something else" in mostly
     assert _run.explained(50.0 * n, None, n) == {}
     assert not _run.explained(3.0 * n, (_run.PARTIAL_IF_REDUCED_CHI2 - 1e-9) * n, n)["partial"]
+
+
+def test_a_pair_finding_reports_its_held_out_test_against_its_first_effect():
+    """The report's finding section for a pair: the pair's held-out gains against its first effect alone,
+    that effect's own against the paper's model, and the partial-finding sentence."""
+    from types import SimpleNamespace
+
+    from lsdjax.diagnose import _report, _run
+
+    n = 1000
+    ch = {"stroke_m": 1.0, "main_force_N": 1.0, "aux_force_N": 1.0, "accel_m_s2": 1.0}
+
+    def score(label, chi2, k, gains):
+        return S.Score(label, tuple(label.split("+")), k, chi2 * n, 0.0, 0.0, gains, True, False, True, {},
+                       {c: chi2 * n / 4 for c in ch})
+
+    base = score("baseline", 157.0, 0, {})
+    single = score("compliant_ground", 7.17, 3, {"c1->c2": 0.93, "c2->c1": 0.927})
+    pair = score("compliant_ground+transducer_dynamics", 4.57, 7, {"c1->c2": 0.12, "c2->c1": 0.05})
+    diag = SimpleNamespace(finding=pair.label, ranking=[base, single], combination=[single, pair], n_residuals=n,
+                           heldout_by_channel={}, explained=_run.explained(base.chi2, pair.chi2, n), quasi_static_check={},
+                           winner_values={}, winner_std_error={}, damper_sets={}, baseline_sets={})
+    diag.partial = diag.explained["partial"]
+    text = "\n".join(_report.finding_lines(diag))
+    assert "compliant_ground+transducer_dynamics predicts c2 with 12.0 % less chi-square than compliant_ground alone" in text
+    assert "compliant_ground+transducer_dynamics predicts c1 with 5.0 % less chi-square than compliant_ground alone" in text
+    assert "compliant_ground predicts c2 with 93.0 % less chi-square than the paper's model" in text
+    assert "A partial finding" in text and "not run for pairs" not in text

@@ -215,34 +215,12 @@ def _table6(before: dict, after: dict) -> list[str]:
     return lines
 
 
-def write_outputs(out: Path, diag, *, dataset, data_dir, effects, pset) -> list[Path]:
-    """Write figures, diagnosis.toml, report.md, baseline_params.toml (and params.toml of the
-    improved model when an effect was found) into ``out``; returns the paths."""
-    import tomli_w
-
-    out = Path(out)
-    if diag.parameter_set is None:  # a Diagnosis made by the loop itself: attach what the files need
-        diag = dataclasses.replace(diag, dataset=dataset, effects=list(effects), parameter_set=pset)
-    save_parameter_set(diag.baseline, out / "baseline_params.toml")
-    written = [out / "baseline_params.toml"]
-    if diag.finding != "none":
-        save_parameter_set(diag.model, out / "params.toml")  # what lsdjax.simulate --config params.toml simulates
-        written.append(out / "params.toml")
-    figs = [L.mismatch_map_figure(diag.located_before, out / "mismatch_map.png")]
-    if diag.residuals_after:
-        figs.append(L.spectra_figure(diag.residuals_before, diag.residuals_after, out / "residual_spectra.png",
-                                     labels=("paper's model", f"with {diag.finding}")))
-    figs.append(overlay_figure(diag, out / "overlays.png"))
-    doc = toml_document(diag, data_dir, effects)
-    _atomic_write(out / "diagnosis.toml", tomli_w.dumps(doc))
+def finding_lines(diag) -> list[str]:
+    """The report's "Finding" section of ``diag`` (a :class:`._run.Diagnosis`): the answer, whether it is
+    partial, its criterion and held-out tests (a pair's against its first effect alone), the chi-square
+    it removes per channel, its signature, the quasi-static check, its parameters and damper sets."""
     n = diag.n_residuals
-    lines = [f"# Diagnosis of {data_dir}", "",
-             f"lsdjax.diagnose {__version__}; {len(effects)} candidate effects tested{_extensions(effects)}; {n} residual samples "
-             f"(3-DOF model of every leg and drop against stroke, main force, aux force and body acceleration, "
-             "each normalised by its noise rms estimated from the recording).", ""]
-    if getattr(dataset, "synthetic", False):
-        lines += ["**The dataset is SYNTHETIC** (its manifest says so).", ""]
-    lines += ["## Finding", ""]
+    lines = ["## Finding", ""]
     if diag.finding == "none":
         lines += ["**No missing physics found**: no candidate lowers the information criterion by more than the threshold "
                   "and improves the held-out prediction both ways.", ""]
@@ -255,9 +233,11 @@ def write_outputs(out: Path, diag, *, dataset, data_dir, effects, pset) -> list[
         if w is not None:
             lines.append(criterion_line(diag.ranking[0], w, diag.combination, n))
             single = diag.combination[0] if diag.combination and any(w is s for s in diag.combination) else None
-            if single is not None:  # a pair: its first effect's held-out test (pairs are ranked by the criterion alone)
+            if single is not None:  # a pair: its held-out test against its first effect alone, then that one's own
                 w1 = next((s for s in diag.ranking if s.label == single.label), single)
-                lines.append(f"* held-out (not run for pairs): {single.label} alone, below;")
+                for key, g in w.heldout_gain.items():
+                    lines.append(f"* held-out: fitted on {key.split('->')[0]}, {w.label} predicts {key.split('->')[1]} with "
+                                 f"{100 * g:.1f} % less chi-square than {single.label} alone;")
             else:
                 w1 = w
             for key, g in w1.heldout_gain.items():
@@ -295,6 +275,37 @@ def write_outputs(out: Path, diag, *, dataset, data_dir, effects, pset) -> list[
         for d, vals in diag.damper_sets.items():
             cells = [f"{vals['discharge_coefficient']:.4f}"] + [f"{diag.baseline_sets[d][k]:.4g} -> {vals[k]:.4g}" for k in changed[1:]]
             lines.append(f"| {d} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def write_outputs(out: Path, diag, *, dataset, data_dir, effects, pset) -> list[Path]:
+    """Write figures, diagnosis.toml, report.md, baseline_params.toml (and params.toml of the
+    improved model when an effect was found) into ``out``; returns the paths."""
+    import tomli_w
+
+    out = Path(out)
+    if diag.parameter_set is None:  # a Diagnosis made by the loop itself: attach what the files need
+        diag = dataclasses.replace(diag, dataset=dataset, effects=list(effects), parameter_set=pset)
+    save_parameter_set(diag.baseline, out / "baseline_params.toml")
+    written = [out / "baseline_params.toml"]
+    if diag.finding != "none":
+        save_parameter_set(diag.model, out / "params.toml")  # what lsdjax.simulate --config params.toml simulates
+        written.append(out / "params.toml")
+    figs = [L.mismatch_map_figure(diag.located_before, out / "mismatch_map.png")]
+    if diag.residuals_after:
+        figs.append(L.spectra_figure(diag.residuals_before, diag.residuals_after, out / "residual_spectra.png",
+                                     labels=("paper's model", f"with {diag.finding}")))
+    figs.append(overlay_figure(diag, out / "overlays.png"))
+    doc = toml_document(diag, data_dir, effects)
+    _atomic_write(out / "diagnosis.toml", tomli_w.dumps(doc))
+    n = diag.n_residuals
+    lines = [f"# Diagnosis of {data_dir}", "",
+             f"lsdjax.diagnose {__version__}; {len(effects)} candidate effects tested{_extensions(effects)}; {n} residual samples "
+             f"(3-DOF model of every leg and drop against stroke, main force, aux force and body acceleration, "
+             "each normalised by its noise rms estimated from the recording).", ""]
+    if getattr(dataset, "synthetic", False):
+        lines += ["**The dataset is SYNTHETIC** (its manifest says so).", ""]
+    lines += finding_lines(diag)
     if diag.unexplained is not None:
         u = diag.unexplained
         lines += ["", "## Beyond the catalogue", "",
