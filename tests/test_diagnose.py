@@ -116,6 +116,9 @@ def test_report_and_figures(bundled):
     assert f"{len(EFFECTS.split(','))} candidate effects tested" in text
     for png in ("mismatch_map.png", "residual_spectra.png", "overlays.png"):
         assert (bundled / png).stat().st_size > 10_000
+    # the --baseline file is an lsdjax.fit output with standard errors: they are propagated into the effect's
+    n = [int(x.split("(")[1].split()[0]) for x in _doc(bundled)["notes"] if "own errors propagated" in x]
+    assert n and n[0] >= 4
 
 
 def test_null_campaign_answers_none(null):

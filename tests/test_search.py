@@ -133,3 +133,36 @@ def test_a_pair_finding_reports_its_held_out_test_against_its_first_effect():
     assert "compliant_ground+transducer_dynamics predicts c1 with 5.0 % less chi-square than compliant_ground alone" in text
     assert "compliant_ground predicts c2 with 93.0 % less chi-square than the paper's model" in text
     assert "A partial finding" in text and "not run for pairs" not in text
+
+
+def test_baseline_errors_are_propagated_one_damper_parameter_at_a_time(monkeypatch):
+    """``_baseline_columns``: one column per propagated baseline parameter, ``dr/db`` times its standard
+    error by central differences; the discharge coefficient and a parameter known to worse than half its
+    value are left out."""
+    from types import SimpleNamespace
+
+    from lsdjax.params import load_parameter_set, default_config_path
+
+    base = load_parameter_set(default_config_path()).parameters("mean")
+    legs = {1: base, 2: base.replace(air_content=2.0 * float(base.damper.air_content))}
+    slope = {(1, "air_content"): 3.0, (2, "air_content"): -5.0, (1, "liquid_bulk_modulus_Pa"): 1e-9}
+
+    def residual(p):  # a linear toy residual of two samples per leg in each leg's own parameters
+        r = np.zeros(4)
+        for (d, name), k in slope.items():
+            v = float(getattr(p[d].damper, name))
+            r[2 * (d - 1)] += k * v
+            r[2 * (d - 1) + 1] += 0.5 * k * v
+        return r
+
+    monkeypatch.setattr(S.P, "make_data", lambda records, p, carries: p)
+    monkeypatch.setattr(S, "evaluate", lambda layout, rows, data, width: ([data], [True]))
+    monkeypatch.setattr(S, "_residual_np", lambda model, records: residual(model))
+    fit = SimpleNamespace(names=("x",), u=np.zeros(1))
+    errors = {1: {"air_content": 1e-6, "liquid_bulk_modulus_Pa": 1e6, "discharge_coefficient": 0.01},
+              2: {"air_content": 2e-6, "stick_damping_N_s_m": 1e9}}
+    cols = S._baseline_columns(None, fit, SimpleNamespace(legs=[1, 2]), 1, legs, errors, ())
+    assert len(cols) == 3  # Cd and the stick damping (error far beyond its value) left out
+    np.testing.assert_allclose(cols[0], [3e-6, 1.5e-6, 0, 0], rtol=1e-6)  # leg 1 air content
+    np.testing.assert_allclose(cols[1], [1e-3, 5e-4, 0, 0], rtol=1e-6)  # leg 1 bulk modulus
+    np.testing.assert_allclose(cols[2], [0, 0, -1e-5, -5e-6], rtol=1e-6)  # leg 2 air content

@@ -77,6 +77,23 @@ def baseline_sets_of(baseline: Union[ParameterSet, str, os.PathLike, dict, None]
     return {d: {k: float(getattr(p, k)) for k in IDENTIFIED} for d, p in baseline.dampers.items()}
 
 
+def baseline_errors_of(baseline) -> Optional[dict]:
+    """damper -> {parameter: standard error} of a baseline given as a ParameterSet, a params TOML or an
+    Identification (the file's ``[damper.N.std_error]`` tables, as ``lsdjax.fit`` writes them); ``None``
+    for a dict of sets, ``None``, or a set without errors."""
+    if baseline is None or isinstance(baseline, dict):
+        return None
+    if hasattr(baseline, "parameters") and isinstance(getattr(baseline, "parameters"), ParameterSet):
+        baseline = baseline.parameters
+    if not isinstance(baseline, ParameterSet):
+        from ..params import load_parameter_set
+
+        baseline = load_parameter_set(Path(baseline))
+    errors = {d: {k: float(v) for k, v in e.items() if k in IDENTIFIED and np.isfinite(v)}
+              for d, e in (baseline.std_error or {}).items()}
+    return {d: e for d, e in errors.items() if e} or None
+
+
 def _checkpointing(ck: Path, resume: bool, message):
     """``(stage_cache, iterations)`` of :func:`._run.diagnose_loop` that save into (and, with ``resume``,
     load from) the folder ``ck``: each finished stage as ``name.pkl``, each batched fit's last
@@ -164,13 +181,14 @@ def diagnose(dataset, *, effects: Union[str, Sequence[str]] = "all", baseline=No
         raise LsdjaxError("progress: expected True, False or an object with __call__(stage, iteration, cost) and message(text)")
     data = as_dataset(dataset)
     pset = as_parameter_set(config)
-    given = baseline_sets_of(baseline)
+    given, given_errors = baseline_sets_of(baseline), baseline_errors_of(baseline)
     ck = Path(checkpoint_dir) if checkpoint_dir is not None else None
     message = report.message if report is not None else (lambda text: None)
 
     stage_cache, iterations = _checkpointing(ck, resume, message) if ck is not None else (None, None)
     diag = diagnose_loop(data, pset.parameters("mean"), chosen, progress=report, message=message, stage_cache=stage_cache,
-                         max_iterations=max_iterations, given_sets=given, learn=learn, learn_steps=learn_steps,
+                         max_iterations=max_iterations, given_sets=given, given_errors=given_errors, learn=learn,
+                         learn_steps=learn_steps,
                          iterations=iterations, polish=polish, nuisances=nuisances, noise_model=noise_model)
     import dataclasses
 

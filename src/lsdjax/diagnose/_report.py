@@ -108,8 +108,13 @@ def word(note) -> str:
     if k == "polish_no_gain":
         return "the polishing fit (each damper's Cd free) did not lower the chi-square; the screening fit stands."
     if k == "standard_errors":
+        if v.get("propagated"):
+            return (f"standard errors scaled by the winner's reduced chi-square {v['reduced_chi2']:.3f}, with the baseline damper "
+                    f"sets' own errors propagated ({v['propagated']} parameters; the discharge coefficients re-estimated, "
+                    "parameters known to worse than half their value left out).")
         return (f"standard errors scaled by the winner's reduced chi-square {v['reduced_chi2']:.3f}; statistical only, and "
-                "conditional on the baseline damper sets (whose own errors they do not carry).")
+                "conditional on the baseline damper sets (whose own errors they do not carry: identified here, or given "
+                "without errors).")
     if k == "learned":
         return ("unexplained structure: " if v["significant"] else "no significant unexplained structure: ") + v["text"] + "."
     if k == "carried_exact":

@@ -433,9 +433,10 @@ class BaselineStage:
     params_by_leg: dict
     records: object
     carries: list
+    errors: Optional[dict] = None  # damper -> {parameter: standard error} of given sets, propagated into the errors
 
 
-def baseline_stage(loop: Loop, given_sets: Optional[dict]) -> BaselineStage:
+def baseline_stage(loop: Loop, given_sets: Optional[dict], given_errors: Optional[dict] = None) -> BaselineStage:
     """Each damper's set: given (``--baseline``) or identified by the stages of ``lsdjax.fit``; then the
     quasi-static tests carried along for every candidate they see (:func:`._carry.profile`)."""
     t0 = time.perf_counter()
@@ -479,7 +480,8 @@ def baseline_stage(loop: Loop, given_sets: Optional[dict]) -> BaselineStage:
         sets = quasi_static_reference(sets, carries)
         for c in carries:
             loop.said("baseline", C.describe(c, sets))
-    return BaselineStage(sets, loop.params_of(sets), records, carries)
+    errors = {d: dict(given_errors[d]) for d in legs if d in given_errors} if given_sets is not None and given_errors else None
+    return BaselineStage(sets, loop.params_of(sets), records, carries, errors)
 
 
 @dataclasses.dataclass
@@ -757,14 +759,15 @@ def name_stage(loop: Loop, b: BaselineStage, loc: LocateStage, pair: PairStage, 
             model = S.channels(layout, [pol], loc.data, width)[0][0]
         else:
             loop.note("name", "polish_no_gain")
-    se_idx, s2 = S.standard_errors(layout, best_fit, loc.data, b.records, width)
+    se_idx, s2, propagated = S.standard_errors(layout, best_fit, loc.data, b.records, width,
+                                               baseline=(b.params_by_leg, b.errors, b.carries) if b.errors else None)
     names = (["cd_scale"] + [f"{c}.{p}" for c, p in layout.entries]
              + [f"cd_factor_damper_{d}" for d in legs[1:1 + layout.leg_cd]])
     for i, e in se_idx.items():
         if i < len(names):
             values[names[i]] = float(best_fit.theta[i])
             se[names[i]] = e
-    loop.note("name", "standard_errors", reduced_chi2=s2)
+    loop.note("name", "standard_errors", reduced_chi2=s2, propagated=propagated)
     return NameStage(layout, width, best_fit, model, values, se)
 
 
@@ -819,6 +822,7 @@ def model_stage(loop: Loop, b: BaselineStage, loc: LocateStage, pair: PairStage,
 
 def diagnose_loop(dataset, base, effects: Sequence[str], *, progress: Optional[Callable] = None, message: Callable = print,
                   stage_cache: Optional[Callable] = None, max_iterations: int = 10, given_sets: Optional[dict] = None,
+                  given_errors: Optional[dict] = None,
                   learn: str = "auto", learn_steps: int = 150, iterations: Optional[Callable] = None, polish: bool = True,
                   nuisances=None, noise_model: str = "free fall") -> Diagnosis:
     """Run the whole loop on ``dataset`` for the catalogue ``effects``: the stages above, in order.
@@ -830,7 +834,8 @@ def diagnose_loop(dataset, base, effects: Sequence[str], *, progress: Optional[C
     ``polish``: refit the winner with each damper's discharge coefficient free (relative to the
     first damper's) before naming its values;
     ``given_sets`` (damper -> identified parameters, e.g. from an earlier ``lsdjax.fit``)
-    replaces the baseline identification; ``nuisances`` (:class:`lsdjax.nuisance.Nuisances`, default
+    replaces the baseline identification, and ``given_errors`` (damper -> {parameter: standard error})
+    are its errors, propagated into the found parameters' (:func:`._select.standard_errors`); ``nuisances`` (:class:`lsdjax.nuisance.Nuisances`, default
     offsets on every series and gains on the force transducers) and ``noise_model`` (``"free fall"``
     or ``"white"``) say how the residuals are formed (:func:`._problem.drop_records`); ``learn``: ``"auto"`` fits a learned residual term
     when the best model still leaves ``chi2/N > DISCOVER_IF_REDUCED_CHI2``, ``"always"``, ``"never"``.
@@ -839,7 +844,7 @@ def diagnose_loop(dataset, base, effects: Sequence[str], *, progress: Optional[C
     loop = Loop(dataset, base, list(effects), sorted({d for t in dataset.drops() for d in t.stroke_m}), max_iterations,
                 progress, message, stage_cache or (lambda name, fn: fn()), iterations,
                 Nuisances() if nuisances is None else nuisances, noise_model)
-    b = baseline_stage(loop, given_sets)
+    b = baseline_stage(loop, given_sets, given_errors)
     release_compiled()
     loc = locate_stage(loop, b)
     scr = screen_stage(loop, b, loc)

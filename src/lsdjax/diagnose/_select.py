@@ -277,14 +277,28 @@ def rrms_table(model: dict, records: P.DropRecords) -> dict:
     return table
 
 
-def standard_errors(layout: P.Layout, fit: MemberFit, data: P.Data, records: P.DropRecords, width: int):
+BASELINE_PROPAGATED_MAX_RELATIVE = 0.5  # a baseline parameter known to worse than this is not propagated (linearisation)
+
+
+def standard_errors(layout: P.Layout, fit: MemberFit, data: P.Data, records: P.DropRecords, width: int,
+                    baseline: Optional[tuple] = None):
     """Standard errors of a member's physical parameters, the Jacobian by central differences (through the
     already-compiled batched channel function).
 
     The larger, per parameter, of the Gauss-Newton errors scaled by the reduced chi-square and the
     sandwich ``A^-1 Omega A^-1`` (``A = J^T J``, ``Omega`` the Newey-West long-run covariance of the
     scores ``J_t r_t`` over each recorded series, :func:`lsdjax.data.long_run_covariance`): residual
-    correlation the whitening did not remove widens them, it never narrows them."""
+    correlation the whitening did not remove widens them, it never narrows them.
+
+    ``baseline``: ``(params_by_leg, errors, carries)`` with ``errors`` damper -> {parameter: standard
+    error} of the baseline sets the fit holds fixed (an earlier ``lsdjax.fit``'s).  Their errors are
+    then propagated too: the fitted parameters move with a baseline parameter ``b`` by
+    ``du/db = -A^-1 J^T dr/db`` (the implicit-function theorem on the normal equations), ``dr/db`` by
+    central differences of one standard error, one damper at a time; the variances add, the baseline
+    parameters taken as independent.  The discharge coefficient is not propagated (the fit's Cd
+    scales re-estimate it), nor a parameter whose error exceeds
+    :data:`BASELINE_PROPAGATED_MAX_RELATIVE` of its value.  Returns ``(errors, s2, propagated)`` with
+    ``propagated`` the number of baseline parameters carried."""
     member, _, k = members_arrays(layout, [fit.names], width)
     kk = int(k[0])
     h = 1e-3
@@ -305,11 +319,41 @@ def standard_errors(layout: P.Layout, fit: MemberFit, data: P.Data, records: P.D
     scores = (jac * r0[:, None]).reshape(-1, length, kk)
     sandwich = a_inv @ long_run_covariance(scores) @ a_inv
     var_u = np.maximum(s2 * np.diag(a_inv), np.diag(sandwich))
+    propagated = 0
+    if baseline is not None:
+        cols = _baseline_columns(layout, fit, records, width, *baseline)
+        if cols:
+            g = a_inv @ (jac.T @ np.stack(cols, axis=1))  # du per one standard error of each baseline parameter
+            var_u = var_u + np.sum(g * g, axis=1)
+            propagated = len(cols)
     idx = np.asarray(member.idx[0][:kk])
     lo, hi, lg = (np.asarray(x[0][:kk]) for x in (member.lo, member.hi, member.log))
     dtheta = np.asarray(jax.vmap(jax.grad(lambda u, a, b, c: P.to_physical(u, a, b, c)))(jnp.asarray(fit.u[:kk]), lo, hi, lg))
     se = np.abs(dtheta) * np.sqrt(np.maximum(var_u, 0.0))
-    return {int(i): float(e) for i, e in zip(idx, se)}, s2
+    return {int(i): float(e) for i, e in zip(idx, se)}, s2, propagated
+
+
+def _baseline_columns(layout: P.Layout, fit: MemberFit, records: P.DropRecords, width: int, params_by_leg: dict,
+                      errors: dict, carries) -> list:
+    """``dr/db`` times one standard error of ``b``, for every propagated baseline parameter (see
+    :func:`standard_errors`), by central differences through the compiled channel function."""
+    cols = []
+    for d in records.legs:
+        for name, e in sorted((errors or {}).get(d, {}).items()):
+            value = float(getattr(params_by_leg[d].damper, name))
+            if name == "discharge_coefficient" or not 0.0 < e <= BASELINE_PROPAGATED_MAX_RELATIVE * abs(value):
+                continue
+            rows = []
+            for sign in (+1.0, -1.0):
+                legs = dict(params_by_leg)
+                legs[d] = params_by_leg[d].replace(**{name: value + sign * e})
+                models, ok = evaluate(layout, [(fit.names, fit.u)], P.make_data(records, legs, carries), width)
+                if not ok[0]:
+                    break
+                rows.append(_residual_np(models[0], records))
+            if len(rows) == 2:
+                cols.append(0.5 * (rows[0] - rows[1]))
+    return cols
 
 
 def _residual_np(model: dict, records: P.DropRecords) -> np.ndarray:
