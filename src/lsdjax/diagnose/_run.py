@@ -759,6 +759,7 @@ def name_stage(loop: Loop, b: BaselineStage, loc: LocateStage, pair: PairStage, 
             model = S.channels(layout, [pol], loc.data, width)[0][0]
         else:
             loop.note("name", "polish_no_gain")
+    t = time.perf_counter()
     se_idx, s2, propagated = S.standard_errors(layout, best_fit, loc.data, b.records, width,
                                                baseline=(b.params_by_leg, b.errors, b.carries) if b.errors else None)
     names = (["cd_scale"] + [f"{c}.{p}" for c, p in layout.entries]
@@ -767,6 +768,7 @@ def name_stage(loop: Loop, b: BaselineStage, loc: LocateStage, pair: PairStage, 
         if i < len(names):
             values[names[i]] = float(best_fit.theta[i])
             se[names[i]] = e
+    loop.timings["standard errors"] = time.perf_counter() - t
     loop.note("name", "standard_errors", reduced_chi2=s2, propagated=propagated)
     return NameStage(layout, width, best_fit, model, values, se)
 
