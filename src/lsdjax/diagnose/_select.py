@@ -336,24 +336,25 @@ def standard_errors(layout: P.Layout, fit: MemberFit, data: P.Data, records: P.D
 def _baseline_columns(layout: P.Layout, fit: MemberFit, records: P.DropRecords, width: int, params_by_leg: dict,
                       errors: dict, carries) -> list:
     """``dr/db`` times one standard error of ``b``, for every propagated baseline parameter (see
-    :func:`standard_errors`), by central differences through the compiled channel function."""
-    cols = []
+    :func:`standard_errors`), by central differences through the compiled channel function,
+    :data:`WORKERS` evaluations at once."""
+    jobs = []
     for d in records.legs:
         for name, e in sorted((errors or {}).get(d, {}).items()):
             value = float(getattr(params_by_leg[d].damper, name))
-            if name == "discharge_coefficient" or not 0.0 < e <= BASELINE_PROPAGATED_MAX_RELATIVE * abs(value):
-                continue
-            rows = []
-            for sign in (+1.0, -1.0):
-                legs = dict(params_by_leg)
-                legs[d] = params_by_leg[d].replace(**{name: value + sign * e})
-                models, ok = evaluate(layout, [(fit.names, fit.u)], P.make_data(records, legs, carries), width)
-                if not ok[0]:
-                    break
-                rows.append(_residual_np(models[0], records))
-            if len(rows) == 2:
-                cols.append(0.5 * (rows[0] - rows[1]))
-    return cols
+            if name != "discharge_coefficient" and 0.0 < e <= BASELINE_PROPAGATED_MAX_RELATIVE * abs(value):
+                jobs += [(d, name, value + sign * e) for sign in (+1.0, -1.0)]
+
+    def residual(job):
+        d, name, v = job
+        legs = dict(params_by_leg)
+        legs[d] = params_by_leg[d].replace(**{name: v})
+        models, ok = evaluate(layout, [(fit.names, fit.u)], P.make_data(records, legs, carries), width)
+        return _residual_np(models[0], records) if ok[0] else None
+
+    with ThreadPoolExecutor(max_workers=WORKERS) as pool:
+        rows = list(pool.map(residual, jobs))
+    return [0.5 * (rows[i] - rows[i + 1]) for i in range(0, len(rows), 2) if rows[i] is not None and rows[i + 1] is not None]
 
 
 def _residual_np(model: dict, records: P.DropRecords) -> np.ndarray:
