@@ -63,18 +63,23 @@ def check_options(*, max_iterations, learn, learn_steps, cli: bool = False):
         raise LsdjaxError(f"{name('learn')} {learn!r}: choose from {', '.join(LEARN)}")
 
 
+def _as_baseline_set(baseline):
+    """A baseline given as a ParameterSet, a params TOML or an Identification, as a ParameterSet (read once)."""
+    if hasattr(baseline, "parameters") and isinstance(getattr(baseline, "parameters"), ParameterSet):
+        return baseline.parameters  # an Identification
+    if isinstance(baseline, ParameterSet):
+        return baseline
+    from ..params import load_parameter_set
+
+    return load_parameter_set(Path(baseline))
+
+
 def baseline_sets_of(baseline: Union[ParameterSet, str, os.PathLike, dict, None]) -> Optional[dict]:
     """damper -> identified parameters, from a ParameterSet, a params TOML (an earlier ``lsdjax.fit``),
     an :class:`lsdjax.fit.Identification` or such a dict; ``None`` stays ``None``."""
     if baseline is None or isinstance(baseline, dict):
         return baseline
-    if hasattr(baseline, "parameters") and isinstance(getattr(baseline, "parameters"), ParameterSet):
-        baseline = baseline.parameters  # an Identification
-    if not isinstance(baseline, ParameterSet):
-        from ..params import load_parameter_set
-
-        baseline = load_parameter_set(Path(baseline))
-    return {d: {k: float(getattr(p, k)) for k in IDENTIFIED} for d, p in baseline.dampers.items()}
+    return {d: {k: float(getattr(p, k)) for k in IDENTIFIED} for d, p in _as_baseline_set(baseline).dampers.items()}
 
 
 def baseline_errors_of(baseline) -> Optional[dict]:
@@ -83,14 +88,8 @@ def baseline_errors_of(baseline) -> Optional[dict]:
     for a dict of sets, ``None``, or a set without errors."""
     if baseline is None or isinstance(baseline, dict):
         return None
-    if hasattr(baseline, "parameters") and isinstance(getattr(baseline, "parameters"), ParameterSet):
-        baseline = baseline.parameters
-    if not isinstance(baseline, ParameterSet):
-        from ..params import load_parameter_set
-
-        baseline = load_parameter_set(Path(baseline))
     errors = {d: {k: float(v) for k, v in e.items() if k in IDENTIFIED and np.isfinite(v)}
-              for d, e in (baseline.std_error or {}).items()}
+              for d, e in (_as_baseline_set(baseline).std_error or {}).items()}
     return {d: e for d, e in errors.items() if e} or None
 
 
@@ -181,6 +180,7 @@ def diagnose(dataset, *, effects: Union[str, Sequence[str]] = "all", baseline=No
         raise LsdjaxError("progress: expected True, False or an object with __call__(stage, iteration, cost) and message(text)")
     data = as_dataset(dataset)
     pset = as_parameter_set(config)
+    baseline = baseline if baseline is None or isinstance(baseline, dict) else _as_baseline_set(baseline)  # read once
     given, given_errors = baseline_sets_of(baseline), baseline_errors_of(baseline)
     ck = Path(checkpoint_dir) if checkpoint_dir is not None else None
     message = report.message if report is not None else (lambda text: None)
