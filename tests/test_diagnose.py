@@ -140,6 +140,7 @@ def test_resume_reuses_checkpoints(bundled, baseline, capsys):
     assert main(["--out", str(bundled), "--effects", EFFECTS, "--resume", "--baseline", baseline, *FAST]) == 0
     err = capsys.readouterr().err
     assert "screen: continuing from iteration" in err and "heldout: loaded from checkpoint" in err
+    assert "errors: loaded from checkpoint" in err  # the standard errors are a stage of their own
     after = (bundled / "diagnosis.toml").read_text()
     assert tomllib.loads(after)["finding"] == tomllib.loads(before)["finding"]
     assert tomllib.loads(after)["ranking"] == tomllib.loads(before)["ranking"]
