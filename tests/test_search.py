@@ -166,3 +166,42 @@ def test_baseline_errors_are_propagated_one_damper_parameter_at_a_time(monkeypat
     np.testing.assert_allclose(cols[0], [3e-6, 1.5e-6, 0, 0], rtol=1e-6)  # leg 1 air content
     np.testing.assert_allclose(cols[1], [1e-3, 5e-4, 0, 0], rtol=1e-6)  # leg 1 bulk modulus
     np.testing.assert_allclose(cols[2], [0, 0, -1e-5, -5e-6], rtol=1e-6)  # leg 2 air content
+
+
+def test_a_pair_that_stays_partial_is_a_tentative_second_effect():
+    """A second effect whose pair still leaves chi2/N above the partial limit is not named: the single
+    effect is the finding, and the report, diagnosis.toml's reader (``Diagnosis.tentative``) and the
+    note's sentence say which second effect was found and why it was not named."""
+    from types import SimpleNamespace
+
+    from lsdjax.diagnose import _report, _run
+
+    n = 1000
+    ch = {"stroke_m": 1.0, "main_force_N": 1.0, "aux_force_N": 1.0, "accel_m_s2": 1.0}
+
+    def score(label, chi2, k, gains):
+        return S.Score(label, tuple(label.split("+")), k, chi2 * n, 0.0, 0.0, gains, True, False, True, {},
+                       {c: chi2 * n / 4 for c in ch})
+
+    base = score("baseline", 157.0, 0, {})
+    single = score("compliant_ground", 7.17, 3, {"c1->c2": 0.93, "c2->c1": 0.927})
+    note = _run.Note("pairs", "pair_tentative", dict(reduced_chi2=7.17, single="compliant_ground",
+                                                     pair="compliant_ground+transducer_dynamics", pair_reduced_chi2=4.57,
+                                                     limit=_run.PARTIAL_IF_REDUCED_CHI2, delta_bic=-1.69e5,
+                                                     gains={"c1->c2": 0.12, "c2->c1": 0.05}))
+    other = _run.Note("pairs", "pair_not_reproducible", dict(pair="compliant_ground+transducer_resonance", delta_bic=-2e5,
+                                                             gains={"c1->c2": -0.1}))
+    assert _run.Diagnosis.tentative.fget(SimpleNamespace(notes=[other])) is None
+    tentative = _run.Diagnosis.tentative.fget(SimpleNamespace(notes=[other, note]))
+    assert tentative["pair"] == "compliant_ground+transducer_dynamics" and tentative["pair_reduced_chi2"] == 4.57
+    diag = SimpleNamespace(finding=single.label, ranking=[base, single], combination=[single], n_residuals=n,
+                           heldout_by_channel={}, explained=_run.explained(base.chi2, single.chi2, n), quasi_static_check={},
+                           winner_values={}, winner_std_error={}, damper_sets={}, baseline_sets={}, tentative=tentative)
+    diag.partial = diag.explained["partial"]
+    text = "\n".join(_report.finding_lines(diag))
+    assert text.startswith("## Finding\n\n**compliant_ground**")
+    assert "A tentative second effect**: compliant_ground+transducer_dynamics lowers chi2/N from 7.17 to 4.57" in text
+    assert "it is not named" in text and "A partial finding" in text
+    sentence = str(note)
+    assert "still leaves chi2/N above 2" in sentence and "form error of compliant_ground" in sentence
+    assert "c1->c2 12.0 %" in sentence

@@ -91,7 +91,8 @@ def _run(args, progress) -> int:
     files = diag.save(out)
     finish_checkpoints(ck)
     progress.message(f"finding: {diag.finding}" + (f" (partial: chi2/N {diag.explained['chi2_per_sample_after']:.3g} left)"
-                                                  if diag.partial else ""))
+                                                  if diag.partial else "")
+                     + (f"; tentative second effect: {diag.tentative['pair']}" if diag.tentative else ""))
     for line in diag.located.findings[:3]:
         progress.message(f"located: {line}")
     progress.message(f"wrote {', '.join(str(f) for f in files)} ({diag.timings['total']:.0f} s)")

@@ -97,6 +97,12 @@ def word(note) -> str:
         return (f"{v['label']} lowers the criterion by {-v['delta_bic']:.0f} but leaves channels worse than the model it is "
                 f"added to did, beyond their noise ({worse}): a physical effect that spoils them is not the "
                 "explanation; ranked below those that do not, not named.")
+    if k == "pair_tentative":
+        words = ", ".join(f"{key} {100 * g:.1f} %" for key, g in (v.get("gains") or {}).items())
+        return (f"{v['pair']} lowers the criterion by a further {-v['delta_bic']:.0f} (chi2/N {v['reduced_chi2']:.2f} -> "
+                f"{v['pair_reduced_chi2']:.2f}{'; held-out gains ' + words if words else ''}), but the pair still leaves chi2/N "
+                f"above {v['limit']:g}: its second effect may stand in for the form error of {v['single']} rather than be "
+                "missing physics, so it is a tentative second effect, not named.")
     if k == "pair_not_reproducible":
         words = ", ".join(f"{key} {100 * g:.1f} %" for key, g in v["gains"].items())
         return (f"{v['pair']} lowers the criterion by {-v['delta_bic']:.0f} in-sample but does not predict the other drop "
@@ -168,6 +174,10 @@ def toml_document(diag, data_dir, effects) -> dict:
     }
     if diag.explained:
         doc["explained"] = dict(diag.explained)
+    if getattr(diag, "tentative", None) is not None:
+        t = diag.tentative
+        doc["tentative"] = {"pair": t["pair"], "chi2_per_sample_single": float(t["reduced_chi2"]),
+                            "chi2_per_sample_pair": float(t["pair_reduced_chi2"]), "delta_bic": float(t["delta_bic"])}
     if diag.unexplained is not None:
         u = diag.unexplained
         doc["unexplained"] = {"significant": u.significant, "port": u.port, "inputs": list(u.inputs),
@@ -235,6 +245,12 @@ def finding_lines(diag) -> list[str]:
         lines += [f"**{diag.finding}**" + (f" ({CATALOGUE[diag.finding].title})" if diag.finding in CATALOGUE else ""), ""]
         if diag.partial:
             lines += [partial_line(diag.explained, diag.finding), ""]
+        t = getattr(diag, "tentative", None)
+        if t is not None:
+            lines += [f"**A tentative second effect**: {t['pair']} lowers chi2/N from {t['reduced_chi2']:.3g} to "
+                      f"{t['pair_reduced_chi2']:.3g} and predicts the other drop condition, but the pair still leaves chi2/N "
+                      f"above {t['limit']:g}: the second effect may stand in for the form error of {t['single']}; "
+                      "it is not named.", ""]
         if w is not None:
             lines.append(criterion_line(diag.ranking[0], w, diag.combination, n))
             single = diag.combination[0] if diag.combination and any(w is s for s in diag.combination) else None

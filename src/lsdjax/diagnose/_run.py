@@ -66,6 +66,12 @@ class Diagnosis:
     explained: dict = dataclasses.field(default_factory=dict)  # how much of the baseline's excess the finding removes (:func:`explained`)
 
     @property
+    def tentative(self) -> Optional[dict]:
+        """A second effect the pair stage found but did not name because the pair still left chi2/N above
+        :data:`PARTIAL_IF_REDUCED_CHI2` (its note's values: ``pair``, ``pair_reduced_chi2``, ...), or None."""
+        return next((dict(n.values) for n in self.notes if n.kind == "pair_tentative"), None)
+
+    @property
     def partial(self) -> bool:
         """The finding leaves chi2/N above :data:`PARTIAL_IF_REDUCED_CHI2`: it explains part of the mismatch only."""
         return bool(self.explained.get("partial", False))
@@ -656,7 +662,10 @@ class PairStage:
 
 def pair_stage(loop: Loop, b: BaselineStage, loc: LocateStage, scr: ScreenStage, held: HeldoutStage) -> PairStage:
     """Where the winner leaves chi2/N above :data:`COMBINE_IF_REDUCED_CHI2`, fit it with each second effect
-    (its extensions and the best other screened candidates) and keep a pair the criterion prefers."""
+    (its extensions and the best other screened candidates) and keep a pair the criterion prefers and the
+    held-out test reproduces, unless the pair itself still leaves chi2/N above
+    :data:`PARTIAL_IF_REDUCED_CHI2`: such a pair is only noted as tentative (``pair_tentative``) and the
+    winner stands alone."""
     n = b.records.n_residuals
     winner = held.winner
     if winner is None:
@@ -716,6 +725,14 @@ def pair_stage(loop: Loop, b: BaselineStage, loc: LocateStage, scr: ScreenStage,
         second = passing[0]
     loop.timings["pair fits"] = time.perf_counter() - t
     if second is None:
+        return PairStage(winner, best_fit, loc.width, model, pscore)
+    pair_red = pfits[pairs.index(second.names)].chi2 / n
+    if pair_red > PARTIAL_IF_REDUCED_CHI2:
+        # a pair that still leaves a partial fit is not asserted: its second effect may stand in for the first's
+        # form error (a flexible partner lowers any large systematic misfit, reproducibly) rather than be physics
+        loop.note("pairs", "pair_tentative", reduced_chi2=red, single=winner.label, pair=second.label,
+                  pair_reduced_chi2=pair_red, limit=PARTIAL_IF_REDUCED_CHI2, delta_bic=second.delta_bic,
+                  gains=second.heldout_gain)
         return PairStage(winner, best_fit, loc.width, model, pscore)
     loop.note("pairs", "pair", reduced_chi2=red, single=winner.label, pair=second.label, delta_bic=second.delta_bic)
     return PairStage(second, pfits[pairs.index(second.names)], w2, pair_models[pairs.index(second.names)], pscore)
