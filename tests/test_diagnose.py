@@ -119,6 +119,8 @@ def test_report_and_figures(bundled):
     # the --baseline file is an lsdjax.fit output with standard errors: they are propagated into the effect's
     n = [int(x.split("(")[1].split()[0]) for x in _doc(bundled)["notes"] if "own errors propagated" in x]
     assert n and n[0] >= 4
+    # with their correlation within each damper, which the file carries too ([lsdjax.correlation.damper_N])
+    assert any("with their correlation within each damper" in x for x in _doc(bundled)["notes"])
 
 
 def test_null_campaign_answers_none(null):

@@ -143,6 +143,27 @@ def test_python_api_matches_the_command_line(fitted, tmp_path):
     assert float(saved.dampers[1].air_content) == pytest.approx(ident.sets[1]["air_content"], rel=1e-12)
 
 
+def test_params_toml_carries_each_dampers_correlation(fitted):
+    """``[lsdjax.correlation.damper_N]``: the quasi-static stage's correlation of each damper's seven
+    parameters, symmetric with a unit diagonal, read back by the diagnosis (``--baseline``); the
+    compressibility parameters, fitted to one pressure-volume curve, are strongly correlated."""
+    import numpy as np
+
+    from lsdjax.diagnose._api import baseline_correlations_of
+
+    out, _ = fitted
+    corr = baseline_correlations_of(out / "params.toml")
+    assert sorted(corr) == [1, 2, 3, 4]
+    for d, c in corr.items():
+        m = np.asarray(c["matrix"])
+        assert c["names"] == list(L.fit.QS_NAMES) and m.shape == (7, 7)
+        np.testing.assert_allclose(m, m.T, atol=1e-12)
+        np.testing.assert_allclose(np.diag(m), 1.0, atol=1e-12)
+        assert np.all(np.linalg.eigvalsh(m) > -1e-9)  # a correlation matrix: positive semi-definite
+        i, j = c["names"].index("air_content"), c["names"].index("liquid_bulk_modulus_Pa")
+        assert abs(m[i, j]) > 0.3, (d, m[i, j])
+
+
 def test_offsets_are_reported_and_none_is_significant_on_a_zeroed_campaign(fitted):
     out, _ = fitted
     report = (out / "report.md").read_text()

@@ -161,8 +161,9 @@ def test_baseline_errors_are_propagated_one_damper_parameter_at_a_time(monkeypat
     fit = SimpleNamespace(names=("x",), u=np.zeros(1))
     errors = {1: {"air_content": 1e-6, "liquid_bulk_modulus_Pa": 1e6, "discharge_coefficient": 0.01},
               2: {"air_content": 2e-6, "stick_damping_N_s_m": 1e9}}
-    cols = S._baseline_columns(None, fit, SimpleNamespace(legs=[1, 2]), 1, legs, errors, ())
+    cols, labels = S._baseline_columns(None, fit, SimpleNamespace(legs=[1, 2]), 1, legs, errors, ())
     assert len(cols) == 3  # Cd and the stick damping (error far beyond its value) left out
+    assert labels == [(1, "air_content"), (1, "liquid_bulk_modulus_Pa"), (2, "air_content")]
     np.testing.assert_allclose(cols[0], [3e-6, 1.5e-6, 0, 0], rtol=1e-6)  # leg 1 air content
     np.testing.assert_allclose(cols[1], [1e-3, 5e-4, 0, 0], rtol=1e-6)  # leg 1 bulk modulus
     np.testing.assert_allclose(cols[2], [0, 0, -1e-5, -5e-6], rtol=1e-6)  # leg 2 air content
@@ -205,3 +206,59 @@ def test_a_pair_that_stays_partial_is_a_tentative_second_effect():
     sentence = str(note)
     assert "still leaves chi2/N above 2" in sentence and "form error of compliant_ground" in sentence
     assert "c1->c2 12.0 %" in sentence
+
+
+def test_the_baseline_errors_add_with_their_correlation_within_a_damper():
+    """``propagated_variance``: ``diag(G R G^T)``, ``R`` block-diagonal over the dampers; without a
+    correlation (or for a pair the table does not name) the variances add; fully correlated columns add
+    as amplitudes, anti-correlated ones cancel; another damper's columns never mix in."""
+    g = np.array([[1.0, 2.0, 3.0], [0.5, -0.5, 1.0]])
+    labels = [(1, "air_content"), (1, "liquid_bulk_modulus_Pa"), (2, "air_content")]
+    np.testing.assert_allclose(S.propagated_variance(g, labels), np.sum(g * g, axis=1), rtol=1e-14)
+
+    def corr(rho):
+        return {1: {"names": ["liquid_bulk_modulus_Pa", "air_content", "bulk_modulus_slope"],
+                    "matrix": [[1.0, rho, 0.3], [rho, 1.0, 0.2], [0.3, 0.2, 1.0]]},
+                2: {"names": ["air_content"], "matrix": [[1.0]]}}
+
+    np.testing.assert_allclose(S.propagated_variance(g, labels, corr(1.0)), [(1 + 2) ** 2 + 9, 0.0 + 1.0], rtol=1e-14)
+    np.testing.assert_allclose(S.propagated_variance(g, labels, corr(-1.0)), [(1 - 2) ** 2 + 9, 1.0 ** 2 + 1.0], rtol=1e-14)
+    half = S.propagated_variance(g, labels, corr(0.5))
+    np.testing.assert_allclose(half, [1 + 4 + 2 * 0.5 * 2 + 9, 0.25 + 0.25 - 2 * 0.5 * 0.25 + 1], rtol=1e-14)
+
+
+def test_a_baseline_correlation_table_is_read_and_a_malformed_one_named(tmp_path):
+    """``baseline_correlations_of`` reads ``[lsdjax.correlation.damper_N]`` from a params file; a table
+    that is not square, names a parameter lsdjax does not identify, or holds an entry beyond 1 is an
+    error naming the table; a file without one gives None."""
+    import copy
+    import dataclasses
+
+    import pytest
+
+    from lsdjax.diagnose._api import baseline_correlations_of
+    from lsdjax.errors import LsdjaxError
+    from lsdjax.params import default_config_path, load_parameter_set, save_parameter_set
+
+    base = load_parameter_set(default_config_path())
+    assert baseline_correlations_of(base) is None
+
+    def with_table(table, name):
+        extra = copy.deepcopy(base.extra or {})
+        extra.setdefault("lsdjax", {})["correlation"] = table
+        save_parameter_set(dataclasses.replace(base, extra=extra), tmp_path / name)
+        return tmp_path / name
+
+    good = with_table({"damper_2": {"names": ["air_content", "bulk_modulus_slope"], "matrix": [[1.0, -0.8], [-0.8, 1.0]]}},
+                      "good.toml")
+    assert baseline_correlations_of(good) == {2: {"names": ["air_content", "bulk_modulus_slope"],
+                                                  "matrix": [[1.0, -0.8], [-0.8, 1.0]]}}
+    for i, (table, needle) in enumerate([
+        ({"damper_1": {"names": ["air_content"], "matrix": [[1.0, 0.2]]}}, "must be 1 x 1"),
+        ({"damper_1": {"names": ["warp_factor"], "matrix": [[1.0]]}}, "warp_factor"),
+        ({"damper_1": {"names": ["air_content", "bulk_modulus_slope"], "matrix": [[1.0, 1.5], [1.5, 1.0]]}}, "[-1, 1]"),
+        ({"damper_1": {"matrix": [[1.0]]}}, "needs 'names'"),
+    ]):
+        with pytest.raises(LsdjaxError) as err:
+            baseline_correlations_of(with_table(table, f"bad{i}.toml"))
+        assert "[lsdjax.correlation.damper_1]" in str(err.value) and needle in str(err.value), str(err.value)

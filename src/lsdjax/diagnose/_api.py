@@ -93,6 +93,34 @@ def baseline_errors_of(baseline) -> Optional[dict]:
     return {d: e for d, e in errors.items() if e} or None
 
 
+def baseline_correlations_of(baseline) -> Optional[dict]:
+    """damper -> ``{"names": [...], "matrix": [[...]]}``: the correlation of a baseline's parameters within
+    each damper, from a params TOML, ParameterSet or Identification that carries them (``lsdjax.fit``'s
+    ``[lsdjax.correlation.damper_N]``); ``None`` where it carries none.  A malformed table (not square,
+    names it does not identify, entries outside [-1, 1]) is an error naming it."""
+    if baseline is None or isinstance(baseline, dict):
+        return None
+    table = ((_as_baseline_set(baseline).extra or {}).get("lsdjax", {}) or {}).get("correlation")
+    if not table:
+        return None
+    out = {}
+    for key, c in table.items():
+        where = f"--baseline [lsdjax.correlation.{key}]"
+        try:
+            d = int(str(key).removeprefix("damper_"))
+            names = [str(n) for n in c["names"]]
+            m = np.asarray(c["matrix"], dtype=np.float64)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise LsdjaxError(f"{where}: needs 'names' and a numeric 'matrix' ({exc})") from None
+        if m.shape != (len(names), len(names)) or not np.all(np.isfinite(m)) or np.any(np.abs(m) > 1.0 + 1e-9):
+            raise LsdjaxError(f"{where}: the matrix must be {len(names)} x {len(names)}, finite, with entries in [-1, 1]")
+        unknown = [n for n in names if n not in IDENTIFIED]
+        if unknown:
+            raise LsdjaxError(f"{where}: {unknown} are not identified damper parameters")
+        out[d] = {"names": names, "matrix": m.tolist()}
+    return out or None
+
+
 def _checkpointing(ck: Path, resume: bool, message):
     """``(stage_cache, iterations)`` of :func:`._run.diagnose_loop` that save into (and, with ``resume``,
     load from) the folder ``ck``: each finished stage as ``name.pkl``, each batched fit's last
@@ -182,12 +210,14 @@ def diagnose(dataset, *, effects: Union[str, Sequence[str]] = "all", baseline=No
     pset = as_parameter_set(config)
     baseline = baseline if baseline is None or isinstance(baseline, dict) else _as_baseline_set(baseline)  # read once
     given, given_errors = baseline_sets_of(baseline), baseline_errors_of(baseline)
+    given_correlations = baseline_correlations_of(baseline)
     ck = Path(checkpoint_dir) if checkpoint_dir is not None else None
     message = report.message if report is not None else (lambda text: None)
 
     stage_cache, iterations = _checkpointing(ck, resume, message) if ck is not None else (None, None)
     diag = diagnose_loop(data, pset.parameters("mean"), chosen, progress=report, message=message, stage_cache=stage_cache,
-                         max_iterations=max_iterations, given_sets=given, given_errors=given_errors, learn=learn,
+                         max_iterations=max_iterations, given_sets=given, given_errors=given_errors,
+                         given_correlations=given_correlations, learn=learn,
                          learn_steps=learn_steps,
                          iterations=iterations, polish=polish, nuisances=nuisances, noise_model=noise_model)
     import dataclasses

@@ -116,8 +116,9 @@ def word(note) -> str:
     if k == "standard_errors":
         if v.get("propagated"):
             return (f"standard errors scaled by the winner's reduced chi-square {v['reduced_chi2']:.3f}, with the baseline damper "
-                    f"sets' own errors propagated ({v['propagated']} parameters; the discharge coefficients re-estimated, "
-                    "parameters known to worse than half their value left out).")
+                    f"sets' own errors propagated ({v['propagated']} parameters"
+                    + (", with their correlation within each damper" if v.get("correlated") else ", taken as independent")
+                    + "; the discharge coefficients re-estimated, parameters known to worse than half their value left out).")
         return (f"standard errors scaled by the winner's reduced chi-square {v['reduced_chi2']:.3f}; statistical only, and "
                 "conditional on the baseline damper sets (whose own errors they do not carry: identified here, or given "
                 "without errors).")

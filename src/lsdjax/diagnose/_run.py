@@ -440,9 +440,11 @@ class BaselineStage:
     records: object
     carries: list
     errors: Optional[dict] = None  # damper -> {parameter: standard error} of given sets, propagated into the errors
+    correlations: Optional[dict] = None  # damper -> {"names", "matrix"}: the given sets' correlation within a damper
 
 
-def baseline_stage(loop: Loop, given_sets: Optional[dict], given_errors: Optional[dict] = None) -> BaselineStage:
+def baseline_stage(loop: Loop, given_sets: Optional[dict], given_errors: Optional[dict] = None,
+                   given_correlations: Optional[dict] = None) -> BaselineStage:
     """Each damper's set: given (``--baseline``) or identified by the stages of ``lsdjax.fit``; then the
     quasi-static tests carried along for every candidate they see (:func:`._carry.profile`)."""
     t0 = time.perf_counter()
@@ -487,7 +489,8 @@ def baseline_stage(loop: Loop, given_sets: Optional[dict], given_errors: Optiona
         for c in carries:
             loop.said("baseline", C.describe(c, sets))
     errors = {d: dict(given_errors[d]) for d in legs if d in given_errors} if given_sets is not None and given_errors else None
-    return BaselineStage(sets, loop.params_of(sets), records, carries, errors)
+    corr = ({d: given_correlations[d] for d in legs if d in given_correlations} or None) if errors and given_correlations else None
+    return BaselineStage(sets, loop.params_of(sets), records, carries, errors, corr)
 
 
 @dataclasses.dataclass
@@ -779,7 +782,7 @@ def name_stage(loop: Loop, b: BaselineStage, loc: LocateStage, pair: PairStage, 
     t = time.perf_counter()
     se_idx, s2, propagated = loop.run("errors", lambda: S.standard_errors(
         layout, best_fit, loc.data, b.records, width,
-        baseline=(b.params_by_leg, b.errors, b.carries) if b.errors else None))
+        baseline=(b.params_by_leg, b.errors, b.carries, b.correlations) if b.errors else None))
     names = (["cd_scale"] + [f"{c}.{p}" for c, p in layout.entries]
              + [f"cd_factor_damper_{d}" for d in legs[1:1 + layout.leg_cd]])
     for i, e in se_idx.items():
@@ -787,7 +790,7 @@ def name_stage(loop: Loop, b: BaselineStage, loc: LocateStage, pair: PairStage, 
             values[names[i]] = float(best_fit.theta[i])
             se[names[i]] = e
     loop.timings["standard errors"] = time.perf_counter() - t
-    loop.note("name", "standard_errors", reduced_chi2=s2, propagated=propagated)
+    loop.note("name", "standard_errors", reduced_chi2=s2, propagated=propagated, correlated=bool(propagated and b.correlations))
     return NameStage(layout, width, best_fit, model, values, se)
 
 
@@ -842,7 +845,7 @@ def model_stage(loop: Loop, b: BaselineStage, loc: LocateStage, pair: PairStage,
 
 def diagnose_loop(dataset, base, effects: Sequence[str], *, progress: Optional[Callable] = None, message: Callable = print,
                   stage_cache: Optional[Callable] = None, max_iterations: int = 10, given_sets: Optional[dict] = None,
-                  given_errors: Optional[dict] = None,
+                  given_errors: Optional[dict] = None, given_correlations: Optional[dict] = None,
                   learn: str = "auto", learn_steps: int = 150, iterations: Optional[Callable] = None, polish: bool = True,
                   nuisances=None, noise_model: str = "free fall") -> Diagnosis:
     """Run the whole loop on ``dataset`` for the catalogue ``effects``: the stages above, in order.
@@ -855,7 +858,9 @@ def diagnose_loop(dataset, base, effects: Sequence[str], *, progress: Optional[C
     first damper's) before naming its values;
     ``given_sets`` (damper -> identified parameters, e.g. from an earlier ``lsdjax.fit``)
     replaces the baseline identification, and ``given_errors`` (damper -> {parameter: standard error})
-    are its errors, propagated into the found parameters' (:func:`._select.standard_errors`); ``nuisances`` (:class:`lsdjax.nuisance.Nuisances`, default
+    are its errors, propagated into the found parameters' (:func:`._select.standard_errors`) with their
+    correlation within each damper, ``given_correlations`` (damper -> ``{"names", "matrix"}``, as
+    ``lsdjax.fit`` writes them), where given; ``nuisances`` (:class:`lsdjax.nuisance.Nuisances`, default
     offsets on every series and gains on the force transducers) and ``noise_model`` (``"free fall"``
     or ``"white"``) say how the residuals are formed (:func:`._problem.drop_records`); ``learn``: ``"auto"`` fits a learned residual term
     when the best model still leaves ``chi2/N > DISCOVER_IF_REDUCED_CHI2``, ``"always"``, ``"never"``.
@@ -864,7 +869,7 @@ def diagnose_loop(dataset, base, effects: Sequence[str], *, progress: Optional[C
     loop = Loop(dataset, base, list(effects), sorted({d for t in dataset.drops() for d in t.stroke_m}), max_iterations,
                 progress, message, stage_cache or (lambda name, fn: fn()), iterations,
                 Nuisances() if nuisances is None else nuisances, noise_model)
-    b = baseline_stage(loop, given_sets, given_errors)
+    b = baseline_stage(loop, given_sets, given_errors, given_correlations)
     release_compiled()
     loc = locate_stage(loop, b)
     scr = screen_stage(loop, b, loc)

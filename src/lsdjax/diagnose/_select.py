@@ -290,12 +290,14 @@ def standard_errors(layout: P.Layout, fit: MemberFit, data: P.Data, records: P.D
     scores ``J_t r_t`` over each recorded series, :func:`lsdjax.data.long_run_covariance`): residual
     correlation the whitening did not remove widens them, it never narrows them.
 
-    ``baseline``: ``(params_by_leg, errors, carries)`` with ``errors`` damper -> {parameter: standard
-    error} of the baseline sets the fit holds fixed (an earlier ``lsdjax.fit``'s).  Their errors are
-    then propagated too: the fitted parameters move with a baseline parameter ``b`` by
-    ``du/db = -A^-1 J^T dr/db`` (the implicit-function theorem on the normal equations), ``dr/db`` by
-    central differences of one standard error, one damper at a time; the variances add, the baseline
-    parameters taken as independent.  The discharge coefficient is not propagated (the fit's Cd
+    ``baseline``: ``(params_by_leg, errors, carries[, correlations])`` with ``errors`` damper ->
+    {parameter: standard error} of the baseline sets the fit holds fixed (an earlier ``lsdjax.fit``'s)
+    and ``correlations`` (optional) damper -> ``{"names", "matrix"}``, their correlation within each
+    damper.  Their errors are then propagated too: the fitted parameters move with a baseline parameter
+    ``b`` by ``du/db = -A^-1 J^T dr/db`` (the implicit-function theorem on the normal equations),
+    ``dr/db`` by central differences of one standard error, one damper at a time; the dampers are
+    independent (separate tests), a damper's parameters correlated as given, else independent
+    (:func:`propagated_variance`).  The discharge coefficient is not propagated (the fit's Cd
     scales re-estimate it), nor a parameter whose error exceeds
     :data:`BASELINE_PROPAGATED_MAX_RELATIVE` of its value.  Returns ``(errors, s2, propagated)`` with
     ``propagated`` the number of baseline parameters carried."""
@@ -321,10 +323,11 @@ def standard_errors(layout: P.Layout, fit: MemberFit, data: P.Data, records: P.D
     var_u = np.maximum(s2 * np.diag(a_inv), np.diag(sandwich))
     propagated = 0
     if baseline is not None:
-        cols = _baseline_columns(layout, fit, records, width, *baseline)
+        params_by_leg, errors, carries, *rest = baseline
+        cols, labels = _baseline_columns(layout, fit, records, width, params_by_leg, errors, carries)
         if cols:
             g = a_inv @ (jac.T @ np.stack(cols, axis=1))  # du per one standard error of each baseline parameter
-            var_u = var_u + np.sum(g * g, axis=1)
+            var_u = var_u + propagated_variance(g, labels, rest[0] if rest else None)
             propagated = len(cols)
     idx = np.asarray(member.idx[0][:kk])
     lo, hi, lg = (np.asarray(x[0][:kk]) for x in (member.lo, member.hi, member.log))
@@ -333,11 +336,34 @@ def standard_errors(layout: P.Layout, fit: MemberFit, data: P.Data, records: P.D
     return {int(i): float(e) for i, e in zip(idx, se)}, s2, propagated
 
 
+def propagated_variance(g: np.ndarray, labels: Sequence[tuple], correlations: Optional[dict] = None) -> np.ndarray:
+    """The variance the baseline's errors add to each fitted coordinate: ``diag(G R G^T)`` with ``G`` the
+    columns ``g`` (``du`` per one standard error of each baseline parameter ``labels[j] = (damper, name)``)
+    and ``R`` block-diagonal over the dampers, each block the damper's correlation from ``correlations``
+    (damper -> ``{"names": [...], "matrix": [[...]]}``; a pair it does not name is uncorrelated)."""
+    var = np.zeros(g.shape[0])
+    for d in dict.fromkeys(dd for dd, _ in labels):
+        idx = [j for j, (dd, _) in enumerate(labels) if dd == d]
+        names = [labels[j][1] for j in idx]
+        r = np.eye(len(idx))
+        c = (correlations or {}).get(d)
+        if c is not None:
+            pos = {n: i for i, n in enumerate(c["names"])}
+            m = np.asarray(c["matrix"], dtype=np.float64)
+            for a, na in enumerate(names):
+                for b, nb in enumerate(names):
+                    if a != b and na in pos and nb in pos:
+                        r[a, b] = m[pos[na], pos[nb]]
+        gd = g[:, idx]
+        var = var + np.maximum(np.einsum("ia,ab,ib->i", gd, r, gd), 0.0)
+    return var
+
+
 def _baseline_columns(layout: P.Layout, fit: MemberFit, records: P.DropRecords, width: int, params_by_leg: dict,
-                      errors: dict, carries) -> list:
-    """``dr/db`` times one standard error of ``b``, for every propagated baseline parameter (see
-    :func:`standard_errors`), by central differences through the compiled channel function,
-    :data:`WORKERS` evaluations at once."""
+                      errors: dict, carries) -> tuple[list, list]:
+    """``(columns, labels)``: ``dr/db`` times one standard error of ``b`` for every propagated baseline
+    parameter ``b`` (``labels``: its ``(damper, name)``; see :func:`standard_errors`), by central
+    differences through the compiled channel function, :data:`WORKERS` evaluations at once."""
     jobs = []
     for d in records.legs:
         for name, e in sorted((errors or {}).get(d, {}).items()):
@@ -354,7 +380,8 @@ def _baseline_columns(layout: P.Layout, fit: MemberFit, records: P.DropRecords, 
 
     with ThreadPoolExecutor(max_workers=WORKERS) as pool:
         rows = list(pool.map(residual, jobs))
-    return [0.5 * (rows[i] - rows[i + 1]) for i in range(0, len(rows), 2) if rows[i] is not None and rows[i + 1] is not None]
+    ok = [i for i in range(0, len(rows), 2) if rows[i] is not None and rows[i + 1] is not None]
+    return [0.5 * (rows[i] - rows[i + 1]) for i in ok], [jobs[i][:2] for i in ok]
 
 
 def _residual_np(model: dict, records: P.DropRecords) -> np.ndarray:

@@ -25,7 +25,7 @@ from ..data import Dataset, free_fall_offsets, load_dataset, remove_offsets
 from ..errors import LsdjaxError
 from ..params import DamperParams, ParameterSet, default_config_path, load_parameter_set, save_parameter_set
 from . import _transforms as T
-from ._stages import StageResult, combine, drop_stage, joint_stage, local_curves, qs_curves, qs_stage, validate
+from ._stages import StageResult, combine, combined_correlations, drop_stage, joint_stage, local_curves, qs_curves, qs_stage, validate
 
 STAGES = ("qs", "drop", "validate")
 
@@ -375,6 +375,7 @@ def identify(dataset, dampers="all", *, config=None, starts: int = 1, joint: boo
                 notes.append(f"damper {d}: {n} is not identifiable from the quasi-static test (standard error "
                              f"{e:.3g} against a value of {v:.3g}); it stays near its start value under the fit's weak prior.")
     sets, se, mean, std = combine(chosen, qs, drop, joint_res)
+    corr = combined_correlations(chosen, qs, joint_res)
     validation, sims = {}, {}
     if "validate" in stage_list:
         t = time.perf_counter()
@@ -397,6 +398,7 @@ def identify(dataset, dampers="all", *, config=None, starts: int = 1, joint: boo
         std_error={d: dict(se[d]) for d in chosen}, constants=pset.constants, vehicle=pset.vehicle, smoothing=pset.smoothing,
         extra={"source": f"lsdjax.fit {__version__} on {data.path}", "lsdjax": {"mean_std_dev": std, "fit": {
             "dataset": str(data.path), "dampers": chosen, "stages": stage_list, "starts": starts, "joint": joint},
+            **({"correlation": {f"damper_{d}": c for d, c in corr.items()}} if corr else {}),
             **({"nuisances": nuisance_toml(found_offsets)} if offsets else {})}},
     )
     rrms = {d: {label: r for s in results.values() for label, r in s.rrms.get(d, {}).items()} for d in chosen}

@@ -98,6 +98,7 @@ class StageResult:
     n_starts: int
     history: np.ndarray  # (iterations + 1, dampers) best cost per damper
     skipped: dict  # damper -> reason
+    correlation: dict = dataclasses.field(default_factory=dict)  # damper -> {"names": [...], "matrix": [[...]]}
 
 
 
@@ -148,6 +149,7 @@ def qs_stage(dataset: Dataset, dampers: list[int], base: Parameters, *, starts: 
     n_eff = np.asarray(jnp.sum(data.weight, axis=1))
     cov = _covariances(data_residual, names, u, args_best, n_eff)
     out = _collect(names, fit_d, u, cov)
+    corr = correlations(names, fit_d, cov)
     u0_best = u0.reshape(n_d, starts, -1)[np.arange(n_d), best]
     cost = cost - PRIOR_WEIGHT**2 * np.sum((u - u0_best) ** 2, axis=1)  # the data part of the optimum's cost
     r0 = np.sqrt(hist[0])
@@ -156,7 +158,7 @@ def qs_stage(dataset: Dataset, dampers: list[int], base: Parameters, *, starts: 
                        {d: {f"qs-d{d}": float(np.sqrt(c))} for d, c in zip(fit_d, cost)},
                        {d: {f"qs-d{d}": float(x)} for d, x in zip(fit_d, r0)},
                        {d: bool(c) for d, c in zip(fit_d, conv)}, res.iterations,
-                       {d: int(k) for d, k in zip(fit_d, reach)}, starts, hist, skipped)
+                       {d: int(k) for d, k in zip(fit_d, reach)}, starts, hist, skipped, corr)
 
 
 def _collect(names, dampers, u, cov):
@@ -167,6 +169,20 @@ def _collect(names, dampers, u, cov):
         params[d] = {n: float(T.to_physical(n, uu[k])) for k, n in enumerate(names)}
         se[d] = {n: float(params[d][n] * np.sqrt(max(cov[i][k, k], 0.0))) for k, n in enumerate(names)}
     return params, se
+
+
+def correlations(names, dampers, cov) -> dict:
+    """damper -> ``{"names": [...], "matrix": [[...]]}``: the correlation matrix of a stage's parameters
+    (of their logarithms, which to first order is that of the parameters), from its covariance ``cov``
+    (one per damper); a parameter without a finite positive variance gets a zero row and column."""
+    out = {}
+    for i, d in enumerate(dampers):
+        c = np.asarray(cov[i], dtype=np.float64)
+        sd = np.sqrt(np.where(np.isfinite(np.diag(c)) & (np.diag(c) > 0), np.diag(c), np.inf))
+        r = np.nan_to_num(c / np.outer(sd, sd), nan=0.0, posinf=0.0, neginf=0.0)
+        np.fill_diagonal(r, np.where(np.isfinite(sd), 1.0, 0.0))
+        out[d] = {"names": list(names), "matrix": np.clip(r, -1.0, 1.0).tolist()}
+    return out
 
 
 def drop_stage(dataset: Dataset, dampers: list[int], base: Parameters, qs: StageResult, *, window: int = 31, starts: int = 1,
@@ -227,6 +243,18 @@ def drop_stage(dataset: Dataset, dampers: list[int], base: Parameters, qs: Stage
 def _per_condition_fn(residual, n_conditions: int):
     """The drop residuals of each member per condition, jitted (one per residual function)."""
     return jax.jit(jax.vmap(lambda uu, a: residual(uu, a).reshape(n_conditions, -1)))
+
+
+def combined_correlations(dampers, qs: StageResult, joint: Optional[StageResult] = None) -> dict:
+    """damper -> the correlation of its identified parameters (:func:`correlations`): the joint refit's over
+    all eight where it ran, else the quasi-static stage's (the drop stage fits one parameter)."""
+    out = {}
+    for d in dampers:
+        for stage in (joint, qs):
+            if stage is not None and d in getattr(stage, "correlation", {}):  # a checkpoint of an older version has none
+                out[d] = stage.correlation[d]
+                break
+    return out
 
 
 def combine(dampers, qs: StageResult, drop: Optional[StageResult], joint: Optional[StageResult] = None):
@@ -351,8 +379,9 @@ def joint_stage(dataset: Dataset, dampers: list[int], base: Parameters, qs: Stag
     n_eff = np.asarray(jnp.sum(qdata.weight, axis=1) + jnp.sum(ddata.weight, axis=(1, 2)))
     cov = _covariances(data_residual, names, res.u, (d0, qdata, ddata), n_eff)
     params, se = _collect(names, both, res.u, cov)
+    corr = correlations(names, both, cov)
     cost = np.sqrt(res.cost)
     return StageResult("joint", names, dampers, params, se, {d: {"joint": float(c)} for d, c in zip(both, cost)},
                        {d: {"joint": float(np.sqrt(res.history[0][i]))} for i, d in enumerate(both)},
                        {d: bool(c) for d, c in zip(both, res.converged)}, res.iterations, {d: 1 for d in both}, 1,
-                       res.history, skipped)
+                       res.history, skipped, corr)
