@@ -107,6 +107,21 @@ def test_a_finding_that_leaves_chi2_far_above_the_noise_is_partial():
     assert not _run.explained(3.0 * n, (_run.PARTIAL_IF_REDUCED_CHI2 - 1e-9) * n, n)["partial"]
 
 
+_N = 1000  # residual samples of the constructed scores below
+
+
+def _score(label, chi2, k, gains):
+    """A constructed :class:`Score` of chi2/N ``chi2`` over ``_N`` samples, spread evenly over the four channels."""
+    channels = ("stroke_m", "main_force_N", "aux_force_N", "accel_m_s2")
+    return S.Score(label, tuple(label.split("+")), k, chi2 * _N, 0.0, 0.0, gains, True, False, True, {},
+                   {c: chi2 * _N / 4 for c in channels})
+
+
+def _ground_scores():
+    """The paper's model and a ground-family finding of the Hunt-Crossley sand campaign's sizes (chi2/N 157 -> 7.17)."""
+    return _score("baseline", 157.0, 0, {}), _score("compliant_ground", 7.17, 3, {"c1->c2": 0.93, "c2->c1": 0.927})
+
+
 def test_a_pair_finding_reports_its_held_out_test_against_its_first_effect():
     """The report's finding section for a pair: the pair's held-out gains against its first effect alone,
     that effect's own against the paper's model, and the partial-finding sentence."""
@@ -114,16 +129,9 @@ def test_a_pair_finding_reports_its_held_out_test_against_its_first_effect():
 
     from lsdjax.diagnose import _report, _run
 
-    n = 1000
-    ch = {"stroke_m": 1.0, "main_force_N": 1.0, "aux_force_N": 1.0, "accel_m_s2": 1.0}
-
-    def score(label, chi2, k, gains):
-        return S.Score(label, tuple(label.split("+")), k, chi2 * n, 0.0, 0.0, gains, True, False, True, {},
-                       {c: chi2 * n / 4 for c in ch})
-
-    base = score("baseline", 157.0, 0, {})
-    single = score("compliant_ground", 7.17, 3, {"c1->c2": 0.93, "c2->c1": 0.927})
-    pair = score("compliant_ground+transducer_dynamics", 4.57, 7, {"c1->c2": 0.12, "c2->c1": 0.05})
+    n = _N
+    base, single = _ground_scores()
+    pair = _score("compliant_ground+transducer_dynamics", 4.57, 7, {"c1->c2": 0.12, "c2->c1": 0.05})
     diag = SimpleNamespace(finding=pair.label, ranking=[base, single], combination=[single, pair], n_residuals=n,
                            heldout_by_channel={}, explained=_run.explained(base.chi2, pair.chi2, n), quasi_static_check={},
                            winner_values={}, winner_std_error={}, damper_sets={}, baseline_sets={})
@@ -177,15 +185,8 @@ def test_a_pair_that_stays_partial_is_a_tentative_second_effect():
 
     from lsdjax.diagnose import _report, _run
 
-    n = 1000
-    ch = {"stroke_m": 1.0, "main_force_N": 1.0, "aux_force_N": 1.0, "accel_m_s2": 1.0}
-
-    def score(label, chi2, k, gains):
-        return S.Score(label, tuple(label.split("+")), k, chi2 * n, 0.0, 0.0, gains, True, False, True, {},
-                       {c: chi2 * n / 4 for c in ch})
-
-    base = score("baseline", 157.0, 0, {})
-    single = score("compliant_ground", 7.17, 3, {"c1->c2": 0.93, "c2->c1": 0.927})
+    n = _N
+    base, single = _ground_scores()
     note = _run.Note("pairs", "pair_tentative", dict(reduced_chi2=7.17, single="compliant_ground",
                                                      pair="compliant_ground+transducer_dynamics", pair_reduced_chi2=4.57,
                                                      limit=_run.PARTIAL_IF_REDUCED_CHI2, delta_bic=-1.69e5,
