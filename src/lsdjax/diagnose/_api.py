@@ -183,8 +183,9 @@ def diagnose(dataset, *, effects: Union[str, Sequence[str]] = "all", baseline=No
     the residuals with it; ``"white"`` takes each record's white level (docs/noise.md).
 
     Returns a :class:`Diagnosis`: ``.finding`` (``"none"`` or the effect, ``"a+b"`` for a pair),
-    ``.ranking``, ``.located``, ``.model`` (a ParameterSet of the improved model) and
-    ``.save(out_dir)``.  Every option is checked before any work.
+    ``.ranking``, ``.located``, ``.model`` (a ParameterSet of the improved model), ``.partial`` (the
+    finding leaves chi2/N above 2), ``.tentative`` (a second effect found but not named: the pair
+    still left chi2/N above 2) and ``.save(out_dir)``.  Every option is checked before any work.
     """
     check_options(max_iterations=max_iterations, learn=learn, learn_steps=learn_steps)
     memory_budget_gb()  # a malformed $LSDJAX_MEMORY_BUDGET_GB fails here, before any work
