@@ -163,13 +163,13 @@ def test_baseline_errors_are_propagated_one_damper_parameter_at_a_time(monkeypat
             r[2 * (d - 1) + 1] += 0.5 * k * v
         return r
 
-    monkeypatch.setattr(S.P, "make_data", lambda records, p, carries: p)
+    monkeypatch.setattr(S, "_with_params", lambda data, records, p: p)
     monkeypatch.setattr(S, "evaluate", lambda layout, rows, data, width: ([data], [True]))
     monkeypatch.setattr(S, "_residual_np", lambda model, records: residual(model))
     fit = SimpleNamespace(names=("x",), u=np.zeros(1))
     errors = {1: {"air_content": 1e-6, "liquid_bulk_modulus_Pa": 1e6, "discharge_coefficient": 0.01},
               2: {"air_content": 2e-6, "stick_damping_N_s_m": 1e9}}
-    cols, labels = S._baseline_columns(None, fit, SimpleNamespace(legs=[1, 2]), 1, legs, errors, ())
+    cols, labels = S._baseline_columns(None, fit, None, SimpleNamespace(legs=[1, 2]), 1, legs, errors)
     assert len(cols) == 3  # Cd and the stick damping (error far beyond its value) left out
     assert labels == [(1, "air_content"), (1, "liquid_bulk_modulus_Pa"), (2, "air_content")]
     np.testing.assert_allclose(cols[0], [3e-6, 1.5e-6, 0, 0], rtol=1e-6)  # leg 1 air content

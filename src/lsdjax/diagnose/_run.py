@@ -782,7 +782,7 @@ def name_stage(loop: Loop, b: BaselineStage, loc: LocateStage, pair: PairStage, 
     t = time.perf_counter()
     se_idx, s2, propagated = loop.run("errors", lambda: S.standard_errors(
         layout, best_fit, loc.data, b.records, width,
-        baseline=(b.params_by_leg, b.errors, b.carries, b.correlations) if b.errors else None))
+        baseline=(b.params_by_leg, b.errors, b.correlations) if b.errors else None))
     names = (["cd_scale"] + [f"{c}.{p}" for c, p in layout.entries]
              + [f"cd_factor_damper_{d}" for d in legs[1:1 + layout.leg_cd]])
     for i, e in se_idx.items():

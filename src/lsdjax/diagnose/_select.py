@@ -27,13 +27,14 @@ import functools
 from concurrent.futures import ThreadPoolExecutor
 from typing import Callable, Optional, Sequence
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from ..catalogue import CATALOGUE
 from ..data import long_run_covariance
-from ..optimize import CHUNK, WORKERS, levenberg_marquardt, map_chunks
+from ..optimize import CHUNK, WORKERS, levenberg_marquardt, map_chunks, stack
 from ..solver import succeeded
 from . import _problem as P
 
@@ -290,9 +291,9 @@ def standard_errors(layout: P.Layout, fit: MemberFit, data: P.Data, records: P.D
     scores ``J_t r_t`` over each recorded series, :func:`lsdjax.data.long_run_covariance`): residual
     correlation the whitening did not remove widens them, it never narrows them.
 
-    ``baseline``: ``(params_by_leg, errors, carries[, correlations])`` with ``errors`` damper ->
-    {parameter: standard error} of the baseline sets the fit holds fixed (an earlier ``lsdjax.fit``'s)
-    and ``correlations`` (optional) damper -> ``{"names", "matrix"}``, their correlation within each
+    ``baseline``: ``(params_by_leg, errors, correlations)`` with ``errors`` damper -> {parameter:
+    standard error} of the baseline sets the fit holds fixed (an earlier ``lsdjax.fit``'s) and
+    ``correlations`` (or None) damper -> ``{"names", "matrix"}``, their correlation within each
     damper.  Their errors are then propagated too: the fitted parameters move with a baseline parameter
     ``b`` by ``du/db = -A^-1 J^T dr/db`` (the implicit-function theorem on the normal equations),
     ``dr/db`` by central differences of one standard error, one damper at a time; the dampers are
@@ -323,11 +324,11 @@ def standard_errors(layout: P.Layout, fit: MemberFit, data: P.Data, records: P.D
     var_u = np.maximum(s2 * np.diag(a_inv), np.diag(sandwich))
     propagated = 0
     if baseline is not None:
-        params_by_leg, errors, carries, *rest = baseline
-        cols, labels = _baseline_columns(layout, fit, records, width, params_by_leg, errors, carries)
+        params_by_leg, errors, correlations = baseline
+        cols, labels = _baseline_columns(layout, fit, data, records, width, params_by_leg, errors)
         if cols:
             g = a_inv @ (jac.T @ np.stack(cols, axis=1))  # du per one standard error of each baseline parameter
-            var_u = var_u + propagated_variance(g, labels, rest[0] if rest else None)
+            var_u = var_u + propagated_variance(g, labels, correlations)
             propagated = len(cols)
     idx = np.asarray(member.idx[0][:kk])
     lo, hi, lg = (np.asarray(x[0][:kk]) for x in (member.lo, member.hi, member.log))
@@ -344,26 +345,29 @@ def propagated_variance(g: np.ndarray, labels: Sequence[tuple], correlations: Op
     var = np.zeros(g.shape[0])
     for d in dict.fromkeys(dd for dd, _ in labels):
         idx = [j for j, (dd, _) in enumerate(labels) if dd == d]
-        names = [labels[j][1] for j in idx]
         r = np.eye(len(idx))
         c = (correlations or {}).get(d)
         if c is not None:
             pos = {n: i for i, n in enumerate(c["names"])}
-            m = np.asarray(c["matrix"], dtype=np.float64)
-            for a, na in enumerate(names):
-                for b, nb in enumerate(names):
-                    if a != b and na in pos and nb in pos:
-                        r[a, b] = m[pos[na], pos[nb]]
+            here = [a for a, j in enumerate(idx) if labels[j][1] in pos]  # the columns the table names
+            there = [pos[labels[idx[a]][1]] for a in here]
+            r[np.ix_(here, here)] = np.asarray(c["matrix"], dtype=np.float64)[np.ix_(there, there)]
         gd = g[:, idx]
         var = var + np.maximum(np.einsum("ia,ab,ib->i", gd, r, gd), 0.0)
     return var
 
 
-def _baseline_columns(layout: P.Layout, fit: MemberFit, records: P.DropRecords, width: int, params_by_leg: dict,
-                      errors: dict, carries) -> tuple[list, list]:
+def _with_params(data: P.Data, records: P.DropRecords, params_by_leg: dict) -> P.Data:
+    """``data`` with the legs' parameters replaced; its records, filters and carries as they are."""
+    return eqx.tree_at(lambda x: x.params_legs, data, stack([params_by_leg[leg] for leg in records.legs]))
+
+
+def _baseline_columns(layout: P.Layout, fit: MemberFit, data: P.Data, records: P.DropRecords, width: int,
+                      params_by_leg: dict, errors: dict) -> tuple[list, list]:
     """``(columns, labels)``: ``dr/db`` times one standard error of ``b`` for every propagated baseline
     parameter ``b`` (``labels``: its ``(damper, name)``; see :func:`standard_errors`), by central
-    differences through the compiled channel function, :data:`WORKERS` evaluations at once."""
+    differences through the compiled channel function on ``data`` with the perturbed set,
+    :data:`WORKERS` evaluations at once."""
     jobs = []
     for d in records.legs:
         for name, e in sorted((errors or {}).get(d, {}).items()):
@@ -375,7 +379,7 @@ def _baseline_columns(layout: P.Layout, fit: MemberFit, records: P.DropRecords, 
         d, name, v = job
         legs = dict(params_by_leg)
         legs[d] = params_by_leg[d].replace(**{name: v})
-        models, ok = evaluate(layout, [(fit.names, fit.u)], P.make_data(records, legs, carries), width)
+        models, ok = evaluate(layout, [(fit.names, fit.u)], _with_params(data, records, legs), width)
         return _residual_np(models[0], records) if ok[0] else None
 
     with ThreadPoolExecutor(max_workers=WORKERS) as pool:
