@@ -34,6 +34,8 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from . import programs
+
 
 # Batched fits run CHUNK members per compiled call and WORKERS calls at once (threads): one compiled
 # program per problem whatever the number of members, a finished member costs nothing, and
@@ -138,7 +140,7 @@ def _make_step(residual: Callable, ftol: float, trials: tuple = (1.0,), max_step
         done_out = done | small | (lam_out > lam_max) | ~valid
         return u_out, c_out, jnp.where(done, lam, lam_out), done_out, failed | ~valid, here
 
-    return jax.jit(jax.vmap(step)), jax.jit(jax.vmap(cost_of))
+    return programs.jit(jax.vmap(step)), programs.jit(jax.vmap(cost_of))
 
 
 def map_chunks(fn, arrays, active, width: int, pool=None, shared=()):
@@ -238,7 +240,7 @@ def _value_and_grad(residual: Callable):
         r = residual(u, a)
         return jnp.sum(r * r)
 
-    return jax.jit(jax.vmap(jax.value_and_grad(loss)))
+    return programs.jit(jax.vmap(jax.value_and_grad(loss)))
 
 
 def adam(residual: Callable, u0, args, *, iterations: int = 200, learning_rate: float = 0.05,

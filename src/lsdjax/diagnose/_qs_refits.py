@@ -15,6 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .. import programs
 from ..data import Dataset
 from ..fit import PAPER_START, PRIOR_WEIGHT, QS_NAMES, FitError, pack, qs_data, qs_motion, qs_residual, to_physical, unpack
 from ..optimize import levenberg_marquardt, stack
@@ -105,4 +106,4 @@ def _qs_path_derivative(speed_m_s: float, amplitude_m: float, names: tuple, effe
         jv = jax.jacfwd(f, argnums=1)(u, value)
         return -jnp.linalg.solve(ju.T @ ju, ju.T @ jv)
 
-    return jax.jit(jax.vmap(one, in_axes=(0, None, 0, 0, 0, 0)))
+    return programs.jit(jax.vmap(one, in_axes=(0, None, 0, 0, 0, 0)))

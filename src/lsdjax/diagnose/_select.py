@@ -32,6 +32,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .. import programs
 from ..catalogue import CATALOGUE
 from ..data import long_run_covariance
 from ..optimize import CHUNK, WORKERS, levenberg_marquardt, map_chunks, stack
@@ -75,7 +76,7 @@ def _channels_fn(layout: P.Layout):
         out, result = P.model_channels(layout, P.full_theta(layout, u, member), data, keys=P.CHANNELS + P.STATE_KEYS)
         return out, result
 
-    return jax.jit(jax.vmap(one, in_axes=(0, 0, None)))
+    return programs.jit(jax.vmap(one, in_axes=(0, 0, None)))
 
 
 def _batch(tree, b):

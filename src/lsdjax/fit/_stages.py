@@ -17,6 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .. import programs
 from ..data import Dataset, rrms
 from ..params import IDENTIFIED, DamperParams, Parameters
 from ..simulation import Simulation
@@ -73,7 +74,7 @@ def _covariance_fn(data_residual, names):
         dlog = jnp.stack([jax.grad(lambda x, k=k: jnp.log(T.to_physical(k, x)))(uu[i]) for i, k in enumerate(names)])
         return gauss_newton_covariance(data_residual, uu, a, n, dlog)
 
-    return jax.jit(jax.vmap(one))
+    return programs.jit(jax.vmap(one))
 
 
 def _covariances(data_residual, names, u, args, n_eff):
@@ -242,7 +243,7 @@ def drop_stage(dataset: Dataset, dampers: list[int], base: Parameters, qs: Stage
 @functools.lru_cache(maxsize=8)
 def _per_condition_fn(residual, n_conditions: int):
     """The drop residuals of each member per condition, jitted (one per residual function)."""
-    return jax.jit(jax.vmap(lambda uu, a: residual(uu, a).reshape(n_conditions, -1)))
+    return programs.jit(jax.vmap(lambda uu, a: residual(uu, a).reshape(n_conditions, -1)))
 
 
 def combined_correlations(dampers, qs: StageResult, joint: Optional[StageResult] = None) -> dict:
@@ -313,7 +314,7 @@ def qs_curves(dataset: Dataset, dampers, base: Parameters, sets: dict, model: Da
     system = dataclasses.replace(P.qs_motion(tests), model=model)
     data = P.qs_data(tests, system)
     params = stack([DamperParams(**sets[t.damper]) for t in tests])
-    make = lambda: jax.jit(jax.vmap(lambda d, ts: P.qs_model_force(base.replace(damper=d), system, ts)[0]))  # noqa: E731
+    make = lambda: programs.jit(jax.vmap(lambda d, ts: P.qs_model_force(base.replace(damper=d), system, ts)[0]))  # noqa: E731
     force = _stable(("qs curves",), make, base, system)(params, data.ts)
     return {t.damper: (t.stroke_m, t.force_N, np.asarray(force[i])[: t.n_samples]) for i, t in enumerate(tests)}
 
@@ -330,7 +331,7 @@ def local_curves(dataset: Dataset, dampers, base: Parameters, sets: dict, window
         def per_damper(d, dat):
             return jax.vmap(lambda s, ts, t0: P.local_force(base.replace(damper=d), s, ts, t0)[0])(dat.system, dat.ts, dat.t_start)
 
-        return jax.jit(jax.vmap(per_damper))
+        return programs.jit(jax.vmap(per_damper))
 
     force = np.asarray(_stable(("local curves",), make, base)(params, data))
     out = {}
