@@ -14,13 +14,14 @@ alternate ``--repeats`` times, so a drift of the machine's speed falls on both.
 
 import argparse
 import os
-import platform
 import subprocess
 import sys
 import tempfile
 import time
 from datetime import date
 from pathlib import Path
+
+from _machine import describe
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -56,7 +57,7 @@ def main():
             for mode in ("off", "on"):
                 rows[mode].append(run(args.job, mode, cache))
     off, on = min(rows["off"]), min(rows["on"])
-    print(f"- machine: {platform.machine()} {platform.processor() or ''}, {os.cpu_count()} CPUs; {date.today()}")
+    print(f"- machine: {describe()}; {date.today()}")
     print(f"- command: python benchmarks/program_cache.py --job {args.job} --repeats {args.repeats}")
     print(f"- cold (both caches empty, the filling run): {fill:.1f} s")
     print("| process | runs (s) | best (s) |")

@@ -26,7 +26,7 @@ checks every solve's result code and outputs itself and raises :class:`SolverErr
 __version__ = "0.1.0"
 
 from . import _x64  # noqa: E402,F401  (first: a command's EQX_ON_ERROR before equinox, then float64)
-from . import catalogue, data, diagnose, errors, fit, optimize, params, physics, plots, simulation, solver, sweep, synth, systems  # noqa: E402,E501
+from . import catalogue, data, diagnose, errors, fit, optimize, params, physics, plots, programs, simulation, solver, sweep, synth, systems  # noqa: E402,E501
 from ._cli import enable_compilation_cache  # noqa: E402
 from .data import Dataset, RecordingError, load_dataset  # noqa: E402
 from .diagnose import Diagnosis  # noqa: E402

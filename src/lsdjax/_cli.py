@@ -36,7 +36,11 @@ def default_data_path() -> Path:
 
 
 def enable_compilation_cache() -> None:
-    """Use JAX's persistent compilation cache (``$LSDJAX_JAX_CACHE``, default ``~/.cache/lsdjax/jax``)."""
+    """Use JAX's persistent compilation cache (``$LSDJAX_JAX_CACHE``, default ``~/.cache/lsdjax/jax``).
+
+    The traced programs of the fits and the diagnosis are then kept beside it, in ``<dir>-programs``
+    (:mod:`lsdjax.programs`; ``$LSDJAX_PROGRAM_CACHE`` names another folder, ``off`` none), so a
+    later process neither traces nor compiles them again."""
     import jax
 
     path = os.environ.get("LSDJAX_JAX_CACHE", str(Path.home() / ".cache" / "lsdjax" / "jax"))
