@@ -90,6 +90,15 @@ def test_diagnose_rejects_bad_options_before_any_work(kwargs, words):
     assert words in str(err.value)
 
 
+@pytest.mark.parametrize("job", ["identify", "diagnose"])
+def test_a_checkpoint_folder_that_is_a_file_is_refused_by_name(job, tmp_path):
+    blocker = tmp_path / "ck"
+    blocker.write_text("a file")
+    with pytest.raises(L.LsdjaxError) as err:
+        getattr(L, job)(DATA, progress=False, checkpoint_dir=blocker)
+    assert str(err.value) == f"checkpoint_dir {blocker}: is a file, not a folder"
+
+
 def test_fit_cli_checks_options_before_touching_out(tmp_path):
     """``--window 0`` exits 2 with one line, and an earlier run's checkpoints stay where they are."""
     out = tmp_path / "fit"

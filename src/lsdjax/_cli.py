@@ -16,6 +16,7 @@ import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING, Callable
 
+from . import errors
 from .errors import LsdjaxError, ParameterError
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -52,33 +53,7 @@ def enable_compilation_cache() -> None:
 # ----------------------------------------------------------------------------- arguments
 
 
-def os_reason(err: OSError) -> str:
-    """An OS failure in words, without its errno or the file it names ("read-only file system")."""
-    text = err.strerror or str(err) or type(err).__name__
-    return text[:1].lower() + text[1:]
-
-
-def check_out_dir(path: "str | os.PathLike", flag: str = "--out") -> Path:
-    """Make sure the output folder ``path`` exists and can be written; return it as a :class:`Path`.
-
-    Creates the folder (and its parents) when missing, then writes and removes a probe file in
-    it, so a command finds an unusable ``--out`` before any work.  Raises :class:`LsdjaxError`
-    naming ``flag``, the path and the reason in words, e.g. ``--out /x: cannot write there
-    (read-only file system)``; the probe's own (temporary) name never appears.
-    """
-    out = Path(path)
-    if out.exists() and not out.is_dir():
-        raise LsdjaxError(f"{flag} {out}: is a file, not a folder")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise LsdjaxError(f"{flag} {out}: cannot create the folder ({os_reason(err)})") from None
-    try:
-        with tempfile.NamedTemporaryFile(dir=out, prefix=".lsdjax-probe-"):
-            pass  # created and removed: the folder takes new files
-    except OSError as err:
-        raise LsdjaxError(f"{flag} {out}: cannot write there ({os_reason(err)})") from None
-    return out
+os_reason, check_out_dir = errors.os_reason, errors.check_folder  # shared with the API's checkpoint folders
 
 
 def check_dataset_out(path: "str | os.PathLike", overwrite: bool, flag: str = "--out",

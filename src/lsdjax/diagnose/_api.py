@@ -16,7 +16,7 @@ from typing import Optional, Sequence, Union
 import numpy as np
 
 from ..catalogue import CATALOGUE, parse_effects
-from ..errors import LsdjaxError
+from ..errors import LsdjaxError, check_folder
 from ..params import IDENTIFIED, ParameterSet
 from ._run import Diagnosis, diagnose_loop, memory_budget_gb
 
@@ -212,7 +212,7 @@ def diagnose(dataset, *, effects: Union[str, Sequence[str]] = "all", baseline=No
     baseline = baseline if baseline is None or isinstance(baseline, dict) else _as_baseline_set(baseline)  # read once
     given, given_errors = baseline_sets_of(baseline), baseline_errors_of(baseline)
     given_correlations = baseline_correlations_of(baseline)
-    ck = Path(checkpoint_dir) if checkpoint_dir is not None else None
+    ck = check_folder(checkpoint_dir, "checkpoint_dir") if checkpoint_dir is not None else None
     message = report.message if report is not None else (lambda text: None)
 
     stage_cache, iterations = _checkpointing(ck, resume, message) if ck is not None else (None, None)

@@ -22,7 +22,7 @@ from typing import Optional, Sequence, Union
 import numpy as np
 
 from ..data import Dataset, free_fall_offsets, load_dataset, remove_offsets
-from ..errors import LsdjaxError
+from ..errors import LsdjaxError, check_folder
 from ..params import DamperParams, ParameterSet, default_config_path, load_parameter_set, save_parameter_set
 from . import _transforms as T
 from ._stages import StageResult, combine, combined_correlations, drop_stage, joint_stage, local_curves, qs_curves, qs_stage, validate
@@ -311,7 +311,7 @@ def identify(dataset, dampers="all", *, config=None, starts: int = 1, joint: boo
     found_offsets = free_fall_offsets(data, float(base.vehicle.gravity_m_s2)) if offsets else []
     if found_offsets:
         data = remove_offsets(data, found_offsets)
-    ck = Path(checkpoint_dir) if checkpoint_dir is not None else None
+    ck = check_folder(checkpoint_dir, "checkpoint_dir") if checkpoint_dir is not None else None
     timings = {}
     t_all = time.perf_counter()
     qs_d = [d for d in chosen if any(t.damper == d for t in data.quasi_static())] or chosen
