@@ -261,7 +261,7 @@ class Program:
         if self._key is None or structure is None:
             return plain
         key = hashlib.sha256(f"{_environment_digest()}|{self._key}|{structure}".encode()).hexdigest()
-        name = re.sub(r"[^A-Za-z0-9_]", "", getattr(self.fn, "__name__", ""))[:40] or "program"
+        name = re.sub(r"[^A-Za-z0-9_]", "", getattr(self.fn, "__name__", ""))[:40] or "program"  # a file name
         path = folder / f"{name}-{key[:40]}.jaxexport"
         try:
             exported = jax.export.deserialize(bytearray(path.read_bytes()))
@@ -273,6 +273,7 @@ class Program:
             def flat(*leaves):
                 return self.fn(*jax.tree_util.tree_unflatten(treedef, leaves))
 
+            flat.__name__ = flat.__qualname__ = name  # JAX's logs and profiles name the program as jax.jit would
             try:
                 exported = jax.export.export(jax.jit(flat))(*avals)
             except Exception:  # something jax.export refuses (a host callback): jitted as usual
@@ -283,7 +284,11 @@ class Program:
                 blob = None
             if blob is not None:
                 _write(path, blob)
-        return jax.jit(exported.call)
+        def call(*leaves):
+            return exported.call(*leaves)
+
+        call.__name__ = call.__qualname__ = name
+        return jax.jit(call)
 
 
 def _write(path: Path, blob: bytes) -> None:
