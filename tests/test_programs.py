@@ -109,6 +109,17 @@ def test_a_function_from_outside_lsdjax_gets_no_entry(tmp_path, monkeypatch, exp
     assert not exports and not (tmp_path / "programs").exists()
 
 
+def test_a_program_jax_export_refuses_is_jitted_and_not_exported_again(cache, exports):
+    def f(x, args):
+        jax.debug.callback(lambda v: None, x)  # a host callback: jax.export refuses it
+        return jnp.sin(x) + args["b"]
+
+    p = programs.jit(f)
+    np.testing.assert_array_equal(p(*inputs(5)), jnp.sin(inputs(5)[0]) + inputs(5)[1]["b"])
+    np.testing.assert_array_equal(p(*inputs(7)), jnp.sin(inputs(7)[0]) + inputs(7)[1]["b"])
+    assert len(exports) == 1 and not list(cache.glob("*.jaxexport"))
+
+
 def test_a_damaged_entry_is_traced_again_and_replaced(cache, exports):
     programs.jit(make(1.3))(*inputs())
     (entry,) = cache.glob("*.jaxexport")

@@ -233,6 +233,7 @@ class Program:
         self.fn = fn
         self._jitted = jax.jit(fn)
         self._key: "Optional[str] | bool" = False  # False: not computed yet; None: fn cannot be keyed
+        self._refused = False  # jax.export refused fn once (equinox's checks as host callbacks): a trace each time
         self._loaded: dict = {}
         self._lock = threading.Lock()
         functools.update_wrapper(self, fn)
@@ -258,7 +259,7 @@ class Program:
         if self._key is False:
             self._key = _digest(self.fn)
         structure = _digest(args, avals=True)
-        if self._key is None or structure is None:
+        if self._key is None or structure is None or self._refused:
             return plain
         key = hashlib.sha256(f"{_environment_digest()}|{self._key}|{structure}".encode()).hexdigest()
         name = re.sub(r"[^A-Za-z0-9_]", "", getattr(self.fn, "__name__", ""))[:40] or "program"  # a file name
@@ -276,7 +277,8 @@ class Program:
             flat.__name__ = flat.__qualname__ = name  # JAX's logs and profiles name the program as jax.jit would
             try:
                 exported = jax.export.export(jax.jit(flat))(*avals)
-            except Exception:  # something jax.export refuses (a host callback): jitted as usual
+            except Exception:  # something jax.export refuses (a host callback): jitted as usual, and not tried again
+                self._refused = True
                 return plain
             try:
                 blob = exported.serialize()
