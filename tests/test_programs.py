@@ -79,6 +79,16 @@ def test_the_key_changes_with_the_argument_shapes(cache, exports):
     assert len(exports) == 2 and len(list(cache.glob("*.jaxexport"))) == 2
 
 
+def test_a_python_scalar_argument_is_traced_not_keyed_by_value(cache, exports):
+    def g(x, s):
+        return x * s
+
+    p = programs.jit(g)
+    np.testing.assert_array_equal(p(np.ones(3), 2.0), 2.0 * np.ones(3))
+    np.testing.assert_array_equal(p(np.ones(3), 3.0), 3.0 * np.ones(3))
+    assert len(exports) == 1
+
+
 def test_the_key_changes_with_the_source(cache, exports, monkeypatch):
     programs.jit(make(1.3))(*inputs())
     monkeypatch.setattr(programs, "_environment_digest", lambda: "another version of lsdjax")

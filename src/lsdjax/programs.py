@@ -104,6 +104,9 @@ def _code(code: types.CodeType, out: list) -> None:
 def _walk(x, out: list, seen: set, avals: bool) -> None:
     """Append an exact description of ``x`` to ``out``; arrays by their bytes, or by shape and dtype
     only where ``avals`` (the arguments, whose values the program does not hold)."""
+    if avals and type(x) in (bool, int, float, complex):  # an argument: traced as an array of its type, not its value
+        out.append(("scalar", type(x).__name__))
+        return
     if x is None or isinstance(x, (bool, int, float, complex, str, bytes)):
         out.append((type(x).__name__, repr(x)))
         return
@@ -219,7 +222,9 @@ def _digest(x, avals: bool = False) -> Optional[str]:
 
 
 def _aval(x):
-    return jax.ShapeDtypeStruct(np.shape(x), jax.numpy.result_type(x), weak_type=bool(getattr(x, "weak_type", False)))
+    """``x``'s shape and dtype, weakly typed where jax.jit would take it so (a Python scalar, a weak array)."""
+    weak = getattr(x, "weak_type", type(x) in (int, float, complex))
+    return jax.ShapeDtypeStruct(np.shape(x), jax.numpy.result_type(x), weak_type=bool(weak))
 
 
 class Program:
@@ -266,9 +271,7 @@ class Program:
         path = folder / f"{name}-{key[:40]}.jaxexport"
         try:
             exported = jax.export.deserialize(bytearray(path.read_bytes()))
-        except FileNotFoundError:
-            exported = None
-        except Exception:  # a damaged or foreign entry: traced again and replaced
+        except Exception:  # no entry yet, or a damaged one: traced (again) and written
             exported = None
         if exported is None:
             def flat(*leaves):
@@ -286,6 +289,7 @@ class Program:
                 blob = None
             if blob is not None:
                 _write(path, blob)
+
         def call(*leaves):
             return exported.call(*leaves)
 
