@@ -20,12 +20,12 @@ import tomli_w
 import lsdjax as L
 from lsdjax import _cli
 from lsdjax._cli import (
-    check_dataset_out, check_out_dir, finish_checkpoints, load_dataset_arg, load_parameter_set_arg, open_checkpoints,
+    check_dataset_out, finish_checkpoints, load_dataset_arg, load_parameter_set_arg, open_checkpoints,
 )
 from lsdjax.data import RecordingError, load_dataset, write_dataset
 from lsdjax.data import _writer
 from lsdjax.data._example import example_quasi_static
-from lsdjax.errors import LsdjaxError, ParameterError
+from lsdjax.errors import LsdjaxError, ParameterError, check_folder
 
 from conftest import ROOT
 
@@ -104,19 +104,19 @@ def test_foreign_files_in_the_checkpoint_folder_are_kept(tmp_path):
 
 
 def test_check_out_dir_creates_and_probes(tmp_path):
-    out = check_out_dir(tmp_path / "a" / "b", "--out")
+    out = check_folder(tmp_path / "a" / "b", "--out")
     assert out.is_dir() and list(out.iterdir()) == []  # the probe is gone
     (tmp_path / "file").write_text("x")
     with pytest.raises(LsdjaxError, match=r"^--out .*file: is a file, not a folder$"):
-        check_out_dir(tmp_path / "file")
+        check_folder(tmp_path / "file")
     with pytest.raises(LsdjaxError, match=r"^--out .*file/sub: cannot create the folder \(not a directory\)$"):
-        check_out_dir(tmp_path / "file" / "sub")
+        check_folder(tmp_path / "file" / "sub")
 
 
 def test_read_only_out_is_named_in_words(tmp_path, monkeypatch):
     _read_only(monkeypatch, _cli)
     with pytest.raises(LsdjaxError) as info:
-        check_out_dir(tmp_path / "ro", "--out")
+        check_folder(tmp_path / "ro", "--out")
     assert str(info.value) == f"--out {tmp_path / 'ro'}: cannot write there (read-only file system)"
     with pytest.raises(LsdjaxError) as info:
         check_dataset_out(tmp_path / "ds", False, "--out")

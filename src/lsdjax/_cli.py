@@ -16,8 +16,7 @@ import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING, Callable
 
-from . import errors
-from .errors import LsdjaxError, ParameterError
+from .errors import LsdjaxError, ParameterError, os_reason
 
 if TYPE_CHECKING:  # pragma: no cover
     from .data import Dataset
@@ -51,9 +50,6 @@ def enable_compilation_cache() -> None:
 
 
 # ----------------------------------------------------------------------------- arguments
-
-
-os_reason, check_out_dir = errors.os_reason, errors.check_folder  # shared with the API's checkpoint folders
 
 
 def check_dataset_out(path: "str | os.PathLike", overwrite: bool, flag: str = "--out",
@@ -182,7 +178,7 @@ def open_checkpoints(out: Path, options: list, resume: bool, message: Callable[[
     ``resume`` and ``fresh`` together are refused.  On return ``meta.json`` says
     ``done = false``; the caller calls :func:`finish_checkpoints` once its outputs are written.
     ``name`` is the folder's name inside ``out`` (``".batches"`` for the sweep).  The caller
-    checks ``out`` first (:func:`check_out_dir`).
+    checks ``out`` first (:func:`lsdjax.errors.check_folder`).
     """
     if resume and fresh:
         raise LsdjaxError("--resume and --fresh exclude each other: --resume continues the saved run, --fresh discards it")

@@ -17,7 +17,8 @@ import sys
 from pathlib import Path
 
 from .. import __version__
-from .._cli import (check_out_dir, default_data_path, enable_compilation_cache, finish_checkpoints, load_dataset_arg,
+from ..errors import check_folder
+from .._cli import (default_data_path, enable_compilation_cache, finish_checkpoints, load_dataset_arg,
                     load_parameter_set_arg, open_checkpoints, run_cli)
 
 # bumped whenever a stage's checkpointed result changes form, so --resume refuses (with a clear
@@ -78,7 +79,7 @@ def _run(args, progress) -> int:
     cfg = Path(args.config).resolve() if args.config else None
     pset = load_parameter_set_arg(cfg, "--config") if cfg else None
     baseline = load_parameter_set_arg(Path(args.baseline), "--baseline") if args.baseline else None
-    out = check_out_dir(Path(args.out), "--out")
+    out = check_folder(Path(args.out), "--out")
     enable_compilation_cache()
     ck = open_checkpoints(out, [str(data_dir.resolve()), effects, str(cfg), args.max_iterations, str(args.baseline),
                                 args.learn, args.learn_steps, args.no_polish, __version__, CHECKPOINT_LAYOUT,

@@ -14,7 +14,8 @@ import time
 from pathlib import Path
 
 from .. import __version__
-from .._cli import (check_out_dir, default_data_path, enable_compilation_cache, finish_checkpoints, load_dataset_arg,
+from ..errors import check_folder
+from .._cli import (default_data_path, enable_compilation_cache, finish_checkpoints, load_dataset_arg,
                     load_parameter_set_arg, open_checkpoints, run_cli)
 
 
@@ -53,7 +54,7 @@ def _run(args, progress) -> int:
     dampers = parse_dampers(args.dampers, dataset.dampers(), flag="--dampers")
     cfg = Path(args.config).resolve() if args.config else None
     pset = load_parameter_set_arg(cfg, "--config") if cfg else None
-    out = check_out_dir(Path(args.out), "--out")
+    out = check_folder(Path(args.out), "--out")
     enable_compilation_cache()
     ck = open_checkpoints(out, [str(data_dir.resolve()), dampers, stages, args.starts, args.seed, args.window, args.joint,
                                 args.joint_iterations, str(cfg), __version__, not args.no_offsets], args.resume, progress.message, fresh=args.fresh)
