@@ -67,6 +67,7 @@ def test_parameter_set_replace(paper_set):
     ({"window": 0}, "window 0"), ({"window": 30}, "window 30"), ({"starts": 0}, "starts 0"),
     ({"stages": ["qs", "fit"]}, "choose from"), ({"joint": True, "stages": ["qs"]}, "joint"),
     ({"joint_iterations": 0}, "joint_iterations 0"), ({"dampers": [7]}, "damper(s) [7]"), ({"dampers": "1,x"}, "expected all"),
+    ({"gains": "yes"}, "gains 'yes'"), ({"calibrate": 1}, "calibrate 1"), ({"offsets": None}, "offsets None"),
 ])
 def test_identify_rejects_bad_options_before_any_work(kwargs, words):
     with pytest.raises(L.LsdjaxError, match=None) as err:

@@ -33,9 +33,12 @@ def test_recovers_the_truth(fitted):
     for d in range(1, 5):
         t, g, se = truth[str(d)], got.dampers[d], got.std_error[d]
         for name, tol in (("air_content", 0.03), ("liquid_bulk_modulus_Pa", 0.03), ("bulk_modulus_slope", 0.03),
-                          ("discharge_coefficient", 0.02), ("friction_rate_N_m", 0.30), ("friction_rate_slope_N_m_Pa", 0.30),
+                          ("discharge_coefficient", 0.01), ("friction_rate_N_m", 0.30), ("friction_rate_slope_N_m_Pa", 0.30),
                           ("friction_threshold_m", 0.30)):
             assert abs(float(getattr(g, name)) / t[name] - 1) < tol, (d, name, float(getattr(g, name)), t[name])
+        # calibrated for the local model's bias, the coefficient is within its standard error's reach of the truth
+        cd = float(g.discharge_coefficient)
+        assert abs(cd - t["discharge_coefficient"]) < 3 * se["discharge_coefficient"], (d, cd, se["discharge_coefficient"])
         # the stick damping is not identifiable at 0.2 mm/s: a large standard error that covers the truth
         c_fit, c_se = float(g.stick_damping_N_s_m), se["stick_damping_N_s_m"]
         assert c_se > 5 * c_fit and abs(c_fit - t["stick_damping_N_s_m"]) < 2 * c_se
@@ -58,23 +61,34 @@ def test_rrms_and_report(fitted):
 
 
 def test_drop_rrms_at_the_noise_floor(fitted):
-    """The fitted local-damper RRMS is no worse than that of the true parameters through the same pipeline
-    (filtered noisy strokes in, noisy force out): the floor set by the data, not by the fit."""
+    """The drop stage's optimum (the reported coefficient and gain times their calibration factors, as
+    params.toml records them) fits the local damper model no worse than the true parameters through the
+    same pipeline (filtered noisy strokes in, noisy force out): the floor set by the data, not by the fit.
+    The reported, calibrated values are off that optimum by the local model's own bias."""
+    import tomllib
+
     from lsdjax.fit import local_curves
 
     out, _ = fitted
-    ds = load_dataset(BUNDLED)
+    ds = L.data.remove_offsets(load_dataset(BUNDLED), L.data.free_fall_offsets(load_dataset(BUNDLED), 9.81))
     base = L.load_parameter_set(ROOT / "configs" / "paper.toml").parameters("mean")
     truth = load_truth(BUNDLED)["parameters"]["damper"]
     fit = L.load_parameter_set(out / "params.toml")
+    doc = tomllib.loads((out / "params.toml").read_text())["lsdjax"]
+    cal = doc["fit"]["calibration"]
+    gains = {r["leg"]: r["value"] for r in doc["nuisances"]["gains"]}
     true_sets = {d: truth[str(d)] for d in range(1, 5)}
-    fit_sets = {d: {n: float(getattr(fit.dampers[d], n)) for n in L.IDENTIFIED} for d in range(1, 5)}
+    opt_sets = {d: {n: float(getattr(fit.dampers[d], n)) for n in L.IDENTIFIED} for d in range(1, 5)}
+    for d in opt_sets:
+        opt_sets[d]["discharge_coefficient"] *= cal[f"damper_{d}"]["cd_factor"]
+        assert cal[f"damper_{d}"]["cd_factor"] != 1.0
     floor = local_curves(ds, [1, 2, 3, 4], base, true_sets)
-    got = local_curves(ds, [1, 2, 3, 4], base, fit_sets)
+    got = local_curves(ds, [1, 2, 3, 4], base, opt_sets)
     for key in floor:
         t, meas, model_true = floor[key]
-        _, _, model_fit = got[key]
-        r_true, r_fit = rrms(model_true, meas), rrms(model_fit, meas)
+        _, _, model_opt = got[key]
+        g_opt = gains[key[0]] * cal[f"damper_{key[0]}"]["gain_factor"]
+        r_true, r_fit = rrms(model_true, meas), rrms(g_opt * model_opt, meas)
         assert r_fit <= r_true * 1.0001 + 1e-6, (key, r_fit, r_true)
 
 
@@ -114,7 +128,7 @@ def test_joint_refit_lowers_the_combined_cost(fitted, tmp_path):
     out, _ = fitted
     ck = tmp_path / "ck"
     ck.mkdir()
-    for name in ("qs.pkl", "drop.pkl"):
+    for name in ("qs.pkl", "drop.pkl", "calibration.pkl"):
         shutil.copy(out / ".checkpoints" / name, ck / name)
     ident = L.identify(BUNDLED, dampers=[1], joint=True, joint_iterations=3, stages=["qs", "drop"], progress=False,
                        checkpoint_dir=ck, resume=True)
@@ -162,6 +176,24 @@ def test_params_toml_carries_each_dampers_correlation(fitted):
         assert np.all(np.linalg.eigvalsh(m) > -1e-9)  # a correlation matrix: positive semi-definite
         i, j = c["names"].index("air_content"), c["names"].index("liquid_bulk_modulus_Pa")
         assert abs(m[i, j]) > 0.3, (d, m[i, j])
+
+
+def test_gains_are_reported_and_none_is_significant_on_a_calibrated_campaign(fitted):
+    """The bundled campaign's force transducers are calibrated: each leg's main-force gain, profiled out of the
+    drop stage and corrected for the local model's bias, is within three standard errors of 1 (params.toml
+    ``[lsdjax.nuisances]`` gains, report.md's table and notes)."""
+    import tomllib
+
+    out, _ = fitted
+    doc = tomllib.loads((out / "params.toml").read_text())["lsdjax"]
+    rows = doc["nuisances"]["gains"]
+    assert sorted(r["leg"] for r in rows) == [1, 2, 3, 4] and all(r["channel"] == "main_force_N" for r in rows)
+    for r in rows:
+        assert 0 < r["std_error"] < 0.01 and abs(r["value"] - 1) < 3 * r["std_error"], r
+        assert r["tests"] == ["drop-c1", "drop-c2"]
+    report = (out / "report.md").read_text()
+    assert "## Main-force transducer gains (nuisances, not physics)" in report and "local-model bias" in report
+    assert "none differs from 1 by more than three standard errors" in report
 
 
 def test_offsets_are_reported_and_none_is_significant_on_a_zeroed_campaign(fitted):

@@ -52,8 +52,9 @@ def test_partial_campaign_fits_what_it_can(tmp_path):
 
 
 def test_fit_with_transducer_offsets_recovers_the_truth():
-    """Offsets on every drop channel (strokes 0.3-0.6 mm, forces 100-300 N): the discharge coefficient still
-    within 2.5 % and the compressibility within 0.5 % of the truth; without the free-fall zeroing it is worse."""
+    """Offsets on every drop channel (strokes 0.3-0.6 mm, forces 100-300 N) and a 2 % gain on leg 2's main-force
+    transducer: the discharge coefficient still within 1 % and the compressibility within 0.5 % of the truth,
+    the gain found within three standard errors; without the free-fall zeroing the coefficient is worse."""
     ds = load_dataset(BUNDLED)
     rng = np.random.default_rng(11)
     tests = []
@@ -61,7 +62,8 @@ def test_fit_with_transducer_offsets_recovers_the_truth():
         if t.kind == "drop":
             t = dataclasses.replace(
                 t, stroke_m={k: v + rng.uniform(3e-4, 6e-4) for k, v in t.stroke_m.items()},
-                main_force_N={k: v + rng.choice([-1, 1]) * rng.uniform(100, 300) for k, v in t.main_force_N.items()},
+                main_force_N={k: (1.02 if k == 2 else 1.0) * v + rng.choice([-1, 1]) * rng.uniform(100, 300)
+                              for k, v in t.main_force_N.items()},
                 aux_force_N={k: v + rng.choice([-1, 1]) * rng.uniform(100, 300) for k, v in t.aux_force_N.items()},
                 accel_m_s2=t.accel_m_s2 + 0.5)
         tests.append(t)
@@ -76,10 +78,15 @@ def test_fit_with_transducer_offsets_recovers_the_truth():
         if offsets:
             assert len(ident.nuisance["offsets"]) == 26
             assert sum(o.significant for o in ident.nuisance["offsets"]) >= 16  # strokes and forces: well beyond 3 SE
+            gains = {g.leg: g for g in ident.nuisance["gains"]}
+            assert sorted(gains) == [1, 2, 3, 4]
+            for leg, g in gains.items():
+                assert abs(g.value - (1.02 if leg == 2 else 1.0)) < 3 * g.std_error, g
+            assert gains[2].significant and any("read off their calibration" in n and "leg 2 " in n for n in ident.notes)
         else:
-            assert ident.nuisance is None
+            assert ident.nuisance["offsets"] is None and len(ident.nuisance["gains"]) == 4
     print("max Cd error with / without zeroing:", errs)
-    assert errs[True] < 0.025, errs
+    assert errs[True] < 0.01, errs
     assert errs[False] > errs[True], errs
     # the quasi-static tests carry no drop offsets: the compressibility is the same either way and near the truth
     for d in range(1, 5):

@@ -13,7 +13,8 @@ Errors
     :class:`RecordingError` (every fault of a dataset), :class:`PrepError`
 Noise model
     :func:`estimate_noise`, :class:`ChannelNoise`, :func:`free_fall_end_s`, :func:`noise_rms`, :func:`long_run_covariance`;
-    transducer zeros :func:`free_fall_offsets`, :func:`remove_offsets`, :class:`Offset`
+    transducer zeros :func:`free_fall_offsets`, :func:`remove_offsets`, :class:`Offset`; force gains
+    :class:`Gain`, :func:`remove_gains`
 Signal preparation
     :func:`savgol_stroke_velocity`, :func:`rrms`, :func:`residual_table`,
     :func:`format_residual_table`, :class:`ResidualRow`
@@ -27,7 +28,7 @@ Command line
 
 from ._errors import PrepError, RecordingError
 from ._import import ImportMapError, ImportResult, import_raw
-from ._offsets import Offset, free_fall_offsets, remove_offsets
+from ._offsets import Gain, Offset, free_fall_offsets, remove_gains, remove_offsets
 from ._noise import MAX_ORDER, ChannelNoise, estimate_noise, free_fall_end_s, long_run_covariance, noise_rms
 from ._prep import (
     ResidualRow,
@@ -47,6 +48,8 @@ __all__ = [
     "Offset",
     "free_fall_offsets",
     "remove_offsets",
+    "Gain",
+    "remove_gains",
     "MAX_ORDER",
     "estimate_noise",
     "free_fall_end_s",

@@ -1,4 +1,4 @@
-"""Transducer zero offsets of drop records, from their free fall (numpy only).
+"""Transducer zero offsets of drop records, from their free fall, and gain corrections (numpy only).
 
 During a drop's free fall (release to just before touchdown) every true drop signal is known:
 the damper hangs at full extension (stroke 0, main and auxiliary strut forces 0) and the body
@@ -6,6 +6,10 @@ accelerates at ``-g`` (kinematic acceleration, upward positive; ``shared/DATA_FO
 recorded channel's mean there, less that value, is its zero offset; its standard error is the
 long-run one of the channel's noise model (:class:`lsdjax.data.ChannelNoise`: coloured noise
 averages down more slowly than white).  Addition (the paper's recordings are taken as zeroed).
+
+A force transducer's gain error is not visible in the free fall (the true force is zero there); it
+is estimated against a model (:class:`Gain`, from :func:`lsdjax.identify`'s drop stage) and divided
+out of the records by :func:`remove_gains`.
 """
 
 from __future__ import annotations
@@ -18,7 +22,7 @@ import numpy as np
 from ._noise import estimate_noise, free_fall_end_s
 from ._records import Dataset, DropTest
 
-__all__ = ["Offset", "free_fall_offsets", "remove_offsets"]
+__all__ = ["Offset", "Gain", "free_fall_offsets", "remove_offsets", "remove_gains"]
 
 MIN_FREE_FALL_SAMPLES = 50  # fewer than this before touchdown: no offset is estimated
 
@@ -46,6 +50,23 @@ def _long_run_se(segment: np.ndarray) -> float:
     nm = estimate_noise([segment], fallback=segment)
     a1 = abs(float(np.sum(nm.ar)))
     return nm.sigma / max(a1, 1e-3) / math.sqrt(segment.size)
+
+
+@dataclasses.dataclass(frozen=True)
+class Gain:
+    """One force transducer's gain factor (``measured = value * true``), shared by every drop it
+    recorded, with its standard error.  ``tests`` names the drops it rests on."""
+
+    channel: str
+    leg: int
+    value: float
+    std_error: float
+    tests: tuple
+
+    @property
+    def significant(self) -> bool:
+        """Further from 1 than three standard errors."""
+        return abs(self.value - 1.0) > 3.0 * self.std_error
 
 
 def free_fall_offsets(dataset: Dataset, gravity_m_s2: float) -> list[Offset]:
@@ -89,4 +110,19 @@ def remove_offsets(dataset: Dataset, offsets: list[Offset]) -> Dataset:
             else:
                 chans[o.channel][o.leg] = np.asarray(chans[o.channel][o.leg]) - o.value
         tests.append(dataclasses.replace(t, accel_m_s2=acc, **chans))
+    return dataclasses.replace(dataset, tests=tuple(tests))
+
+
+def remove_gains(dataset: Dataset, gains: list[Gain]) -> Dataset:
+    """A copy of ``dataset`` with each drop series of a gain's channel and leg divided by the gain
+    (quasi-static tests untouched: the test machine has its own load cell)."""
+    factor = {(g.channel, int(g.leg)): float(g.value) for g in gains}
+    tests = []
+    for t in dataset.tests:
+        if not isinstance(t, DropTest):
+            tests.append(t)
+            continue
+        chans = {ch: {leg: (np.asarray(x) / factor[(ch, int(leg))] if (ch, int(leg)) in factor else x)
+                      for leg, x in getattr(t, ch).items()} for ch in ("main_force_N", "aux_force_N")}
+        tests.append(dataclasses.replace(t, **chans))
     return dataclasses.replace(dataset, tests=tuple(tests))

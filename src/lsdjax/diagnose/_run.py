@@ -311,9 +311,11 @@ def _phases(dataset) -> dict:
     return ph
 
 
-def baseline_sets(dataset, legs, base, progress=None, offsets: bool = True):
+def baseline_sets(dataset, legs, base, progress=None, offsets: bool = True, gains: bool = True):
     """Each damper's parameters from the quasi-static and drop stages of ``lsdjax.fit``, on the drops
-    zeroed from their free fall (:func:`lsdjax.data.free_fall_offsets`) unless ``offsets`` is false."""
+    zeroed from their free fall (:func:`lsdjax.data.free_fall_offsets`) unless ``offsets`` is false,
+    with each leg's main-force gain profiled out of the drop stage unless ``gains`` is false (so the
+    discharge coefficients do not absorb a miscalibrated transducer)."""
     from ..data import free_fall_offsets, remove_offsets
     from ..fit import combine, drop_stage, qs_stage
 
@@ -321,7 +323,7 @@ def baseline_sets(dataset, legs, base, progress=None, offsets: bool = True):
         dataset = remove_offsets(dataset, free_fall_offsets(dataset, float(base.vehicle.gravity_m_s2)))
     cb = (lambda st: (lambda i, c: progress(f"baseline {st}", i, c))) if progress else (lambda st: None)
     qs = qs_stage(dataset, legs, base, progress=cb("qs"))
-    drop = drop_stage(dataset, legs, base, qs, progress=cb("drop"))
+    drop = drop_stage(dataset, legs, base, qs, progress=cb("drop"), gains=gains)
     sets, _, _, _ = combine(legs, qs, drop)
     return sets
 
@@ -458,7 +460,8 @@ def baseline_stage(loop: Loop, given_sets: Optional[dict], given_errors: Optiona
         sets = {d: dict(given_sets[d]) for d in legs}
         loop.note("baseline", "baseline_given")
     else:
-        sets = loop.run("baseline", lambda: baseline_sets(dataset, legs, base, loop.progress, loop.nuisances.offsets))
+        sets = loop.run("baseline", lambda: baseline_sets(dataset, legs, base, loop.progress, loop.nuisances.offsets,
+                                                             loop.nuisances.gain_on("main_force_N")))
     loop.timings["baseline identification"] = time.perf_counter() - t0
     nuisances = loop.nuisances
     if nuisances.gains and not any(t.accel_m_s2 is not None for t in dataset.drops()):

@@ -35,6 +35,9 @@ def main(argv=None) -> int:
     ap.add_argument("--joint-iterations", type=int, default=15, help="Levenberg-Marquardt iterations of the joint refit")
     ap.add_argument("--no-offsets", action="store_true",
                     help="take the drop recordings as zeroed (default: each series' zero offset is estimated from its free fall and removed)")
+    ap.add_argument("--no-gains", action="store_true",
+                    help="take the main-force transducers as calibrated (default: each leg's main-force gain is profiled out of "
+                         "the drop stage and divided out before the validation)")
     args = ap.parse_args(argv)
     from ._identify import Progress
 
@@ -57,10 +60,10 @@ def _run(args, progress) -> int:
     out = check_folder(Path(args.out), "--out")
     enable_compilation_cache()
     ck = open_checkpoints(out, [str(data_dir.resolve()), dampers, stages, args.starts, args.seed, args.window, args.joint,
-                                args.joint_iterations, str(cfg), __version__, not args.no_offsets], args.resume, progress.message, fresh=args.fresh)
+                                args.joint_iterations, str(cfg), __version__, not args.no_offsets, not args.no_gains], args.resume, progress.message, fresh=args.fresh)
     result = identify(dataset, dampers, config=pset, starts=args.starts, joint=args.joint, progress=progress, stages=stages,
                       seed=args.seed, window=args.window, joint_iterations=args.joint_iterations, checkpoint_dir=ck,
-                      resume=args.resume, offsets=not args.no_offsets)
+                      resume=args.resume, offsets=not args.no_offsets, gains=not args.no_gains)
     files = result.save(out)
     finish_checkpoints(ck)
     progress.message(f"wrote {files[0]}, {files[1]} and {len(files) - 2} figures ({time.perf_counter() - t0:.0f} s)")

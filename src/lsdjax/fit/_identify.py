@@ -21,10 +21,11 @@ from typing import Optional, Sequence, Union
 
 import numpy as np
 
-from ..data import Dataset, free_fall_offsets, load_dataset, remove_offsets
+from ..data import Dataset, Gain, free_fall_offsets, load_dataset, remove_gains, remove_offsets
 from ..errors import LsdjaxError, check_folder
 from ..params import DamperParams, ParameterSet, default_config_path, load_parameter_set, save_parameter_set
 from . import _transforms as T
+from ._calibrate import LocalModelBias, corrected, local_model_bias
 from ._stages import StageResult, combine, combined_correlations, drop_stage, joint_stage, local_curves, qs_curves, qs_stage, validate
 
 STAGES = ("qs", "drop", "validate")
@@ -118,8 +119,10 @@ class Identification:
     units).  ``rrms``: damper -> test label -> RRMS fraction of each stage's model at its optimum
     (the paper's Table 5).  ``validation``: condition -> channel -> RRMS of the 3-DOF model with
     the mean set (Table 6), or a reason string where a channel was not recorded.  ``nuisance``:
-    ``{"offsets": [lsdjax.data.Offset, ...], "gains": None}`` (transducer zeros from the free fall;
-    ``None`` with ``offsets=False``).  ``stages``: the
+    ``{"offsets": [lsdjax.data.Offset, ...], "gains": [lsdjax.data.Gain, ...]}`` (transducer zeros
+    from the free fall, main-force gains from the drop stage; ``None`` for what was not estimated,
+    and ``nuisance`` itself ``None`` with neither).  ``dataset``: the recordings with both removed, as the
+    stages after them saw them.  ``stages``: the
     :class:`StageResult` of each stage run.  ``notes``: sentences about identifiability,
     convergence and what was skipped.
     """
@@ -136,6 +139,7 @@ class Identification:
     options: dict = dataclasses.field(repr=False)
     simulations: dict = dataclasses.field(repr=False, default_factory=dict)
     nuisance: Optional[dict] = None
+    calibration: Optional[LocalModelBias] = None
 
     @property
     def sets(self) -> dict:
@@ -273,7 +277,8 @@ def check_options(*, stages, starts, seed, window, joint, joint_iterations, cli:
 
 def identify(dataset, dampers="all", *, config=None, starts: int = 1, joint: bool = False, progress=True,
              stages: Sequence[str] = STAGES, seed: int = 0, window: int = 31, joint_iterations: int = 15,
-             checkpoint_dir=None, resume: bool = False, offsets: bool = True) -> Identification:
+             checkpoint_dir=None, resume: bool = False, offsets: bool = True, gains: bool = True,
+             calibrate: bool = True) -> Identification:
     """Identify every damper's parameters from a campaign of recordings (the paper's section 4.3).
 
     ``dataset``: a :class:`lsdjax.data.Dataset` or its folder (lsd-recordings/1).  ``dampers``:
@@ -291,9 +296,16 @@ def identify(dataset, dampers="all", *, config=None, starts: int = 1, joint: boo
     makes sure they belong to this run: ``python -m lsdjax.fit`` fingerprints its options).
     ``offsets``: estimate every drop channel's transducer zero offset from its free fall
     (:func:`lsdjax.data.free_fall_offsets`) and subtract it before the stages (reported in
-    ``nuisance``, report.md and params.toml ``[lsdjax.nuisances]``); force gains are not
-    estimated here (the local damper model cannot tell them from the damper's own parameters;
-    :func:`lsdjax.diagnose` estimates them against the 3-DOF kinematics).
+    ``nuisance``, report.md and params.toml ``[lsdjax.nuisances]``).  ``gains``: profile each
+    leg's main-force transducer gain (``measured = gain * true``, shared by the drops) out of the
+    drop stage, against the local model whose spring the quasi-static stage fixed, and divide it
+    out of the main forces before the later stages (reported the same way; the aux-strut force
+    gains are not estimated here, since the local model does not predict the aux force:
+    :func:`lsdjax.diagnose` estimates them against the 3-DOF kinematics).  ``calibrate``: measure the
+    local model's own bias (the filtered strokes that drive it) by rerunning the drop stage on a
+    3-DOF simulation of the fitted sets with the recordings' noise levels, and divide it out of the
+    discharge coefficients and gains (``calibration``; :mod:`lsdjax.fit._calibrate`; not applied to
+    the ``joint`` refit's values).
 
     Every option is checked before any work.  Raises :class:`lsdjax.LsdjaxError` (or its
     :class:`lsdjax.data.RecordingError`) on bad input and :class:`lsdjax.SolverError` when a
@@ -306,8 +318,9 @@ def identify(dataset, dampers="all", *, config=None, starts: int = 1, joint: boo
     chosen = parse_dampers(dampers, data.dampers())
     pset = as_parameter_set(config)
     base = pset.parameters("mean")
-    if not isinstance(offsets, bool):
-        raise LsdjaxError(f"offsets {offsets!r}: expected True or False")
+    for flag, value in (("offsets", offsets), ("gains", gains), ("calibrate", calibrate)):
+        if not isinstance(value, bool):
+            raise LsdjaxError(f"{flag} {value!r}: expected True or False")
     found_offsets = free_fall_offsets(data, float(base.vehicle.gravity_m_s2)) if offsets else []
     if found_offsets:
         data = remove_offsets(data, found_offsets)
@@ -318,6 +331,8 @@ def identify(dataset, dampers="all", *, config=None, starts: int = 1, joint: boo
 
     def stage_run(name, fn):
         batch = {"qs": qs_d, "joint": [d for d in chosen if d in qs_d]}.get(name, chosen)
+        if name == "calibration":  # the drop stage rerun on the simulation, for the dampers it identified
+            batch = [d for d in chosen if d in drop.params]
         on_iteration = lambda i, c: report(name, batch, i, c)
         if ck is None:
             t = time.perf_counter()
@@ -348,8 +363,17 @@ def identify(dataset, dampers="all", *, config=None, starts: int = 1, joint: boo
         qs = _not_run(T.QS_NAMES, chosen, "quasi-static stage not run")
     drop = joint_res = None
     if "drop" in stage_list:
-        drop = stage_run("drop", lambda **kw: drop_stage(data, chosen, base, qs, window=window, starts=starts, seed=seed, **kw))
+        drop = stage_run("drop", lambda **kw: drop_stage(data, chosen, base, qs, window=window, starts=starts, seed=seed,
+                                                         gains=gains, **kw))
         results["drop"] = drop
+    bias = None
+    if calibrate and drop is not None and drop.params:
+        bias = stage_run("calibration", lambda **kw: local_model_bias(data, chosen, base, qs, drop, window=window, gains=gains,
+                                                                      seed=seed, **kw))
+        drop = results["drop"] = corrected(drop, bias)
+    found_gains = gains_of(drop, data) if gains and drop is not None else []
+    if found_gains:
+        data = remove_gains(data, found_gains)
     if joint:
         joint_res = stage_run("joint", lambda **kw: joint_stage(data, chosen, base, qs, drop, window=window,
                                                                 max_iterations=joint_iterations, **kw))
@@ -390,22 +414,47 @@ def identify(dataset, dampers="all", *, config=None, starts: int = 1, joint: boo
     from .. import __version__
 
     options = {"dataset": str(data.path), "dampers": chosen, "stages": stage_list, "starts": starts, "seed": seed,
-               "window": window, "joint": joint, "joint_iterations": joint_iterations, "offsets": offsets}
-    nuisance = {"offsets": found_offsets, "gains": None} if offsets else None
-    notes += offset_notes(found_offsets)
+               "window": window, "joint": joint, "joint_iterations": joint_iterations, "offsets": offsets, "gains": gains}
+    gains_run = gains and drop is not None
+    nuisance = ({"offsets": found_offsets if offsets else None, "gains": found_gains if gains_run else None}
+                if (offsets or gains_run) else None)
+    notes += offset_notes(found_offsets) + gain_notes(found_gains, gains_run) + calibration_notes(bias, joint)
     parameters = ParameterSet(
         dampers={d: DamperParams(**sets[d]) for d in chosen}, mean=DamperParams(**mean),
         std_error={d: dict(se[d]) for d in chosen}, constants=pset.constants, vehicle=pset.vehicle, smoothing=pset.smoothing,
         extra={"source": f"lsdjax.fit {__version__} on {data.path}", "lsdjax": {"mean_std_dev": std, "fit": {
-            "dataset": str(data.path), "dampers": chosen, "stages": stage_list, "starts": starts, "joint": joint},
+            "dataset": str(data.path), "dampers": chosen, "stages": stage_list, "starts": starts, "joint": joint,
+            **({"calibration": calibration_toml(bias)} if bias is not None else {})},
             **({"correlation": {f"damper_{d}": c for d, c in corr.items()}} if corr else {}),
-            **({"nuisances": nuisance_toml(found_offsets)} if offsets else {})}},
+            **({"nuisances": nuisance_toml(nuisance["offsets"], nuisance["gains"])} if nuisance is not None else {})}},
     )
     rrms = {d: {label: r for s in results.values() for label, r in s.rrms.get(d, {}).items()} for d in chosen}
     timings["total"] = time.perf_counter() - t_all
     return Identification(parameters=parameters, std_errors={d: dict(se[d]) for d in chosen}, rrms=rrms, validation=validation,
                           stages=results, notes=notes, timings=timings, dampers=chosen, dataset=data, options=options,
-                          simulations=sims, nuisance=nuisance)
+                          simulations=sims, nuisance=nuisance, calibration=bias)
+
+
+def calibration_notes(bias: Optional[LocalModelBias], joint: bool) -> list[str]:
+    """One sentence on the local model's bias divided out of the drop stage's estimates."""
+    if bias is None or not bias.cd_factor:
+        return []
+    cd = ", ".join(f"{d}: {100 * (f - 1):+.2f} %" for d, f in sorted(bias.cd_factor.items()))
+    g = ", ".join(f"{d}: {100 * (f - 1):+.2f} %" for d, f in sorted(bias.gain_factor.items()))
+    out = [f"local-model bias: on a 3-DOF simulation of the fitted sets with the recordings' noise levels the drop stage "
+           f"found the discharge coefficient off by ({cd}) and the main-force gain by ({g}) (damper: bias); both were "
+           "divided out of the reported values, and the simulation's standard errors added to theirs."]
+    if joint:
+        out.append("the joint refit's values are not calibrated for the local model's bias.")
+    return out
+
+
+def calibration_toml(bias: LocalModelBias) -> dict:
+    """``[lsdjax.fit.calibration]`` of params.toml: each damper's bias factors and their standard errors."""
+    return {"seed": int(bias.seed), **{f"damper_{d}": {"cd_factor": float(bias.cd_factor[d]), "cd_factor_se": float(bias.cd_factor_se[d]),
+                                                        "gain_factor": float(bias.gain_factor[d]),
+                                                        "gain_factor_se": float(bias.gain_factor_se[d])}
+                                        for d in sorted(bias.cd_factor)}}
 
 
 def offset_notes(offsets) -> list[str]:
@@ -422,8 +471,63 @@ def offset_notes(offsets) -> list[str]:
             f"errors ({words}); each was subtracted before the fit (a sensor zero, not physics)."]
 
 
-def nuisance_toml(offsets) -> dict:
-    """``[lsdjax.nuisances]`` of params.toml: one row per zeroed series."""
-    return {"model": "measured = true + offset (per drop series, from the free fall)",
-            "offsets": [{"test": o.test, "channel": o.channel, **({"leg": int(o.leg)} if o.leg is not None else {}),
-                         "value": o.value, "std_error": o.std_error, "n_samples": o.n_samples} for o in offsets]}
+def nuisance_toml(offsets, gains=None) -> dict:
+    """``[lsdjax.nuisances]`` of params.toml: one row per zeroed series and one per main-force gain (a list
+    that is ``None``, not estimated, is left out)."""
+    out = {"model": "measured = gain * true + offset (offset per drop series, from the free fall; gain per "
+                    "main-force transducer, from the drop stage; 0 and 1 where not estimated)"}
+    if offsets is not None:
+        out["offsets"] = [{"test": o.test, "channel": o.channel, **({"leg": int(o.leg)} if o.leg is not None else {}),
+                           "value": o.value, "std_error": o.std_error, "n_samples": o.n_samples} for o in offsets]
+    if gains is not None:
+        out["gains"] = [{"channel": g.channel, "leg": int(g.leg), "value": g.value, "std_error": g.std_error,
+                         "tests": list(g.tests)} for g in gains]
+    return out
+
+
+#: A main-force gain whose standard error exceeds this is reported as not identified by the drops.
+GAIN_IDENTIFIED_SE = 0.02
+
+
+def gains_of(drop: StageResult, data: Dataset) -> list:
+    """The drop stage's profiled main-force gains as :class:`lsdjax.data.Gain` (legs it identified)."""
+    rows = getattr(drop, "nuisance", {})  # a checkpoint of an older version has none
+    out = []
+    for d, row in sorted(rows.items()):
+        if "main_force_gain" in row and d in drop.params:
+            value, se = row["main_force_gain"]
+            tests = tuple(t.id for t in sorted(data.drops(), key=lambda t: t.condition)
+                          if d in t.main_force_N and d in t.stroke_m)
+            out.append(Gain("main_force_N", int(d), float(value), float(se), tests))
+    return out
+
+
+def gain_notes(gains, estimated: bool) -> list[str]:
+    """Sentences on the main-force gains: those beyond three standard errors, those the drops cannot pin,
+    those at a bound, and that the aux-strut force gains are not estimated here."""
+    if not estimated:
+        return []
+    from ..nuisance import GAIN_BOUNDS
+
+    notes = []
+    big = [g for g in gains if g.significant]
+    loose = [g for g in gains if g.std_error > GAIN_IDENTIFIED_SE]
+    bound = [g for g in gains if min(abs(g.value - b) for b in GAIN_BOUNDS) < 1e-9]
+    word = lambda g: f"leg {g.leg} {g.value:.4f} +- {g.std_error:.2g}"  # noqa: E731
+    if big:
+        notes.append(f"transducer gains: {len(big)} of {len(gains)} main-force transducers read off their calibration "
+                     f"by more than three standard errors ({', '.join(word(g) for g in big)}); each was divided out of "
+                     "its drops' main force before the later stages (a calibration, not physics).")
+    elif gains:
+        notes.append(f"transducer gains: {len(gains)} main-force gains estimated against the local damper model; none "
+                     "differs from 1 by more than three standard errors.")
+    if loose:
+        notes.append(f"transducer gains: the drops do not pin {', '.join(word(g) for g in loose)} (standard error above "
+                     f"{GAIN_IDENTIFIED_SE:g}): the gain trades against the discharge coefficient; rerun with gains=False "
+                     "(--no-gains) if the transducer is known to be calibrated.")
+    if bound:
+        notes.append(f"transducer gains: {', '.join(word(g) for g in bound)} at the bound {GAIN_BOUNDS} of a "
+                     "miscalibration: check the channel's unit and sign, not the physics.")
+    notes.append("the aux-strut force gains are not estimated by the fit (the local damper model does not predict the aux "
+                 "force); lsdjax.diagnose estimates them against the 3-DOF kinematics.")
+    return notes

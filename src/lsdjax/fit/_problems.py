@@ -24,6 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..errors import LsdjaxError
+from ..nuisance import GAIN_BOUNDS
 from ..data import DropTest, QuasiStaticTest, savgol_stroke_velocity
 from .. import optimize as O
 from ..solver import SolverConfig, adjoint, solve, succeeded
@@ -179,13 +180,34 @@ def local_force(params, system: LocalDamper, ts, t_start=None, mode: str = "forw
     return -sol.outputs["damper_force_N"], sol.result
 
 
-def drop_residual(params, data: DropData, mode: str = "forward"):
-    """Residuals of one damper over all its drop conditions, concatenated."""
-
-    def one(system, ts, t0, f, w, norm):
-        model, result = local_force(params, system, ts, t0, mode)
-        return _failed_to_nan(w * (model - f) / norm, result)
-
-    return jax.vmap(one)(data.system, data.ts, data.t_start, data.force_N, data.weight, data.norm).reshape(-1)
+def drop_model_force(params, data: DropData, mode: str = "forward"):
+    """The local damper model's main-strut force of one damper in every drop condition, ``(conditions, n)``,
+    and the solver's result code per condition."""
+    return jax.vmap(lambda system, ts, t0: local_force(params, system, ts, t0, mode))(data.system, data.ts, data.t_start)
 
 
+def main_force_gain(model, data: DropData):
+    """The main-force transducer gain that best scales ``model`` onto the recorded force (addition).
+
+    ``measured = gain * true``, one gain per transducer shared by every drop condition it recorded:
+    the closed-form least-squares gain of the RRMS-weighted residual ``w (g m - f) / norm`` summed
+    over the conditions (variable projection, as :func:`lsdjax.nuisance.profile`), clipped to
+    :data:`lsdjax.nuisance.GAIN_BOUNDS`.  The local model's spring comes from the quasi-static stage
+    and its damping from the discharge coefficient; a gain scales both, so it is told from the
+    coefficient by the quasi-static part of the force (the settled end, the slow strokes).
+    Returns ``(gain, precision)`` with ``precision = sum (w m / norm)^2``, the gain's curvature."""
+    wm = data.weight * model / data.norm[:, None]
+    wf = data.weight * data.force_N / data.norm[:, None]
+    den = jnp.sum(wm * wm)
+    ok = den > 1e-300
+    g = jnp.where(ok, jnp.sum(wm * wf) / jnp.where(ok, den, 1.0), 1.0)
+    return jnp.clip(g, *GAIN_BOUNDS), den
+
+
+def drop_residual(params, data: DropData, mode: str = "forward", gain: bool = False):
+    """Residuals of one damper over all its drop conditions, concatenated; with ``gain`` the main-force
+    transducer's gain is profiled out (:func:`main_force_gain`)."""
+    model, result = drop_model_force(params, data, mode)
+    g = main_force_gain(model, data)[0] if gain else 1.0
+    r = data.weight * (g * model - data.force_N) / data.norm[:, None]
+    return jnp.where(succeeded(result)[:, None], r, jnp.nan).reshape(-1)

@@ -89,6 +89,10 @@ def write_report(path: Path, *, dataset, dampers, qs, drop, sets, se, mean, std,
         "",
         offsets_table(nuisance),
         "",
+        "## Main-force transducer gains (nuisances, not physics)",
+        "",
+        gains_table(nuisance),
+        "",
         "## Notes",
         "",
         *[f"- {n}" for n in notes],
@@ -108,7 +112,7 @@ def write_report(path: Path, *, dataset, dampers, qs, drop, sets, se, mean, std,
 
 def offsets_table(nuisance) -> str:
     """The free-fall zero offsets subtracted before the fit, one row per series (``*`` beyond 3 SE)."""
-    if nuisance is None:
+    if nuisance is None or nuisance.get("offsets") is None:
         return "not estimated (offsets=False): the recordings are taken as zeroed."
     rows = ["Each drop series' mean over its free fall (true stroke and forces 0, acceleration -g), "
             "subtracted before the stages; standard errors under the channel's noise model.", "",
@@ -119,6 +123,22 @@ def offsets_table(nuisance) -> str:
                     f"| {o.std_error:.2g} | {o.n_samples} |")
     if not nuisance["offsets"]:
         rows.append("| (no drop has a free fall long enough) | | | | | |")
-    rows += ["", "Force-transducer gains are not estimated by the fit: against the local damper model a force gain "
-             "cannot be told from the damper's own parameters (lsdjax.diagnose estimates them against the 3-DOF kinematics)."]
+    return "\n".join(rows)
+
+
+def gains_table(nuisance) -> str:
+    """The main-force gains the drop stage profiled and divided out, one row per leg (``*`` beyond 3 SE from 1)."""
+    if nuisance is None or nuisance.get("gains") is None:
+        return ("not estimated (gains=False, or no drop stage): the main-force transducers are taken as calibrated. "
+                "The aux-strut force gains are never estimated by the fit.")
+    rows = ["Each leg's main-force gain (measured = gain x true, shared by its drops), profiled out of the drop stage "
+            "against the local damper model and divided out before the validation; its standard error includes the "
+            "discharge coefficient's uncertainty. The aux-strut force gains are not estimated by the fit (the local model "
+            "does not predict the aux force; lsdjax.diagnose estimates them).", "",
+            "| channel | leg | gain | standard error | drops |", "|---|---|---|---|---|"]
+    if not nuisance["gains"]:
+        rows.append("| (no leg's discharge coefficient was identified) | | | | |")
+    for g in nuisance["gains"]:
+        mark = "*" if g.significant else ""
+        rows.append(f"| {g.channel} | {g.leg} | {mark}{g.value:.4f}{mark} | {g.std_error:.2g} | {', '.join(g.tests)} |")
     return "\n".join(rows)

@@ -24,7 +24,7 @@ from ..simulation import Simulation
 from ..systems import DamperModel
 from . import _problems as P
 from . import _transforms as T
-from ..optimize import gauss_newton_covariance, levenberg_marquardt, stack
+from ..optimize import gauss_newton_covariance, levenberg_marquardt, stack, value_and_jacfwd
 
 # A weak Gaussian prior on the unconstrained coordinates, centred on the start vector:
 # its weight is far below the data's curvature for every identifiable parameter (the data
@@ -100,6 +100,7 @@ class StageResult:
     history: np.ndarray  # (iterations + 1, dampers) best cost per damper
     skipped: dict  # damper -> reason
     correlation: dict = dataclasses.field(default_factory=dict)  # damper -> {"names": [...], "matrix": [[...]]}
+    nuisance: dict = dataclasses.field(default_factory=dict)  # damper -> {"main_force_gain": (value, std error)}
 
 
 
@@ -187,8 +188,13 @@ def correlations(names, dampers, cov) -> dict:
 
 
 def drop_stage(dataset: Dataset, dampers: list[int], base: Parameters, qs: StageResult, *, window: int = 31, starts: int = 1,
-               seed: int = 0, progress=None, checkpoint=None, resume=None, model: DamperModel = DamperModel()) -> StageResult:
-    """Each damper's discharge coefficient from every drop condition at once (local damper model)."""
+               seed: int = 0, progress=None, checkpoint=None, resume=None, model: DamperModel = DamperModel(),
+               gains: bool = False) -> StageResult:
+    """Each damper's discharge coefficient from every drop condition at once (local damper model).
+
+    ``gains``: profile each leg's main-force transducer gain out of the residual
+    (:func:`._problems.main_force_gain`); the coefficient's standard error then carries the gain's
+    uncertainty, and ``nuisance[d]["main_force_gain"]`` holds ``(gain, standard error)``."""
     tests = sorted(dataset.drops(), key=lambda t: t.condition)
     names = T.DROP_NAMES
     if not tests:
@@ -213,11 +219,11 @@ def drop_stage(dataset: Dataset, dampers: list[int], base: Parameters, qs: Stage
     def make():
         def residual(u, a):
             d0, dat = a
-            return P.drop_residual(base.replace(damper=T.unpack(u, names, d0)), dat)
+            return P.drop_residual(base.replace(damper=T.unpack(u, names, d0)), dat, gain=gains)
 
         return residual
 
-    residual = _stable(("drop", names), make, base)
+    residual = _stable(("drop", names, gains), make, base)
     args = args + (jnp.asarray(u0),)
     res = levenberg_marquardt(_with_prior(residual), u0, args, progress=progress, checkpoint=checkpoint, state=resume)
     u, cost, reach, _, hist = _best_of_starts(res, n_d, starts)
@@ -233,11 +239,41 @@ def drop_stage(dataset: Dataset, dampers: list[int], base: Parameters, qs: Stage
     for i, d in enumerate(dampers):
         rr[d] = {f"drop-c{t.condition}": float(np.sqrt(np.sum(r_opt[i, k] ** 2))) for k, t in enumerate(tests) if available[d][t.condition]}
         rr0[d] = {f"drop-c{t.condition}": float(np.sqrt(np.sum(r_start[i, k] ** 2))) for k, t in enumerate(tests) if available[d][t.condition]}
+    nuisance = {}
+    if gains:
+        gain_fn = _stable(("drop gain", names), lambda: _gain_program(residual, base, names), base)
+        g, var_g = (np.asarray(x) for x in gain_fn(jnp.asarray(u), args_best, jnp.asarray(n_eff), jnp.asarray(cov)))
+        nuisance = {d: {"main_force_gain": (float(g[i]), float(np.sqrt(max(var_g[i], 0.0))))} for i, d in enumerate(dampers)}
     for d in skipped:
-        params.pop(d, None), se.pop(d, None)
+        params.pop(d, None), se.pop(d, None), nuisance.pop(d, None)
     conv = res.converged.reshape(n_d, starts).any(axis=1) & ~res.failed.reshape(n_d, starts).all(axis=1)
     return StageResult("drop", names, dampers, params, se, rr, rr0, {d: bool(c) for d, c in zip(dampers, conv) if d not in skipped},
-                       res.iterations, {d: int(k) for d, k in zip(dampers, reach)}, starts, hist, skipped)
+                       res.iterations, {d: int(k) for d, k in zip(dampers, reach)}, starts, hist, skipped, nuisance=nuisance)
+
+
+def _gain_program(residual, base: Parameters, names: tuple):
+    """Per member, the profiled main-force gain at ``u`` and its variance, jitted.
+
+    The gain is ``g*(u)``, the closed form of :func:`._problems.main_force_gain` at the model's force;
+    its variance is the conditional one (the physics held at ``u``) plus what the physics' own
+    uncertainty carries through ``g*``: ``sigma^2 / A + (dg*/dlog theta) C (dg*/dlog theta)^T`` with ``C``
+    the covariance of ``log theta`` from the profiled problem.  That sum is the gain's marginal variance
+    in the joint linearised problem (the block inverse of its normal equations), ``sigma^2`` estimated as
+    in :func:`lsdjax.optimize.gauss_newton_covariance`."""
+    def gain_and_precision(uu, a):
+        d0, dat = a
+        m, _ = P.drop_model_force(base.replace(damper=T.unpack(uu, names, d0)), dat)
+        return jnp.stack(P.main_force_gain(m, dat))
+
+    def one(uu, a, n, cov):
+        (g, precision), jac = value_and_jacfwd(gain_and_precision, uu, a)
+        dlog = jnp.stack([jax.grad(lambda x, k=k: jnp.log(T.to_physical(k, x)))(uu[i]) for i, k in enumerate(names)])
+        dg = jac[0] / dlog
+        r = residual(uu, a)
+        sigma2 = jnp.sum(jnp.where(jnp.isfinite(r), r * r, 0.0)) / jnp.maximum(n - uu.shape[0] - 1, 1)
+        return g, sigma2 / precision + dg @ cov @ dg
+
+    return programs.jit(jax.vmap(one))
 
 
 @functools.lru_cache(maxsize=8)

@@ -1,0 +1,121 @@
+"""The local damper model's own bias, measured on a simulation of the fitted sets (addition).
+
+The drop stage drives the local damper model with the Savitzky-Golay filtered recorded stroke and
+velocity.  The filter rounds the peak velocity and the noise on the stroke adds to the squared
+velocity, so even a perfect model gives a biased discharge coefficient (and a biased profiled
+main-force gain): on a noise-free lsdjax simulation of the paper's dampers the window of 31
+samples gives Cd 1.5 % low and a gain 0.7 % high (benchmarks/RESULTS.md).  The paper's method
+has this bias too; it is not a statistical error.
+
+The calibration measures it where the fit landed: each leg is simulated with its fitted set by the
+3-DOF model (:class:`lsdjax.Simulation`) at every recorded drop's height, duration and sample rate,
+white noise of each recorded series' own level is added (:func:`lsdjax.data.noise_rms`, seeded),
+and the drop stage is run on that simulation exactly as on the recordings.  Its coefficient
+against the set it was simulated with, and its gain against 1, are the bias factors; the
+recordings' estimates are divided by them (one step of a parametric-bootstrap bias correction),
+and the simulation's own standard errors are added to theirs in quadrature.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from ..data import Dataset, DropTest, noise_rms
+from ..params import DamperParams, Parameters
+from ..simulation import Simulation
+from ..systems import DamperModel
+
+__all__ = ["LocalModelBias", "corrected", "local_model_bias", "simulated_drops"]
+
+CHANNELS = ("stroke_m", "main_force_N", "aux_force_N")
+
+
+@dataclasses.dataclass(frozen=True)
+class LocalModelBias:
+    """Per damper: the drop stage's discharge coefficient on the simulation over the one simulated
+    (``cd_factor``) and its profiled main-force gain (``gain_factor``, 1 without gains), each with
+    its standard error as a fraction; ``seed`` of the simulated noise."""
+
+    cd_factor: dict
+    cd_factor_se: dict
+    gain_factor: dict
+    gain_factor_se: dict
+    seed: int
+
+
+def simulated_drops(dataset: Dataset, sets: dict, base: Parameters, *, seed: int = 0,
+                    model: DamperModel = DamperModel()) -> Dataset:
+    """A copy of ``dataset`` whose drops are the 3-DOF model's landings of each leg with its set
+    ``sets[leg]`` (a symmetric landing per leg, as :mod:`lsdjax.synth` makes a campaign), sampled on
+    the record's own times, with white noise of each recorded series' level (seeded by ``seed``).
+    Quasi-static tests and channels a record lacks are left as they are (absent stays absent)."""
+    rng = np.random.Generator(np.random.PCG64(seed))
+    sims = {d: Simulation(base.replace(damper=DamperParams(**s)), damper=model, name=f"calibration, damper {d}")
+            for d, s in sets.items()}
+    tests = []
+    for t in dataset.tests:
+        if not isinstance(t, DropTest):
+            tests.append(t)
+            continue
+        time = np.asarray(t.time_s)
+        runs = {d: sims[d].drop(t.drop_height_m, t_end_s=float(time[-1]), sample_rate_hz=t.sample_rate_hz)
+                for d in sorted(set(t.stroke_m) & set(sims))}
+        chans = {}
+        for ch in CHANNELS:
+            chans[ch] = {}
+            for leg, x in getattr(t, ch).items():
+                if leg not in runs:
+                    chans[ch][leg] = x
+                    continue
+                clean = np.interp(time, runs[leg]["time_s"], runs[leg][ch])
+                chans[ch][leg] = clean + noise_rms(x) * rng.standard_normal(time.size)
+        tests.append(dataclasses.replace(t, **chans))
+    return dataclasses.replace(dataset, tests=tuple(tests))
+
+
+def local_model_bias(dataset: Dataset, dampers, base: Parameters, qs, drop, *, window: int = 31, gains: bool = True,
+                     seed: int = 0, model: DamperModel = DamperModel(), progress=None, checkpoint=None,
+                     resume=None) -> LocalModelBias:
+    """The drop stage's bias at the fitted sets (module docstring): the stage rerun on
+    :func:`simulated_drops` of the sets the quasi-static and drop stages found (``qs``, ``drop``).
+    ``progress``, ``checkpoint``, ``resume``: the rerun stage's, as for :func:`._stages.drop_stage`."""
+    from ._stages import combine, drop_stage
+
+    fitted = [d for d in dampers if d in drop.params]
+    sets, _, _, _ = combine(fitted, qs, drop)
+    sim = simulated_drops(dataset, sets, base, seed=seed, model=model)
+    again = drop_stage(sim, fitted, base, qs, window=window, gains=gains, model=model, progress=progress,
+                       checkpoint=checkpoint, resume=resume)
+    cd, cd_se, g, g_se = {}, {}, {}, {}
+    for d in fitted:
+        if d not in again.params:
+            continue
+        truth = sets[d]["discharge_coefficient"]
+        cd[d] = again.params[d]["discharge_coefficient"] / truth
+        cd_se[d] = again.std_error[d]["discharge_coefficient"] / truth
+        gain, se = again.nuisance.get(d, {}).get("main_force_gain", (1.0, 0.0))
+        g[d], g_se[d] = gain, se
+    return LocalModelBias(cd, cd_se, g, g_se, seed)
+
+
+def corrected(drop, bias: LocalModelBias):
+    """A copy of the drop stage's result with each damper's discharge coefficient and main-force gain
+    divided by their bias factors, and the factors' standard errors added to theirs in quadrature
+    (relative errors: ``(se / x)^2 + (se_f / f)^2``)."""
+    params = {d: dict(v) for d, v in drop.params.items()}
+    se = {d: dict(v) for d, v in drop.std_error.items()}
+    nuisance = {d: dict(v) for d, v in getattr(drop, "nuisance", {}).items()}
+    for d, f in bias.cd_factor.items():
+        if d not in params:
+            continue
+        cd = params[d]["discharge_coefficient"]
+        rel = se[d]["discharge_coefficient"] / cd
+        params[d]["discharge_coefficient"] = cd / f
+        se[d]["discharge_coefficient"] = cd / f * float(np.hypot(rel, bias.cd_factor_se[d] / f))
+        if "main_force_gain" in nuisance.get(d, {}):
+            g, g_se = nuisance[d]["main_force_gain"]
+            gf = bias.gain_factor[d]
+            nuisance[d]["main_force_gain"] = (g / gf, g / gf * float(np.hypot(g_se / g, bias.gain_factor_se[d] / gf)))
+    return dataclasses.replace(drop, params=params, std_error=se, nuisance=nuisance)
