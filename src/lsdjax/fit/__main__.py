@@ -38,6 +38,9 @@ def main(argv=None) -> int:
     ap.add_argument("--no-gains", action="store_true",
                     help="take the main-force transducers as calibrated (default: each leg's main-force gain is profiled out of "
                          "the drop stage and divided out before the validation)")
+    ap.add_argument("--no-calibration", action="store_true",
+                    help="report the drop stage's estimates as they are (default: the local model's bias, measured on a 3-DOF "
+                         "simulation of the fitted sets with the recordings' noise levels, is divided out of Cd and the gains)")
     args = ap.parse_args(argv)
     from ._identify import Progress
 
@@ -60,10 +63,12 @@ def _run(args, progress) -> int:
     out = check_folder(Path(args.out), "--out")
     enable_compilation_cache()
     ck = open_checkpoints(out, [str(data_dir.resolve()), dampers, stages, args.starts, args.seed, args.window, args.joint,
-                                args.joint_iterations, str(cfg), __version__, not args.no_offsets, not args.no_gains], args.resume, progress.message, fresh=args.fresh)
+                                args.joint_iterations, str(cfg), __version__, not args.no_offsets, not args.no_gains,
+                                not args.no_calibration], args.resume, progress.message, fresh=args.fresh)
     result = identify(dataset, dampers, config=pset, starts=args.starts, joint=args.joint, progress=progress, stages=stages,
                       seed=args.seed, window=args.window, joint_iterations=args.joint_iterations, checkpoint_dir=ck,
-                      resume=args.resume, offsets=not args.no_offsets, gains=not args.no_gains)
+                      resume=args.resume, offsets=not args.no_offsets, gains=not args.no_gains,
+                      calibrate=not args.no_calibration)
     files = result.save(out)
     finish_checkpoints(ck)
     progress.message(f"wrote {files[0]}, {files[1]} and {len(files) - 2} figures ({time.perf_counter() - t0:.0f} s)")
