@@ -86,8 +86,10 @@ def local_model_bias(dataset: Dataset, dampers, base: Parameters, qs, drop, *, w
     fitted = [d for d in dampers if d in drop.params]
     sets, _, _, _ = combine(fitted, qs, drop)
     sim = simulated_drops(dataset, sets, base, seed=seed, model=model)
+    # started from the fitted values: the simulation's optimum is within the bias (a per cent or two) of them
     again = drop_stage(sim, fitted, base, qs, window=window, gains=gains, model=model, progress=progress,
-                       checkpoint=checkpoint, resume=resume)
+                       checkpoint=checkpoint, resume=resume,
+                       start={d: {n: sets[d][n] for n in drop.names} for d in fitted})
     cd, cd_se, g, g_se = {}, {}, {}, {}
     for d in fitted:
         if d not in again.params:

@@ -189,12 +189,13 @@ def correlations(names, dampers, cov) -> dict:
 
 def drop_stage(dataset: Dataset, dampers: list[int], base: Parameters, qs: StageResult, *, window: int = 31, starts: int = 1,
                seed: int = 0, progress=None, checkpoint=None, resume=None, model: DamperModel = DamperModel(),
-               gains: bool = False) -> StageResult:
+               gains: bool = False, start: Optional[dict] = None) -> StageResult:
     """Each damper's discharge coefficient from every drop condition at once (local damper model).
 
     ``gains``: profile each leg's main-force transducer gain out of the residual
     (:func:`._problems.main_force_gain`); the coefficient's standard error then carries the gain's
-    uncertainty, and ``nuisance[d]["main_force_gain"]`` holds ``(gain, standard error)``."""
+    uncertainty, and ``nuisance[d]["main_force_gain"]`` holds ``(gain, standard error)``.  ``start``: damper ->
+    values of the stage's parameters to start that damper's first start from (default the paper's vector)."""
     tests = sorted(dataset.drops(), key=lambda t: t.condition)
     names = T.DROP_NAMES
     if not tests:
@@ -212,7 +213,11 @@ def drop_stage(dataset: Dataset, dampers: list[int], base: Parameters, qs: Stage
         bases.append(DamperParams(**vals))
     n_d = len(dampers)
     u_starts = T.perturbed_starts(names, starts, seed + 1)
-    u0 = np.tile(u_starts[None], (n_d, 1, 1)).reshape(n_d * starts, -1)
+    u0 = np.tile(u_starts[None], (n_d, 1, 1))
+    for i, d in enumerate(dampers):
+        if start and d in start:
+            u0[i, 0] = np.asarray(T.pack(T.start(names, start[d]), names))
+    u0 = u0.reshape(n_d * starts, -1)
     rep = lambda tree: jax.tree_util.tree_map(lambda x: jnp.repeat(x, starts, axis=0), tree)
     args = (rep(stack(bases)), rep(data))
 
