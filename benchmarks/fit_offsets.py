@@ -20,10 +20,13 @@ from __future__ import annotations
 
 import argparse
 import datetime
+import os
 import subprocess
 import sys
 import time
 from pathlib import Path
+
+os.environ.setdefault("EQX_ON_ERROR", "nan")  # as the command lines: programs without host callbacks are cached
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
@@ -46,6 +49,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     import lsdjax as L
     from lsdjax.data import load_dataset, load_truth
+
+    L.enable_compilation_cache()
 
     root = Path(args.out)
     root.mkdir(parents=True, exist_ok=True)

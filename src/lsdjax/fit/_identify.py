@@ -435,6 +435,10 @@ def identify(dataset, dampers="all", *, config=None, starts: int = 1, joint: boo
                           simulations=sims, nuisance=nuisance, calibration=bias)
 
 
+#: A discharge-coefficient bias factor further from 1 than this is reported as too large for one correction step.
+CALIBRATION_LARGE = 0.05
+
+
 def calibration_notes(bias: Optional[LocalModelBias], joint: bool) -> list[str]:
     """One sentence on the local model's bias divided out of the drop stage's estimates."""
     if bias is None or not bias.cd_factor:
@@ -444,6 +448,11 @@ def calibration_notes(bias: Optional[LocalModelBias], joint: bool) -> list[str]:
     out = [f"local-model bias: on a 3-DOF simulation of the fitted sets with the recordings' noise levels the drop stage "
            f"found the discharge coefficient off by ({cd}) and the main-force gain by ({g}) (damper: bias); both were "
            "divided out of the reported values, and the simulation's standard errors added to theirs."]
+    large = sorted(d for d, f in bias.cd_factor.items() if abs(f - 1) > CALIBRATION_LARGE)
+    if large:
+        out.append(f"local-model bias: for damper(s) {', '.join(map(str, large))} the bias exceeds "
+                   f"{100 * CALIBRATION_LARGE:g} %, where one correction step is not enough (the bias changes along "
+                   "the correction): the calibrated values remain biased; a wider --window lowers the bias.")
     if joint:
         out.append("the joint refit's values are not calibrated for the local model's bias.")
     return out
