@@ -5,7 +5,9 @@ The local damper model is driven by the Savitzky-Golay filtered recorded stroke;
 and the stroke noise bias what it returns even when the model is exact.  Each campaign is
 ``lsdjax.synth --seed SEED`` with ``--noise none`` (no noise at all) or the default noise; each
 identify runs the quasi-static and drop stages with gains profiled, for each window, calibrated or
-not.  Synthetic data only.
+not; or, with ``--data``, on campaigns made elsewhere (a folder with truth.toml: e.g. the null
+campaigns of ``null_campaigns.py``, drops from the independent sharp-switch implementation).
+Synthetic data only.
 
 Usage::
 
@@ -41,6 +43,8 @@ def main(argv=None) -> int:
     ap.add_argument("--noise", default="none,default", help="comma list of lsdjax.synth --noise values")
     ap.add_argument("--windows", default="7,15,31")
     ap.add_argument("--calibrate", default="0,1", help="comma list: 0 uncalibrated, 1 calibrated")
+    ap.add_argument("--data", nargs="*", default=(),
+                    help="existing campaign folders (with truth.toml) to fit instead of making them")
     args = ap.parse_args(argv)
     import lsdjax as L
     from lsdjax.data import load_dataset, load_truth
@@ -49,14 +53,17 @@ def main(argv=None) -> int:
     root = Path(args.out)
     root.mkdir(parents=True, exist_ok=True)
     print(f"- machine: {describe()}; {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC")
-    print(f"- command: `python benchmarks/local_model_bias.py --out {args.out} --seed {args.seed} --noise {args.noise} "
+    given = f" --data {' '.join(args.data)}" if args.data else f" --seed {args.seed} --noise {args.noise}"
+    print(f"- command: `python benchmarks/local_model_bias.py --out {args.out}{given} "
           f"--windows {args.windows} --calibrate {args.calibrate}`\n")
-    print("| noise | window | calibration | Cd error per damper (z) | gain per leg | wall s |")
+    print("| campaign | window | calibration | Cd error per damper (z) | gain per leg | wall s |")
     print("|---|---|---|---|---|---|")
-    for noise in args.noise.split(","):
-        data = root / f"s{args.seed}-noise-{noise.replace('=', '').replace(',', '_')}"
-        subprocess.run([sys.executable, "-m", "lsdjax.synth", "--out", str(data), "--seed", str(args.seed), "--overwrite",
-                        "--noise", noise], check=True, cwd=ROOT, capture_output=True, text=True)
+    campaigns = [(Path(d).name, Path(d)) for d in args.data] or [
+        (f"noise {noise}", root / f"s{args.seed}-noise-{noise.replace('=', '').replace(',', '_')}") for noise in args.noise.split(",")]
+    for label, data in campaigns:
+        if not args.data:
+            subprocess.run([sys.executable, "-m", "lsdjax.synth", "--out", str(data), "--seed", str(args.seed), "--overwrite",
+                            "--noise", label.removeprefix("noise ")], check=True, cwd=ROOT, capture_output=True, text=True)
         ds = load_dataset(data)
         truth = load_truth(data)["parameters"]["damper"]
         for window in [int(w) for w in args.windows.split(",")]:
@@ -69,7 +76,7 @@ def main(argv=None) -> int:
                     cd, true = ident.sets[d]["discharge_coefficient"], truth[str(d)]["discharge_coefficient"]
                     cells.append(f"{100 * (cd / true - 1):+.2f} % ({(cd - true) / ident.std_errors[d]['discharge_coefficient']:+.1f})")
                 gains = " ".join(f"{g.value:.4f}" for g in ident.nuisance["gains"])
-                print(f"| {noise} | {window} | {'on' if calibrate else 'off'} | {', '.join(cells)} | {gains} | {wall:.0f} |",
+                print(f"| {label} | {window} | {'on' if calibrate else 'off'} | {', '.join(cells)} | {gains} | {wall:.0f} |",
                       flush=True)
     return 0
 

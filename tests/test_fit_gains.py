@@ -9,7 +9,8 @@ import pytest
 
 import lsdjax as L
 from lsdjax.data import Gain, load_dataset, remove_gains
-from lsdjax.fit._calibrate import LocalModelBias, corrected
+from lsdjax.fit import LocalModelBias
+from lsdjax.fit._calibrate import corrected
 from lsdjax.fit._identify import CALIBRATION_LARGE, calibration_notes, gain_notes
 from lsdjax.fit._problems import DropData, main_force_gain
 from lsdjax.fit._stages import StageResult
@@ -100,7 +101,7 @@ def test_simulated_drops_are_the_3dof_landings_of_each_legs_set_with_the_records
     """The calibration's campaign: each leg's record is its own set's landing on the record's times, plus white
     noise at the recorded series' level; quasi-static tests and the body acceleration are the recordings'."""
     from lsdjax.data import noise_rms
-    from lsdjax.fit._calibrate import simulated_drops
+    from lsdjax.fit import simulated_drops
 
     ds = load_dataset(BUNDLED)
     base = L.load_parameter_set(ROOT / "configs" / "paper.toml").parameters("mean")

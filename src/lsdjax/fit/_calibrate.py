@@ -3,9 +3,8 @@
 The drop stage drives the local damper model with the Savitzky-Golay filtered recorded stroke and
 velocity.  The filter rounds the peak velocity and the noise on the stroke adds to the squared
 velocity, so even a perfect model gives a biased discharge coefficient (and a biased profiled
-main-force gain): on a noise-free lsdjax simulation of the paper's dampers the window of 31
-samples gives Cd 1.5 % low and a gain 0.7 % high (benchmarks/RESULTS.md).  The paper's method
-has this bias too; it is not a statistical error.
+main-force gain; benchmarks/RESULTS.md measures both).  The paper's method has this bias too; it
+is not a statistical error.
 
 The calibration measures it where the fit landed: each leg is simulated with its fitted set by the
 3-DOF model (:class:`lsdjax.Simulation`) at every recorded drop's height, duration and sample rate,
@@ -13,7 +12,8 @@ white noise of each recorded series' own level is added (:func:`lsdjax.data.nois
 and the drop stage is run on that simulation exactly as on the recordings.  Its coefficient
 against the set it was simulated with, and its gain against 1, are the bias factors; the
 recordings' estimates are divided by them (one step of a parametric-bootstrap bias correction),
-and the simulation's own standard errors are added to theirs in quadrature.
+and the simulation's own standard errors are added to theirs in quadrature.  The simulated noise
+is white at each series' level: coloured noise is not reproduced.
 """
 
 from __future__ import annotations
@@ -50,7 +50,8 @@ def simulated_drops(dataset: Dataset, sets: dict, base: Parameters, *, seed: int
     """A copy of ``dataset`` whose drops are the 3-DOF model's landings of each leg with its set
     ``sets[leg]`` (a symmetric landing per leg, as :mod:`lsdjax.synth` makes a campaign), sampled on
     the record's own times, with white noise of each recorded series' level (seeded by ``seed``).
-    Quasi-static tests and channels a record lacks are left as they are (absent stays absent)."""
+    Quasi-static tests, the body acceleration (the drop stage does not read it) and channels a record
+    lacks are left as they are (absent stays absent)."""
     rng = np.random.Generator(np.random.PCG64(seed))
     sims = {d: Simulation(base.replace(damper=DamperParams(**s)), damper=model, name=f"calibration, damper {d}")
             for d, s in sets.items()}

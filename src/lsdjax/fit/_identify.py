@@ -122,7 +122,9 @@ class Identification:
     ``{"offsets": [lsdjax.data.Offset, ...], "gains": [lsdjax.data.Gain, ...]}`` (transducer zeros
     from the free fall, main-force gains from the drop stage; ``None`` for what was not estimated,
     and ``nuisance`` itself ``None`` with neither).  ``dataset``: the recordings with both removed, as the
-    stages after them saw them.  ``stages``: the
+    stages after them saw them.  ``calibration``: the local model's bias factors divided out of the
+    drop stage's estimates (:class:`lsdjax.fit.LocalModelBias`), ``None`` when not
+    calibrated.  ``stages``: the
     :class:`StageResult` of each stage run.  ``notes``: sentences about identifiability,
     convergence and what was skipped.
     """
@@ -304,7 +306,7 @@ def identify(dataset, dampers="all", *, config=None, starts: int = 1, joint: boo
     :func:`lsdjax.diagnose` estimates them against the 3-DOF kinematics).  ``calibrate``: measure the
     local model's own bias (the filtered strokes that drive it) by rerunning the drop stage on a
     3-DOF simulation of the fitted sets with the recordings' noise levels, and divide it out of the
-    discharge coefficients and gains (``calibration``; :mod:`lsdjax.fit._calibrate`; not applied to
+    discharge coefficients and gains (``calibration``; :func:`lsdjax.fit.local_model_bias`; not applied to
     the ``joint`` refit's values).
 
     Every option is checked before any work.  Raises :class:`lsdjax.LsdjaxError` (or its
@@ -414,7 +416,8 @@ def identify(dataset, dampers="all", *, config=None, starts: int = 1, joint: boo
     from .. import __version__
 
     options = {"dataset": str(data.path), "dampers": chosen, "stages": stage_list, "starts": starts, "seed": seed,
-               "window": window, "joint": joint, "joint_iterations": joint_iterations, "offsets": offsets, "gains": gains}
+               "window": window, "joint": joint, "joint_iterations": joint_iterations, "offsets": offsets, "gains": gains,
+               "calibrate": calibrate}
     gains_run = gains and drop is not None
     nuisance = ({"offsets": found_offsets if offsets else None, "gains": found_gains if gains_run else None}
                 if (offsets or gains_run) else None)
