@@ -9,8 +9,7 @@ import pytest
 
 import lsdjax as L
 from lsdjax.data import Gain, load_dataset, remove_gains
-from lsdjax.fit import LocalModelBias
-from lsdjax.fit._calibrate import corrected
+from lsdjax.fit import LocalModelBias, calibrated
 from lsdjax.fit._identify import CALIBRATION_LARGE, calibration_notes, gain_notes
 from lsdjax.fit._problems import DropData, main_force_gain
 from lsdjax.fit._stages import StageResult
@@ -74,7 +73,7 @@ def _stage(cd=0.65, cd_se=0.0013, gain=(1.01, 0.001)):
 
 def test_the_calibration_divides_out_the_bias_and_adds_its_error():
     bias = LocalModelBias({1: 0.98}, {1: 0.002}, {1: 1.006}, {1: 0.0005}, seed=0)
-    out = corrected(_stage(), bias)
+    out = calibrated(_stage(), bias)
     assert out.params[1]["discharge_coefficient"] == pytest.approx(0.65 / 0.98, rel=1e-12)
     rel = np.hypot(0.0013 / 0.65, 0.002 / 0.98)
     assert out.std_error[1]["discharge_coefficient"] == pytest.approx(0.65 / 0.98 * rel, rel=1e-12)
@@ -119,3 +118,17 @@ def test_simulated_drops_are_the_3dof_landings_of_each_legs_set_with_the_records
     np.testing.assert_array_equal(sim.quasi_static()[0].force_N, ds.quasi_static()[0].force_N)
     again = simulated_drops(ds, sets, base, seed=5)
     np.testing.assert_array_equal(again.drops()[0].main_force_N[1], s.main_force_N[1])  # seeded: deterministic
+
+
+def test_the_bias_factors_are_pooled_only_where_the_dampers_agree_within_their_errors():
+    from lsdjax.fit._calibrate import _homogeneous, _pool
+
+    se = {1: 0.002, 2: 0.002, 3: 0.004}
+    agree = {1: 0.988, 2: 0.990, 3: 0.985}
+    assert _homogeneous(agree, se)
+    mean, mean_se = _pool(agree, se)
+    w = np.array([1 / 0.002**2, 1 / 0.002**2, 1 / 0.004**2])
+    assert mean[3] == pytest.approx(np.dot(w, [0.988, 0.990, 0.985]) / w.sum(), rel=1e-12)
+    assert mean_se[1] == pytest.approx(1 / np.sqrt(w.sum()), rel=1e-12) and set(mean) == {1, 2, 3}
+    assert not _homogeneous({1: 0.988, 2: 0.950, 3: 0.985}, se)  # 19 errors apart: each damper keeps its own
+    assert not _homogeneous({1: 0.99}, {1: 0.002}) and not _homogeneous(agree, {1: 0.002, 2: 0.0, 3: 0.004})

@@ -315,15 +315,19 @@ def baseline_sets(dataset, legs, base, progress=None, offsets: bool = True, gain
     """Each damper's parameters from the quasi-static and drop stages of ``lsdjax.fit``, on the drops
     zeroed from their free fall (:func:`lsdjax.data.free_fall_offsets`) unless ``offsets`` is false,
     with each leg's main-force gain profiled out of the drop stage unless ``gains`` is false (so the
-    discharge coefficients do not absorb a miscalibrated transducer)."""
+    discharge coefficients do not absorb a miscalibrated transducer), and the drop stage's local-model
+    bias divided out as ``lsdjax.fit`` does (:func:`lsdjax.fit.local_model_bias`): the 3-DOF model the
+    diagnosis runs has no such bias, so an uncalibrated coefficient would be a model error of its own."""
     from ..data import free_fall_offsets, remove_offsets
-    from ..fit import combine, drop_stage, qs_stage
+    from ..fit import calibrated, combine, drop_stage, local_model_bias, qs_stage
 
     if offsets:
         dataset = remove_offsets(dataset, free_fall_offsets(dataset, float(base.vehicle.gravity_m_s2)))
     cb = (lambda st: (lambda i, c: progress(f"baseline {st}", i, c))) if progress else (lambda st: None)
     qs = qs_stage(dataset, legs, base, progress=cb("qs"))
     drop = drop_stage(dataset, legs, base, qs, progress=cb("drop"), gains=gains)
+    if drop.params:
+        drop = calibrated(drop, local_model_bias(dataset, legs, base, qs, drop, gains=gains, progress=cb("calibration")))
     sets, _, _, _ = combine(legs, qs, drop)
     return sets
 

@@ -12,7 +12,10 @@ white noise of each recorded series' own level is added (:func:`lsdjax.data.nois
 and the drop stage is run on that simulation exactly as on the recordings.  Its coefficient
 against the set it was simulated with, and its gain against 1, are the bias factors; the
 recordings' estimates are divided by them (one step of a parametric-bootstrap bias correction),
-and the simulation's own standard errors are added to theirs in quadrature.  The simulated noise
+and the simulation's own standard errors are added to theirs in quadrature.  The bias is the
+method's (the same filter, window and noise level for every leg), so where the dampers' factors
+agree within their errors (a chi-square test at 1 %) their weighted mean is used for all of them:
+one simulated noise draw per leg would otherwise add its own scatter to each leg's value.  The simulated noise
 is white at each series' level: coloured noise is not reproduced.
 """
 
@@ -27,7 +30,7 @@ from ..params import DamperParams, Parameters
 from ..simulation import Simulation
 from ..systems import DamperModel
 
-__all__ = ["LocalModelBias", "corrected", "local_model_bias", "simulated_drops"]
+__all__ = ["LocalModelBias", "calibrated", "local_model_bias", "simulated_drops"]
 
 CHANNELS = ("stroke_m", "main_force_N", "aux_force_N")
 
@@ -43,6 +46,7 @@ class LocalModelBias:
     gain_factor: dict
     gain_factor_se: dict
     seed: int
+    pooled: bool = False  # the factors are the dampers' weighted mean (they agreed within their errors)
 
 
 def simulated_drops(dataset: Dataset, sets: dict, base: Parameters, *, seed: int = 0,
@@ -100,10 +104,37 @@ def local_model_bias(dataset: Dataset, dampers, base: Parameters, qs, drop, *, w
         cd_se[d] = again.std_error[d]["discharge_coefficient"] / truth
         gain, se = again.nuisance.get(d, {}).get("main_force_gain", (1.0, 0.0))
         g[d], g_se[d] = gain, se
-    return LocalModelBias(cd, cd_se, g, g_se, seed)
+    pooled = _homogeneous(cd, cd_se) and (not gains or _homogeneous(g, g_se))
+    if pooled:
+        cd, cd_se = _pool(cd, cd_se)
+        if gains:
+            g, g_se = _pool(g, g_se)
+    return LocalModelBias(cd, cd_se, g, g_se, seed, pooled)
 
 
-def corrected(drop, bias: LocalModelBias):
+def _homogeneous(values: dict, errors: dict, z: float = 2.326) -> bool:
+    """Whether the values agree within their errors: their chi-square about the weighted mean below its
+    99 % quantile (Wilson-Hilferty); a single value, or one without a positive error, is not pooled."""
+    n = len(values)
+    if n < 2 or any(not errors[k] > 0 for k in values):
+        return False
+    w = {k: 1.0 / errors[k] ** 2 for k in values}
+    mean = sum(w[k] * values[k] for k in values) / sum(w.values())
+    chi2 = sum(w[k] * (values[k] - mean) ** 2 for k in values)
+    dof = n - 1
+    q = dof * (1 - 2 / (9 * dof) + z * np.sqrt(2 / (9 * dof))) ** 3
+    return chi2 <= q
+
+
+def _pool(values: dict, errors: dict):
+    """The weighted mean of ``values`` and its standard error, given to every key."""
+    w = {k: 1.0 / errors[k] ** 2 for k in values}
+    mean = sum(w[k] * values[k] for k in values) / sum(w.values())
+    se = 1.0 / np.sqrt(sum(w.values()))
+    return {k: float(mean) for k in values}, {k: float(se) for k in values}
+
+
+def calibrated(drop, bias: LocalModelBias):
     """A copy of the drop stage's result with each damper's discharge coefficient and main-force gain
     divided by their bias factors, and the factors' standard errors added to theirs in quadrature
     (relative errors: ``(se / x)^2 + (se_f / f)^2``)."""

@@ -25,7 +25,7 @@ from ..data import Dataset, Gain, free_fall_offsets, load_dataset, remove_gains,
 from ..errors import LsdjaxError, check_folder
 from ..params import DamperParams, ParameterSet, default_config_path, load_parameter_set, save_parameter_set
 from . import _transforms as T
-from ._calibrate import LocalModelBias, corrected, local_model_bias
+from ._calibrate import LocalModelBias, calibrated, local_model_bias
 from ._stages import StageResult, combine, combined_correlations, drop_stage, joint_stage, local_curves, qs_curves, qs_stage, validate
 
 STAGES = ("qs", "drop", "validate")
@@ -372,7 +372,7 @@ def identify(dataset, dampers="all", *, config=None, starts: int = 1, joint: boo
     if calibrate and drop is not None and drop.params:
         bias = stage_run("calibration", lambda **kw: local_model_bias(data, chosen, base, qs, drop, window=window, gains=gains,
                                                                       seed=seed, **kw))
-        drop = results["drop"] = corrected(drop, bias)
+        drop = results["drop"] = calibrated(drop, bias)
     found_gains = gains_of(drop, data) if gains and drop is not None else []
     if found_gains:
         data = remove_gains(data, found_gains)
@@ -448,9 +448,11 @@ def calibration_notes(bias: Optional[LocalModelBias], joint: bool) -> list[str]:
         return []
     cd = ", ".join(f"{d}: {100 * (f - 1):+.2f} %" for d, f in sorted(bias.cd_factor.items()))
     g = ", ".join(f"{d}: {100 * (f - 1):+.2f} %" for d, f in sorted(bias.gain_factor.items()))
+    how = ("the dampers' factors agree within their errors, so their weighted mean is used for all"
+           if bias.pooled else "each damper's own factor is used")
     out = [f"local-model bias: on a 3-DOF simulation of the fitted sets with the recordings' noise levels the drop stage "
-           f"found the discharge coefficient off by ({cd}) and the main-force gain by ({g}) (damper: bias); both were "
-           "divided out of the reported values, and the simulation's standard errors added to theirs."]
+           f"found the discharge coefficient off by ({cd}) and the main-force gain by ({g}) (damper: bias; {how}); both "
+           "were divided out of the reported values, and the simulation's standard errors added to theirs."]
     large = sorted(d for d, f in bias.cd_factor.items() if abs(f - 1) > CALIBRATION_LARGE)
     if large:
         out.append(f"local-model bias: for damper(s) {', '.join(map(str, large))} the bias exceeds "
@@ -463,7 +465,7 @@ def calibration_notes(bias: Optional[LocalModelBias], joint: bool) -> list[str]:
 
 def calibration_toml(bias: LocalModelBias) -> dict:
     """``[lsdjax.fit.calibration]`` of params.toml: each damper's bias factors and their standard errors."""
-    return {"seed": int(bias.seed), **{f"damper_{d}": {"cd_factor": float(bias.cd_factor[d]), "cd_factor_se": float(bias.cd_factor_se[d]),
+    return {"seed": int(bias.seed), "pooled": bool(bias.pooled), **{f"damper_{d}": {"cd_factor": float(bias.cd_factor[d]), "cd_factor_se": float(bias.cd_factor_se[d]),
                                                         "gain_factor": float(bias.gain_factor[d]),
                                                         "gain_factor_se": float(bias.gain_factor_se[d])}
                                         for d in sorted(bias.cd_factor)}}
