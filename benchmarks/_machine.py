@@ -11,3 +11,10 @@ def describe() -> str:
     except (OSError, StopIteration):
         cpu = platform.processor() or "?"
     return f"{platform.machine()} {cpu}, {os.cpu_count()} CPUs"
+
+
+def stamp() -> str:
+    """``- machine: ...; YYYY-MM-DD HH:MM UTC``: the first line of a benchmark's report."""
+    import datetime
+
+    return f"- machine: {describe()}; {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC"

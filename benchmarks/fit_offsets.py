@@ -19,7 +19,6 @@ many coefficients and gains lie within two standard errors of the truth, and the
 from __future__ import annotations
 
 import argparse
-import datetime
 import os
 import subprocess
 import sys
@@ -32,7 +31,7 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 sys.path.insert(0, str(HERE))
 
-from _machine import describe  # noqa: E402
+from _machine import stamp  # noqa: E402
 from null_campaigns import OFFSETS, SYNTH  # noqa: E402
 
 COMPRESSIBILITY = ("air_content", "liquid_bulk_modulus_Pa", "bulk_modulus_slope")
@@ -51,10 +50,9 @@ def main(argv=None) -> int:
     from lsdjax.data import load_dataset, load_truth
 
     L.enable_compilation_cache()
-
     root = Path(args.out)
     root.mkdir(parents=True, exist_ok=True)
-    print(f"- machine: {describe()}; {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC")
+    print(stamp())
     print(f"- command: `python benchmarks/fit_offsets.py --out {args.out} --seeds {args.seeds} --settings {args.settings}"
           f"{' --coloured' if args.coloured else ''}{' --no-gains' if args.no_gains else ''}`\n")
     print("| seed | offsets | gains | calibration | max compressibility error | max Cd error | Cd within 2 SE | "

@@ -20,7 +20,6 @@ Prints a markdown table: noise, window, calibration, each damper's Cd error agai
 from __future__ import annotations
 
 import argparse
-import datetime
 import os
 import subprocess
 import sys
@@ -33,7 +32,7 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 sys.path.insert(0, str(HERE))
 
-from _machine import describe  # noqa: E402
+from _machine import stamp  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -52,7 +51,7 @@ def main(argv=None) -> int:
     L.enable_compilation_cache()
     root = Path(args.out)
     root.mkdir(parents=True, exist_ok=True)
-    print(f"- machine: {describe()}; {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC")
+    print(stamp())
     given = f" --data {' '.join(args.data)}" if args.data else f" --seed {args.seed} --noise {args.noise}"
     print(f"- command: `python benchmarks/local_model_bias.py --out {args.out}{given} "
           f"--windows {args.windows} --calibrate {args.calibrate}`\n")
