@@ -465,10 +465,10 @@ def calibration_notes(bias: Optional[LocalModelBias], joint: bool) -> list[str]:
 
 def calibration_toml(bias: LocalModelBias) -> dict:
     """``[lsdjax.fit.calibration]`` of params.toml: each damper's bias factors and their standard errors."""
-    return {"seed": int(bias.seed), "pooled": bool(bias.pooled), **{f"damper_{d}": {"cd_factor": float(bias.cd_factor[d]), "cd_factor_se": float(bias.cd_factor_se[d]),
-                                                        "gain_factor": float(bias.gain_factor[d]),
-                                                        "gain_factor_se": float(bias.gain_factor_se[d])}
-                                        for d in sorted(bias.cd_factor)}}
+    per_damper = {f"damper_{d}": {"cd_factor": float(bias.cd_factor[d]), "cd_factor_se": float(bias.cd_factor_se[d]),
+                                  "gain_factor": float(bias.gain_factor[d]), "gain_factor_se": float(bias.gain_factor_se[d])}
+                  for d in sorted(bias.cd_factor)}
+    return {"seed": int(bias.seed), "pooled": bool(bias.pooled), **per_damper}
 
 
 def offset_notes(offsets) -> list[str]:
@@ -506,12 +506,12 @@ GAIN_IDENTIFIED_SE = 0.02
 def gains_of(drop: StageResult, data: Dataset) -> list:
     """The drop stage's profiled main-force gains as :class:`lsdjax.data.Gain` (legs it identified)."""
     rows = getattr(drop, "nuisance", {})  # a checkpoint of an older version has none
+    drops = sorted(data.drops(), key=lambda t: t.condition)
     out = []
     for d, row in sorted(rows.items()):
         if "main_force_gain" in row and d in drop.params:
             value, se = row["main_force_gain"]
-            tests = tuple(t.id for t in sorted(data.drops(), key=lambda t: t.condition)
-                          if d in t.main_force_N and d in t.stroke_m)
+            tests = tuple(t.id for t in drops if d in t.main_force_N and d in t.stroke_m)
             out.append(Gain("main_force_N", int(d), float(value), float(se), tests))
     return out
 

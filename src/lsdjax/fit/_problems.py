@@ -204,10 +204,14 @@ def main_force_gain(model, data: DropData):
     return jnp.clip(g, *GAIN_BOUNDS), den
 
 
+def drop_residual_of(model, result, data: DropData, gain: bool = False):
+    """:func:`drop_residual` from the model force and result codes of :func:`drop_model_force`."""
+    g = main_force_gain(model, data)[0] if gain else 1.0
+    r = data.weight * (g * model - data.force_N) / data.norm[:, None]
+    return jnp.where(succeeded(result)[:, None], r, jnp.nan).reshape(-1)  # NaN for a condition whose solve failed
+
+
 def drop_residual(params, data: DropData, mode: str = "forward", gain: bool = False):
     """Residuals of one damper over all its drop conditions, concatenated; with ``gain`` the main-force
     transducer's gain is profiled out (:func:`main_force_gain`)."""
-    model, result = drop_model_force(params, data, mode)
-    g = main_force_gain(model, data)[0] if gain else 1.0
-    r = data.weight * (g * model - data.force_N) / data.norm[:, None]
-    return jnp.where(succeeded(result)[:, None], r, jnp.nan).reshape(-1)
+    return drop_residual_of(*drop_model_force(params, data, mode), data, gain)

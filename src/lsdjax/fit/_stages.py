@@ -71,10 +71,14 @@ def _with_prior(data_residual):
 def _covariance_fn(data_residual, names):
     """The jitted, vmapped Gauss-Newton covariance of ``data_residual`` (one per residual function)."""
     def one(uu, a, n):
-        dlog = jnp.stack([jax.grad(lambda x, k=k: jnp.log(T.to_physical(k, x)))(uu[i]) for i, k in enumerate(names)])
-        return gauss_newton_covariance(data_residual, uu, a, n, dlog)
+        return gauss_newton_covariance(data_residual, uu, a, n, _dlog(uu, names))
 
     return programs.jit(jax.vmap(one))
+
+
+def _dlog(uu, names):
+    """``d log theta / du`` of each identified parameter at the unconstrained ``uu``."""
+    return jnp.stack([jax.grad(lambda x, k=k: jnp.log(T.to_physical(k, x)))(uu[i]) for i, k in enumerate(names)])
 
 
 def _covariances(data_residual, names, u, args, n_eff):
@@ -246,7 +250,7 @@ def drop_stage(dataset: Dataset, dampers: list[int], base: Parameters, qs: Stage
         rr0[d] = {f"drop-c{t.condition}": float(np.sqrt(np.sum(r_start[i, k] ** 2))) for k, t in enumerate(tests) if available[d][t.condition]}
     nuisance = {}
     if gains:
-        gain_fn = _stable(("drop gain", names), lambda: _gain_program(residual, base, names), base)
+        gain_fn = _stable(("drop gain", names), lambda: _gain_program(base, names), base)
         g, var_g = (np.asarray(x) for x in gain_fn(jnp.asarray(u), args_best, jnp.asarray(n_eff), jnp.asarray(cov)))
         nuisance = {d: {"main_force_gain": (float(g[i]), float(np.sqrt(max(var_g[i], 0.0))))} for i, d in enumerate(dampers)}
     for d in skipped:
@@ -256,7 +260,7 @@ def drop_stage(dataset: Dataset, dampers: list[int], base: Parameters, qs: Stage
                        res.iterations, {d: int(k) for d, k in zip(dampers, reach)}, starts, hist, skipped, nuisance=nuisance)
 
 
-def _gain_program(residual, base: Parameters, names: tuple):
+def _gain_program(base: Parameters, names: tuple):
     """Per member, the profiled main-force gain at ``u`` and its variance, jitted.
 
     The gain is ``g*(u)``, the closed form of :func:`._problems.main_force_gain` at the model's force;
@@ -264,18 +268,18 @@ def _gain_program(residual, base: Parameters, names: tuple):
     uncertainty carries through ``g*``: ``sigma^2 / A + (dg*/dlog theta) C (dg*/dlog theta)^T`` with ``C``
     the covariance of ``log theta`` from the profiled problem.  That sum is the gain's marginal variance
     in the joint linearised problem (the block inverse of its normal equations), ``sigma^2`` estimated as
-    in :func:`lsdjax.optimize.gauss_newton_covariance`."""
-    def gain_and_precision(uu, a):
+    in :func:`lsdjax.optimize.gauss_newton_covariance`.  One forward-mode integration gives the gain,
+    its precision, the residual's sum of squares and their derivatives."""
+    def gain_precision_ssr(uu, a):
         d0, dat = a
-        m, _ = P.drop_model_force(base.replace(damper=T.unpack(uu, names, d0)), dat)
-        return jnp.stack(P.main_force_gain(m, dat))
+        m, result = P.drop_model_force(base.replace(damper=T.unpack(uu, names, d0)), dat)
+        r = P.drop_residual_of(m, result, dat, gain=True)
+        return jnp.stack([*P.main_force_gain(m, dat), jnp.sum(jnp.where(jnp.isfinite(r), r * r, 0.0))])
 
     def one(uu, a, n, cov):
-        (g, precision), jac = value_and_jacfwd(gain_and_precision, uu, a)
-        dlog = jnp.stack([jax.grad(lambda x, k=k: jnp.log(T.to_physical(k, x)))(uu[i]) for i, k in enumerate(names)])
-        dg = jac[0] / dlog
-        r = residual(uu, a)
-        sigma2 = jnp.sum(jnp.where(jnp.isfinite(r), r * r, 0.0)) / jnp.maximum(n - uu.shape[0] - 1, 1)
+        (g, precision, ssr), jac = value_and_jacfwd(gain_precision_ssr, uu, a)
+        dg = jac[0] / _dlog(uu, names)
+        sigma2 = ssr / jnp.maximum(n - uu.shape[0] - 1, 1)
         return g, sigma2 / precision + dg @ cov @ dg
 
     return programs.jit(jax.vmap(one))
