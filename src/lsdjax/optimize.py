@@ -281,11 +281,17 @@ def gauss_newton_covariance(residual: Callable, u, args, n_effective, dtheta_du)
     Returns the covariance of ``log theta`` (relative standard errors on its diagonal).
     """
     r, jac = value_and_jacfwd(residual, u, args)
+    return covariance_from_jacobian(r, jac, n_effective, dtheta_du)
+
+
+def covariance_from_jacobian(r, jac, n_effective, dtheta_du):
+    """:func:`gauss_newton_covariance` from a residual ``r`` and its Jacobian ``jac`` in ``u`` already
+    computed (for a caller that takes more than the covariance from the same integration)."""
     jac = jac / dtheta_du[None, :]
     jac = jnp.where(jnp.isfinite(jac), jac, 0.0)
     h = jac.T @ jac
     w, v = jnp.linalg.eigh(h)
     w = jnp.maximum(w, 1e-14 * jnp.max(w) + 1e-300)
-    p = u.shape[0]
+    p = jac.shape[1]
     sigma2 = jnp.sum(r * r) / jnp.maximum(n_effective - p, 1)
     return sigma2 * (v / w) @ v.T

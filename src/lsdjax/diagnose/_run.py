@@ -325,7 +325,7 @@ def baseline_sets(dataset, legs, base, progress=None, offsets: bool = True, gain
         dataset = remove_offsets(dataset, free_fall_offsets(dataset, float(base.vehicle.gravity_m_s2)))
     cb = (lambda st: (lambda i, c: progress(f"baseline {st}", i, c))) if progress else (lambda st: None)
     qs = qs_stage(dataset, legs, base, progress=cb("qs"))
-    drop = drop_stage(dataset, legs, base, qs, progress=cb("drop"), gains=gains)
+    drop = drop_stage(dataset, legs, base, qs, progress=cb("drop"), gains=gains, start_rrms=False)
     if drop.params:
         drop = calibrated(drop, local_model_bias(dataset, legs, base, qs, drop, gains=gains, progress=cb("calibration")))
     sets, _, _, _ = combine(legs, qs, drop)

@@ -94,7 +94,7 @@ def local_model_bias(dataset: Dataset, dampers, base: Parameters, qs, drop, *, w
     # started from the fitted values: the simulation's optimum is within the bias (a per cent or two) of them
     again = drop_stage(sim, fitted, base, qs, window=window, gains=gains, model=model, progress=progress,
                        checkpoint=checkpoint, resume=resume,
-                       start={d: {n: sets[d][n] for n in drop.names} for d in fitted})
+                       start={d: {n: sets[d][n] for n in drop.names} for d in fitted}, start_rrms=False)
     cd, cd_se, g, g_se = {}, {}, {}, {}
     for d in fitted:
         if d not in again.params:

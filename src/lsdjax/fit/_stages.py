@@ -24,7 +24,7 @@ from ..simulation import Simulation
 from ..systems import DamperModel
 from . import _problems as P
 from . import _transforms as T
-from ..optimize import gauss_newton_covariance, levenberg_marquardt, stack, value_and_jacfwd
+from ..optimize import covariance_from_jacobian, gauss_newton_covariance, levenberg_marquardt, stack, value_and_jacfwd
 
 # A weak Gaussian prior on the unconstrained coordinates, centred on the start vector:
 # its weight is far below the data's curvature for every identifiable parameter (the data
@@ -193,13 +193,14 @@ def correlations(names, dampers, cov) -> dict:
 
 def drop_stage(dataset: Dataset, dampers: list[int], base: Parameters, qs: StageResult, *, window: int = 31, starts: int = 1,
                seed: int = 0, progress=None, checkpoint=None, resume=None, model: DamperModel = DamperModel(),
-               gains: bool = False, start: Optional[dict] = None) -> StageResult:
+               gains: bool = False, start: Optional[dict] = None, start_rrms: bool = True) -> StageResult:
     """Each damper's discharge coefficient from every drop condition at once (local damper model).
 
     ``gains``: profile each leg's main-force transducer gain out of the residual
     (:func:`._problems.main_force_gain`); the coefficient's standard error then carries the gain's
     uncertainty, and ``nuisance[d]["main_force_gain"]`` holds ``(gain, standard error)``.  ``start``: damper ->
-    values of the stage's parameters to start that damper's first start from (default the paper's vector)."""
+    values of the stage's parameters to start that damper's first start from (default the paper's vector).
+    ``start_rrms``: also integrate the start vector for ``rrms_start`` (else it is empty)."""
     tests = sorted(dataset.drops(), key=lambda t: t.condition)
     names = T.DROP_NAMES
     if not tests:
@@ -238,20 +239,20 @@ def drop_stage(dataset: Dataset, dampers: list[int], base: Parameters, qs: Stage
     u, cost, reach, _, hist = _best_of_starts(res, n_d, starts)
     args_best = (stack(bases), data)
     n_eff = np.asarray(jnp.sum(data.weight, axis=(1, 2)))
-    cov = _covariances(residual, names, u, args_best, n_eff)
+    at_optimum = _stable(("drop optimum", names, gains), lambda: _drop_optimum_program(base, names, gains), base)
+    cov, r_opt, g, var_g = (np.asarray(x) for x in at_optimum(jnp.asarray(u), args_best, jnp.asarray(n_eff)))
     params, se = _collect(names, dampers, u, cov)
-    # per-condition RRMS at the optimum and at the start
-    per_c = _per_condition_fn(residual, len(tests))
-    r_opt = np.asarray(per_c(jnp.asarray(u), args_best))
-    r_start = np.asarray(per_c(jnp.asarray(u_starts[0:1].repeat(n_d, 0)), args_best))
+    r_opt = r_opt.reshape(n_d, len(tests), -1)
     rr, rr0 = {}, {}
+    if start_rrms:
+        r_start = np.asarray(_per_condition_fn(residual, len(tests))(jnp.asarray(u_starts[0:1].repeat(n_d, 0)), args_best))
     for i, d in enumerate(dampers):
         rr[d] = {f"drop-c{t.condition}": float(np.sqrt(np.sum(r_opt[i, k] ** 2))) for k, t in enumerate(tests) if available[d][t.condition]}
-        rr0[d] = {f"drop-c{t.condition}": float(np.sqrt(np.sum(r_start[i, k] ** 2))) for k, t in enumerate(tests) if available[d][t.condition]}
+        if start_rrms:
+            rr0[d] = {f"drop-c{t.condition}": float(np.sqrt(np.sum(r_start[i, k] ** 2))) for k, t in enumerate(tests)
+                      if available[d][t.condition]}
     nuisance = {}
     if gains:
-        gain_fn = _stable(("drop gain", names), lambda: _gain_program(base, names), base)
-        g, var_g = (np.asarray(x) for x in gain_fn(jnp.asarray(u), args_best, jnp.asarray(n_eff), jnp.asarray(cov)))
         nuisance = {d: {"main_force_gain": (float(g[i]), float(np.sqrt(max(var_g[i], 0.0))))} for i, d in enumerate(dampers)}
     for d in skipped:
         params.pop(d, None), se.pop(d, None), nuisance.pop(d, None)
@@ -260,27 +261,34 @@ def drop_stage(dataset: Dataset, dampers: list[int], base: Parameters, qs: Stage
                        res.iterations, {d: int(k) for d, k in zip(dampers, reach)}, starts, hist, skipped, nuisance=nuisance)
 
 
-def _gain_program(base: Parameters, names: tuple):
-    """Per member, the profiled main-force gain at ``u`` and its variance, jitted.
+def _drop_optimum_program(base: Parameters, names: tuple, gains: bool):
+    """Per member, everything the drop stage reports at its optimum ``u`` from one forward-mode
+    integration, jitted: the covariance of ``log theta`` (:func:`lsdjax.optimize.covariance_from_jacobian`),
+    the residual, and with ``gains`` the profiled main-force gain and its variance (else ones and zeros).
 
     The gain is ``g*(u)``, the closed form of :func:`._problems.main_force_gain` at the model's force;
     its variance is the conditional one (the physics held at ``u``) plus what the physics' own
     uncertainty carries through ``g*``: ``sigma^2 / A + (dg*/dlog theta) C (dg*/dlog theta)^T`` with ``C``
     the covariance of ``log theta`` from the profiled problem.  That sum is the gain's marginal variance
     in the joint linearised problem (the block inverse of its normal equations), ``sigma^2`` estimated as
-    in :func:`lsdjax.optimize.gauss_newton_covariance`.  One forward-mode integration gives the gain,
-    its precision, the residual's sum of squares and their derivatives."""
-    def gain_precision_ssr(uu, a):
+    in :func:`lsdjax.optimize.gauss_newton_covariance` with the gain counted."""
+    def outputs(uu, a):
         d0, dat = a
         m, result = P.drop_model_force(base.replace(damper=T.unpack(uu, names, d0)), dat)
-        r = P.drop_residual_of(m, result, dat, gain=True)
-        return jnp.stack([*P.main_force_gain(m, dat), jnp.sum(jnp.where(jnp.isfinite(r), r * r, 0.0))])
+        r = P.drop_residual_of(m, result, dat, gain=gains)
+        g, precision = P.main_force_gain(m, dat) if gains else (jnp.ones(()), jnp.ones(()))
+        return jnp.concatenate([r, jnp.stack([g, precision])])
 
-    def one(uu, a, n, cov):
-        (g, precision, ssr), jac = value_and_jacfwd(gain_precision_ssr, uu, a)
-        dg = jac[0] / _dlog(uu, names)
+    def one(uu, a, n):
+        out, jac = value_and_jacfwd(outputs, uu, a)
+        r, (g, precision), dlog = out[:-2], out[-2:], _dlog(uu, names)
+        cov = covariance_from_jacobian(r, jac[:-2], n, dlog)
+        if not gains:
+            return cov, r, g, jnp.zeros(())
+        dg = jac[-2] / dlog
+        ssr = jnp.sum(jnp.where(jnp.isfinite(r), r * r, 0.0))
         sigma2 = ssr / jnp.maximum(n - uu.shape[0] - 1, 1)
-        return g, sigma2 / precision + dg @ cov @ dg
+        return cov, r, g, sigma2 / precision + dg @ cov @ dg
 
     return programs.jit(jax.vmap(one))
 
