@@ -161,7 +161,8 @@ def test_simulation_drop_uses_the_one_drop_path(spy, mean_params):
 
     with pytest.raises(_Reached):  # a save grid of its own, so the call is traced (not a cached program)
         Simulation(mean_params).drop(0.04, t_end_s=0.0123, sample_rate_hz=1000.0)
-    assert spy == [("Landing", {"from_release": True, "config": Simulation(mean_params).solver})]
+    # traced once for the program cache's export and, that failing, once more by plain jit: the same path both times
+    assert spy and all(call == ("Landing", {"from_release": True, "config": Simulation(mean_params).solver}) for call in spy)
 
 
 def test_the_catalogue_has_no_simulator_and_its_variants_take_the_drop_path(spy, mean_params):

@@ -26,10 +26,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from . import programs
 from .errors import SolverError
 from .params import Parameters, validate
 from .physics.asymmetric_landing import AsymmetricLanding
-from .solver import Solution, SolverConfig, check, solve, succeeded
+from .solver import SUCCESSFUL, Solution, SolverConfig, check, solve, succeeded
 from .systems import DamperModel, Landing, LocalDamper, QuasiStatic
 from .systems.quasi_static import QS_AMPLITUDE_M, QS_CYCLES, QS_SAMPLE_RATE_HZ, QS_SPEED_M_S
 
@@ -157,8 +158,26 @@ def simulate_drops(variant, params_by_leg: Mapping[int, Any], drop_height_m: flo
 
 
 @eqx.filter_jit
-def _drop(system, params, drop_height_m, ts, config):
+def _drop_solution(system, params, drop_height_m, ts, config):
     return drop_solution(system, params, drop_height_m, None, ts, from_release=True, config=config)
+
+
+def _drop_from_release(system, params, drop_height_m, ts, config):
+    sol = drop_solution(system, params, drop_height_m, None, ts, from_release=True, config=config)
+    return sol.outputs, succeeded(sol.result), sol.num_steps, sol.num_rejected
+
+
+# arrays only, so jax.export can keep it on disk (lsdjax.programs): every fit's calibration and validation run it
+_drop_arrays = programs.jit(_drop_from_release)
+
+
+def _drop(system, params, drop_height_m, ts, config) -> Solution:
+    """The drop from release as a :class:`~lsdjax.solver.Solution`; a failed solve is run again plainly
+    for the solver's own message."""
+    outputs, ok, steps, rejected = _drop_arrays(system, params, drop_height_m, ts, config)
+    if not bool(ok):
+        return _drop_solution(system, params, drop_height_m, ts, config)
+    return Solution(jnp.asarray(ts), outputs, SUCCESSFUL, steps, rejected)
 
 
 @eqx.filter_jit

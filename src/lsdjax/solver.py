@@ -124,12 +124,15 @@ def adjoint(mode: str):
     raise ValueError(f"adjoint mode {mode!r}: expected 'forward' or 'reverse'")
 
 
+SUCCESSFUL = diffrax.RESULTS.successful  # the result code of a solve that succeeded
+
+
 def succeeded(result) -> jnp.ndarray:
     """Boolean array: where a solve's (possibly batched) result code says it succeeded.
 
     The one place outside diffrax that reads its result codes; works inside jit.
     """
-    return result == diffrax.RESULTS.successful
+    return result == SUCCESSFUL
 
 
 def check(solution: Solution, what: str) -> Solution:
