@@ -386,12 +386,15 @@ def residual(layout: Layout, u, member: Member, data: Data):
     return jnp.where(ok, r, jnp.nan)
 
 
-def nuisance_rows(model: dict, records: DropRecords, test_ids: dict) -> list[dict]:
+def nuisance_rows(model: dict, records: DropRecords, test_ids: dict, errors: Optional[dict] = None) -> list[dict]:
     """:func:`nuisance_table` as rows for the report and diagnosis.toml: one per recorded series
     (``test``, ``channel``, ``leg``, ``offset``, ``offset_se``) and one per gain-profiled transducer
-    (``test = "all"``, ``gain``, ``gain_se``); ``leg`` 0 for the body acceleration."""
+    (``test = "all"``, ``gain``, ``gain_se``); ``leg`` 0 for the body acceleration.  ``errors``: channel ->
+    ``{"gain_se", "offset_se"}`` to report instead of the conditional ones (the marginal errors of
+    :func:`._select.nuisance_errors`)."""
     rows = []
     for ch, est in nuisance_table(model, records).items():
+        est = {**est, **(errors or {}).get(ch, {})}
         w = records.weight[ch]
         if ch == "accel_m_s2":
             w, off, ose = w[:, None], est["offset"][:, None], est["offset_se"][:, None]

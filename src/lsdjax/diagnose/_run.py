@@ -311,13 +311,14 @@ def _phases(dataset) -> dict:
     return ph
 
 
-def baseline_sets(dataset, legs, base, progress=None, offsets: bool = True, gains: bool = True):
+def baseline_sets(dataset, legs, base, progress=None, offsets: bool = True, gains: bool = True, with_errors: bool = False):
     """Each damper's parameters from the quasi-static and drop stages of ``lsdjax.fit``, on the drops
     zeroed from their free fall (:func:`lsdjax.data.free_fall_offsets`) unless ``offsets`` is false,
     with each leg's main-force gain profiled out of the drop stage unless ``gains`` is false (so the
     discharge coefficients do not absorb a miscalibrated transducer), and the drop stage's local-model
     bias divided out as ``lsdjax.fit`` does (:func:`lsdjax.fit.local_model_bias`): the 3-DOF model the
-    diagnosis runs has no such bias, so an uncalibrated coefficient would be a model error of its own."""
+    diagnosis runs has no such bias, so an uncalibrated coefficient would be a model error of its own.
+    ``with_errors``: return ``(sets, cd_errors)``, with each damper's discharge coefficient's standard error."""
     from ..data import free_fall_offsets, remove_offsets
     from ..fit import calibrated, combine, drop_stage, local_model_bias, qs_stage
 
@@ -328,7 +329,9 @@ def baseline_sets(dataset, legs, base, progress=None, offsets: bool = True, gain
     drop = drop_stage(dataset, legs, base, qs, progress=cb("drop"), gains=gains, start_rrms=False)
     if drop.params:
         drop = calibrated(drop, local_model_bias(dataset, legs, base, qs, drop, gains=gains, progress=cb("calibration")))
-    sets, _, _, _ = combine(legs, qs, drop)
+    sets, se, _, _ = combine(legs, qs, drop)
+    if with_errors:
+        return sets, {d: se[d]["discharge_coefficient"] for d in legs if "discharge_coefficient" in se.get(d, {})}
     return sets
 
 
@@ -447,6 +450,7 @@ class BaselineStage:
     carries: list
     errors: Optional[dict] = None  # damper -> {parameter: standard error} of given sets, propagated into the errors
     correlations: Optional[dict] = None  # damper -> {"names", "matrix"}: the given sets' correlation within a damper
+    cd_errors: dict = dataclasses.field(default_factory=dict)  # damper -> standard error of its discharge coefficient
 
 
 def baseline_stage(loop: Loop, given_sets: Optional[dict], given_errors: Optional[dict] = None,
@@ -462,10 +466,13 @@ def baseline_stage(loop: Loop, given_sets: Optional[dict], given_errors: Optiona
 
             raise FitError(f"--baseline: the parameter file has no set for damper(s) {missing}, recorded in the drops")
         sets = {d: dict(given_sets[d]) for d in legs}
+        cd_errors = {d: given_errors[d]["discharge_coefficient"] for d in legs
+                     if given_errors and "discharge_coefficient" in given_errors.get(d, {})}
         loop.note("baseline", "baseline_given")
     else:
-        sets = loop.run("baseline", lambda: baseline_sets(dataset, legs, base, loop.progress, loop.nuisances.offsets,
-                                                             loop.nuisances.gain_on("main_force_N")))
+        found = loop.run("baseline", lambda: baseline_sets(dataset, legs, base, loop.progress, loop.nuisances.offsets,
+                                                              loop.nuisances.gain_on("main_force_N"), with_errors=True))
+        sets, cd_errors = found if isinstance(found, tuple) else (found, {})  # a checkpoint of an older version: sets alone
     loop.timings["baseline identification"] = time.perf_counter() - t0
     nuisances = loop.nuisances
     if nuisances.gains and not any(t.accel_m_s2 is not None for t in dataset.drops()):
@@ -497,7 +504,7 @@ def baseline_stage(loop: Loop, given_sets: Optional[dict], given_errors: Optiona
             loop.said("baseline", C.describe(c, sets))
     errors = {d: dict(given_errors[d]) for d in legs if d in given_errors} if given_sets is not None and given_errors else None
     corr = ({d: given_correlations[d] for d in legs if d in given_correlations} or None) if errors and given_correlations else None
-    return BaselineStage(sets, loop.params_of(sets), records, carries, errors, corr)
+    return BaselineStage(sets, loop.params_of(sets), records, carries, errors, corr, cd_errors)
 
 
 @dataclasses.dataclass
@@ -888,9 +895,14 @@ def diagnose_loop(dataset, base, effects: Sequence[str], *, progress: Optional[C
     nm = name_stage(loop, b, loc, pair, polish)
     release_compiled()
     mod = model_stage(loop, b, loc, pair, nm, learn, learn_steps)
-    loop.timings["total"] = time.perf_counter() - t0
     records, n = b.records, b.records.n_residuals
     base_model = scr.models[0]
+    t = time.perf_counter()
+    nuis_se = {"baseline": S.nuisance_errors(loc.layout, scr.fits[0], loc.data, records, loc.width, b.params_by_leg, b.cd_errors)}
+    if nm.model is not None:
+        nuis_se["model"] = S.nuisance_errors(nm.layout, nm.best_fit, loc.data, records, nm.width, b.params_by_leg, b.cd_errors)
+    loop.timings["nuisance errors"] = time.perf_counter() - t
+    loop.timings["total"] = time.perf_counter() - t0
     return Diagnosis(
         finding=pair.winner.label if pair.winner is not None else "none", ranking=held.ranking, located_before=loc.located,
         located_after=mod.located, rrms_before=S.rrms_table(base_model, records),
@@ -902,8 +914,8 @@ def diagnose_loop(dataset, base, effects: Sequence[str], *, progress: Optional[C
         failed=held.failed, unexplained=mod.unexplained, heldout_by_channel=held.heldout_channels,
         quasi_static_check=mod.quasi_static_check,
         n_channel=records.n_channel,
-        nuisances={"baseline": P.nuisance_rows(base_model, records, loc.test_ids),
-                   **({"model": P.nuisance_rows(nm.model, records, loc.test_ids)} if nm.model is not None else {})},
+        nuisances={"baseline": P.nuisance_rows(base_model, records, loc.test_ids, nuis_se["baseline"]),
+                   **({"model": P.nuisance_rows(nm.model, records, loc.test_ids, nuis_se["model"])} if nm.model is not None else {})},
         noise={f"{ch}{'' if leg is None else f' leg {leg}'}": nm_.to_dict() for (ch, leg), nm_ in records.noise.items()},
         nuisance_model=records.nuisances.describe(),
         explained=explained(held.ranking[0].chi2, nm.best_fit.chi2 if pair.winner is not None else None, n),

@@ -338,6 +338,89 @@ def standard_errors(layout: P.Layout, fit: MemberFit, data: P.Data, records: P.D
     return {int(i): float(e) for i, e in zip(idx, se)}, s2, propagated
 
 
+def _flat_nuisances(table: dict) -> np.ndarray:
+    """Every profiled gain and offset of :func:`._problem.nuisance_table` in one vector (channel order)."""
+    return np.concatenate([np.ravel(table[ch][k]) for ch in P.CHANNEL_ORDER for k in ("gain", "offset")])
+
+
+def _unflat_variances(var: np.ndarray, table: dict) -> dict:
+    """:func:`_flat_nuisances`'s inverse for a vector of variances: channel -> {"gain": ..., "offset": ...}."""
+    out, at = {}, 0
+    for ch in P.CHANNEL_ORDER:
+        out[ch] = {}
+        for k in ("gain", "offset"):
+            shape = np.shape(table[ch][k])
+            size = int(np.prod(shape))
+            out[ch][k] = var[at:at + size].reshape(shape)
+            at += size
+    return out
+
+
+def nuisance_errors(layout: P.Layout, fit: MemberFit, data: P.Data, records: P.DropRecords, width: int,
+                    params_by_leg: Optional[dict] = None, cd_errors: Optional[dict] = None) -> dict:
+    """The marginal standard errors of a member's profiled transducer gains and offsets (addition).
+
+    :func:`lsdjax.nuisance.nuisance_estimates` gives their errors with the physics held fixed. Two
+    uncertainties of the physics move them too, and are added to their variances here, to first
+    order: the member's fitted parameters ``u`` (``dN/du C_u dN/du^T``, ``C_u`` the Gauss-Newton
+    covariance scaled as in :func:`standard_errors`, the Jacobians by central differences through the
+    compiled channel function), and each damper's discharge coefficient from the baseline
+    (``cd_errors``: damper -> standard error, about ``params_by_leg``, the sets ``data`` holds): a damper's coefficient off by its error moves its own
+    leg's forces, which its transducers' gains absorb; the member's Cd scale re-fits the part common
+    to the legs (``du = -A^-1 J^T dr``, the implicit-function theorem on the normal equations), and
+    the dampers are independent.  Only the coefficient is carried of the baseline's parameters
+    (docs/noise.md; benchmarks/RESULTS.md measures the coverage this gives).  Returns channel -> ``{"gain_se": ..., "offset_se": ...}`` shaped as
+    :func:`._problem.nuisance_table`'s."""
+    member, _, k = members_arrays(layout, [fit.names], width)
+    kk = int(k[0])
+    h = 1e-3
+    us = [fit.u.copy()]
+    for j in range(kk):
+        for sgn in (+1, -1):
+            u = fit.u.copy()
+            u[j] += sgn * h
+            us.append(u)
+    models, ok = evaluate(layout, [(fit.names, u) for u in us], data, width)
+    base_table = P.nuisance_table(models[0], records)
+    rows = [_residual_np(m, records) for m in models]
+    flats = [_flat_nuisances(P.nuisance_table(m, records)) for m in models]
+    r0 = rows[0]
+    jac = np.stack([(rows[1 + 2 * j] - rows[2 + 2 * j]) / (2 * h) for j in range(kk)], axis=1)
+    dn_du = np.stack([(flats[1 + 2 * j] - flats[2 + 2 * j]) / (2 * h) for j in range(kk)], axis=1)
+    s2 = float(np.sum(r0 * r0) / max(r0.size - kk, 1))
+    a_inv = np.linalg.pinv(jac.T @ jac)
+    length = records.measured["accel_m_s2"].shape[-1]
+    scores = (jac * r0[:, None]).reshape(-1, length, kk)
+    gn = s2 * a_inv
+    sandwich = a_inv @ long_run_covariance(scores) @ a_inv
+    widen = np.sqrt(np.maximum(np.diag(sandwich) / np.maximum(np.diag(gn), 1e-300), 1.0))  # as standard_errors: the larger
+    cov_u = gn * np.outer(widen, widen)
+    var = np.einsum("ia,ab,ib->i", dn_du, cov_u, dn_du)
+    for d, e in sorted((cd_errors or {}).items() if params_by_leg else ()):
+        if d not in records.legs or not e > 0:
+            continue
+        legs = dict(params_by_leg)
+        value = float(legs[d].damper.discharge_coefficient)
+        pair = []
+        for sgn in (+1.0, -1.0):
+            changed = dict(legs)
+            changed[d] = legs[d].replace(discharge_coefficient=value + sgn * e)
+            m, good = evaluate(layout, [(fit.names, fit.u)], _with_params(data, records, changed), width)
+            pair.append(m[0] if good[0] else None)
+        if pair[0] is None or pair[1] is None:
+            continue
+        dr = 0.5 * (_residual_np(pair[0], records) - _residual_np(pair[1], records))
+        du = -a_inv @ (jac.T @ dr)
+        dn = 0.5 * (_flat_nuisances(P.nuisance_table(pair[0], records)) - _flat_nuisances(P.nuisance_table(pair[1], records)))
+        var = var + (dn + dn_du @ du) ** 2
+    extra = _unflat_variances(var, base_table)
+    out = {}
+    for ch in P.CHANNEL_ORDER:
+        out[ch] = {f"{k}_se": np.sqrt(np.asarray(base_table[ch][f"{k}_se"], dtype=np.float64) ** 2 + extra[ch][k])
+                   for k in ("gain", "offset")}
+    return out
+
+
 def propagated_variance(g: np.ndarray, labels: Sequence[tuple], correlations: Optional[dict] = None) -> np.ndarray:
     """The variance the baseline's errors add to each fitted coordinate: ``diag(G R G^T)`` with ``G`` the
     columns ``g`` (``du`` per one standard error of each baseline parameter ``labels[j] = (damper, name)``)
