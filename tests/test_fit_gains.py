@@ -97,8 +97,9 @@ def test_the_notes_name_significant_and_loose_gains_and_a_bias_too_large_for_one
 
 
 def test_simulated_drops_are_the_3dof_landings_of_each_legs_set_with_the_records_noise_level():
-    """The calibration's campaign: each leg's record is its own set's landing on the record's times, plus white
-    noise at the recorded series' level; quasi-static tests and the body acceleration are the recordings'."""
+    """The calibration's campaign: each leg's record is its own set's landing on the record's times, plus noise
+    of the recorded series' model (white here, at its level); quasi-static tests and the body acceleration are
+    the recordings'."""
     from lsdjax.data import noise_rms
     from lsdjax.fit import simulated_drops
 
@@ -118,6 +119,27 @@ def test_simulated_drops_are_the_3dof_landings_of_each_legs_set_with_the_records
     np.testing.assert_array_equal(sim.quasi_static()[0].force_N, ds.quasi_static()[0].force_N)
     again = simulated_drops(ds, sets, base, seed=5)
     np.testing.assert_array_equal(again.drops()[0].main_force_N[1], s.main_force_N[1])  # seeded: deterministic
+
+
+def test_the_simulated_noise_has_the_recorded_series_colour():
+    """A coloured series (AR(1), phi 0.9) gets coloured simulated noise of its model: the same rms and lag-one
+    correlation as the recording's quiet part; ``white`` gives its second-difference level, uncorrelated."""
+    from lsdjax.fit._calibrate import series_noise
+
+    rng = np.random.Generator(np.random.PCG64(3))
+    e = rng.standard_normal(6000)
+    x = np.zeros(6000)
+    for i in range(1, 6000):
+        x[i] = 0.9 * x[i - 1] + e[i]
+    quiet = np.zeros(6000, dtype=bool)
+    quiet[:1500] = True
+    draw = series_noise(x, quiet, np.random.Generator(np.random.PCG64(4)))
+    lag1 = lambda y: float(np.corrcoef(y[:-1], y[1:])[0, 1])  # noqa: E731
+    assert draw.shape == x.shape
+    assert np.std(draw) == pytest.approx(np.std(x), rel=0.15)
+    assert lag1(draw) == pytest.approx(0.9, abs=0.03)
+    white = series_noise(x, None, np.random.Generator(np.random.PCG64(4)))
+    assert abs(lag1(white)) < 0.05 and np.std(white) < 0.5 * np.std(x)
 
 
 def test_the_bias_factors_are_pooled_only_where_the_dampers_agree_within_their_errors():

@@ -8,15 +8,18 @@ is not a statistical error.
 
 The calibration measures it where the fit landed: each leg is simulated with its fitted set by the
 3-DOF model (:class:`lsdjax.Simulation`) at every recorded drop's height, duration and sample rate,
-white noise of each recorded series' own level is added (:func:`lsdjax.data.noise_rms`, seeded),
-and the drop stage is run on that simulation exactly as on the recordings.  Its coefficient
+noise of each recorded series' own model is added (seeded): its autoregressive model estimated from
+the series' free fall (:func:`lsdjax.data.estimate_noise`; white where the free fall is too short,
+at the record's second-difference level, :func:`lsdjax.data.noise_rms`), so a coloured channel's
+share of the bias (hum and coloured noise in the filtered velocity) is reproduced; drift slower
+than the free fall is not seen there and is not reproduced.  The drop stage is run on that
+simulation exactly as on the recordings.  Its coefficient
 against the set it was simulated with, and its gain against 1, are the bias factors; the
 recordings' estimates are divided by them (one step of a parametric-bootstrap bias correction),
 and the simulation's own standard errors are added to theirs in quadrature.  The bias is the
 method's (the same filter, window and noise level for every leg), so where the dampers' factors
 agree within their errors (a chi-square test at 1 %) their weighted mean is used for all of them:
-one simulated noise draw per leg would otherwise add its own scatter to each leg's value.  The simulated noise
-is white at each series' level: coloured noise is not reproduced.
+one simulated noise draw per leg would otherwise add its own scatter to each leg's value.
 """
 
 from __future__ import annotations
@@ -25,7 +28,7 @@ import dataclasses
 
 import numpy as np
 
-from ..data import Dataset, DropTest, noise_rms
+from ..data import Dataset, DropTest, estimate_noise, free_fall_end_s, noise_rms
 from ..params import DamperParams, Parameters
 from ..simulation import Simulation
 from ..systems import DamperModel
@@ -50,12 +53,15 @@ class LocalModelBias:
 
 
 def simulated_drops(dataset: Dataset, sets: dict, base: Parameters, *, seed: int = 0,
-                    model: DamperModel = DamperModel()) -> Dataset:
+                    model: DamperModel = DamperModel(), noise: str = "recorded") -> Dataset:
     """A copy of ``dataset`` whose drops are the 3-DOF model's landings of each leg with its set
     ``sets[leg]`` (a symmetric landing per leg, as :mod:`lsdjax.synth` makes a campaign), sampled on
-    the record's own times, with white noise of each recorded series' level (seeded by ``seed``).
+    the record's own times, with noise of each recorded series' model (seeded by ``seed``).
     Quasi-static tests, the body acceleration (the drop stage does not read it) and channels a record
-    lacks are left as they are (absent stays absent)."""
+    lacks are left as they are (absent stays absent).  ``noise``: ``"recorded"`` (each series' own model,
+    module docstring) or ``"white"`` (each series' second-difference level)."""
+    if noise not in ("recorded", "white"):
+        raise ValueError(f"simulated_drops: noise {noise!r}: expected 'recorded' or 'white'")
     rng = np.random.Generator(np.random.PCG64(seed))
     sims = {d: Simulation(base.replace(damper=DamperParams(**s)), damper=model, name=f"calibration, damper {d}")
             for d, s in sets.items()}
@@ -65,6 +71,8 @@ def simulated_drops(dataset: Dataset, sets: dict, base: Parameters, *, seed: int
             tests.append(t)
             continue
         time = np.asarray(t.time_s)
+        ends = [free_fall_end_s(time, x) for x in t.stroke_m.values()]
+        quiet = time < min(ends) if ends else np.zeros(time.size, dtype=bool)
         runs = {d: sims[d].drop(t.drop_height_m, t_end_s=float(time[-1]), sample_rate_hz=t.sample_rate_hz)
                 for d in sorted(set(t.stroke_m) & set(sims))}
         chans = {}
@@ -75,22 +83,37 @@ def simulated_drops(dataset: Dataset, sets: dict, base: Parameters, *, seed: int
                     chans[ch][leg] = x
                     continue
                 clean = np.interp(time, runs[leg]["time_s"], runs[leg][ch])
-                chans[ch][leg] = clean + noise_rms(x) * rng.standard_normal(time.size)
+                chans[ch][leg] = clean + series_noise(x, quiet if noise == "recorded" else None, rng)
         tests.append(dataclasses.replace(t, **chans))
     return dataclasses.replace(dataset, tests=tuple(tests))
 
 
+def series_noise(x, quiet, rng) -> np.ndarray:
+    """A draw of ``x``'s noise, as long as ``x``: its AR model estimated from the samples ``quiet``
+    (:func:`lsdjax.data.estimate_noise`, started a thousand samples early so it is stationary), or
+    white at its second-difference level where ``quiet`` is None or holds too few samples."""
+    from scipy.signal import lfilter
+
+    x = np.asarray(x, dtype=np.float64)
+    if quiet is None:
+        return noise_rms(x) * rng.standard_normal(x.size)
+    nm = estimate_noise([x[quiet]] if np.any(quiet) else [], fallback=x)
+    burn = 1000 if nm.order else 0
+    return lfilter([1.0], np.asarray(nm.ar), nm.sigma * rng.standard_normal(x.size + burn))[burn:]
+
+
 def local_model_bias(dataset: Dataset, dampers, base: Parameters, qs, drop, *, window: int = 31, gains: bool = True,
                      seed: int = 0, model: DamperModel = DamperModel(), progress=None, checkpoint=None,
-                     resume=None) -> LocalModelBias:
+                     resume=None, noise: str = "recorded") -> LocalModelBias:
     """The drop stage's bias at the fitted sets (module docstring): the stage rerun on
     :func:`simulated_drops` of the sets the quasi-static and drop stages found (``qs``, ``drop``).
-    ``progress``, ``checkpoint``, ``resume``: the rerun stage's, as for :func:`._stages.drop_stage`."""
+    ``progress``, ``checkpoint``, ``resume``: the rerun stage's, as for :func:`._stages.drop_stage`;
+    ``noise``: the simulated noise, as for :func:`simulated_drops`."""
     from ._stages import combine, drop_stage
 
     fitted = [d for d in dampers if d in drop.params]
     sets, _, _, _ = combine(fitted, qs, drop)
-    sim = simulated_drops(dataset, sets, base, seed=seed, model=model)
+    sim = simulated_drops(dataset, sets, base, seed=seed, model=model, noise=noise)
     # started from the fitted values: the simulation's optimum is within the bias (a per cent or two) of them
     again = drop_stage(sim, fitted, base, qs, window=window, gains=gains, model=model, progress=progress,
                        checkpoint=checkpoint, resume=resume,

@@ -305,9 +305,10 @@ def identify(dataset, dampers="all", *, config=None, starts: int = 1, joint: boo
     gains are not estimated here, since the local model does not predict the aux force:
     :func:`lsdjax.diagnose` estimates them against the 3-DOF kinematics).  ``calibrate``: measure the
     local model's own bias (the filtered strokes that drive it) by rerunning the drop stage on a
-    3-DOF simulation of the fitted sets with the recordings' noise levels, and divide it out of the
+    3-DOF simulation of the fitted sets with the recordings' noise, and divide it out of the
     discharge coefficients and gains (``calibration``; :func:`lsdjax.fit.local_model_bias`; not applied to
-    the ``joint`` refit's values).
+    the ``joint`` refit's values); ``True`` or ``"recorded"`` simulates each series' noise model from its
+    free fall, ``"white"`` white noise at each series' level, ``False`` does not calibrate.
 
     Every option is checked before any work.  Raises :class:`lsdjax.LsdjaxError` (or its
     :class:`lsdjax.data.RecordingError`) on bad input and :class:`lsdjax.SolverError` when a
@@ -320,9 +321,13 @@ def identify(dataset, dampers="all", *, config=None, starts: int = 1, joint: boo
     chosen = parse_dampers(dampers, data.dampers())
     pset = as_parameter_set(config)
     base = pset.parameters("mean")
-    for flag, value in (("offsets", offsets), ("gains", gains), ("calibrate", calibrate)):
+    for flag, value in (("offsets", offsets), ("gains", gains)):
         if not isinstance(value, bool):
             raise LsdjaxError(f"{flag} {value!r}: expected True or False")
+    if not (isinstance(calibrate, bool) or calibrate in ("recorded", "white")):
+        raise LsdjaxError(f"calibrate {calibrate!r}: expected True, False, 'recorded' or 'white'")
+    calibration_noise = "white" if calibrate == "white" else "recorded"
+    calibrate = calibrate is not False
     found_offsets = free_fall_offsets(data, float(base.vehicle.gravity_m_s2)) if offsets else []
     if found_offsets:
         data = remove_offsets(data, found_offsets)
@@ -371,7 +376,7 @@ def identify(dataset, dampers="all", *, config=None, starts: int = 1, joint: boo
     bias = None
     if calibrate and drop is not None and drop.params:
         bias = stage_run("calibration", lambda **kw: local_model_bias(data, chosen, base, qs, drop, window=window, gains=gains,
-                                                                      seed=seed, **kw))
+                                                                      seed=seed, noise=calibration_noise, **kw))
         drop = results["drop"] = calibrated(drop, bias)
     found_gains = gains_of(drop, data) if gains and drop is not None else []
     if found_gains:
@@ -417,7 +422,7 @@ def identify(dataset, dampers="all", *, config=None, starts: int = 1, joint: boo
 
     options = {"dataset": str(data.path), "dampers": chosen, "stages": stage_list, "starts": starts, "seed": seed,
                "window": window, "joint": joint, "joint_iterations": joint_iterations, "offsets": offsets, "gains": gains,
-               "calibrate": calibrate}
+               "calibrate": calibrate and calibration_noise}
     gains_run = gains and drop is not None
     nuisance = ({"offsets": found_offsets if offsets else None, "gains": found_gains if gains_run else None}
                 if (offsets or gains_run) else None)
