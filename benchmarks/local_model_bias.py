@@ -41,7 +41,8 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--noise", default="none,default", help="comma list of lsdjax.synth --noise values")
     ap.add_argument("--windows", default="7,15,31")
-    ap.add_argument("--calibrate", default="0,1", help="comma list: 0 uncalibrated, 1 calibrated")
+    ap.add_argument("--calibrate", default="0,1",
+                    help="comma list: 0 uncalibrated, 1 calibrated (each series' noise model simulated), white (white noise simulated)")
     ap.add_argument("--data", nargs="*", default=(),
                     help="existing campaign folders (with truth.toml) to fit instead of making them")
     args = ap.parse_args(argv)
@@ -66,7 +67,7 @@ def main(argv=None) -> int:
         ds = load_dataset(data)
         truth = load_truth(data)["parameters"]["damper"]
         for window in [int(w) for w in args.windows.split(",")]:
-            for calibrate in [c == "1" for c in args.calibrate.split(",")]:
+            for calibrate in [{"0": False, "1": True, "white": "white"}[c] for c in args.calibrate.split(",")]:
                 t0 = time.perf_counter()
                 ident = L.identify(ds, stages=("qs", "drop"), progress=False, window=window, calibrate=calibrate)
                 wall = time.perf_counter() - t0
@@ -75,7 +76,7 @@ def main(argv=None) -> int:
                     cd, true = ident.sets[d]["discharge_coefficient"], truth[str(d)]["discharge_coefficient"]
                     cells.append(f"{100 * (cd / true - 1):+.2f} % ({(cd - true) / ident.std_errors[d]['discharge_coefficient']:+.1f})")
                 gains = " ".join(f"{g.value:.4f}" for g in ident.nuisance["gains"])
-                print(f"| {label} | {window} | {'on' if calibrate else 'off'} | {', '.join(cells)} | {gains} | {wall:.0f} |",
+                print(f"| {label} | {window} | { {False: 'off', True: 'on', 'white': 'on, white noise'}[calibrate] } | {', '.join(cells)} | {gains} | {wall:.0f} |",
                       flush=True)
     return 0
 
