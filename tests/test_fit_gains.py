@@ -121,9 +121,10 @@ def test_simulated_drops_are_the_3dof_landings_of_each_legs_set_with_the_records
     np.testing.assert_array_equal(again.drops()[0].main_force_N[1], s.main_force_N[1])  # seeded: deterministic
 
 
-def test_the_simulated_noise_has_the_recorded_series_colour():
-    """A coloured series (AR(1), phi 0.9) gets coloured simulated noise of its model: the same rms and lag-one
-    correlation as the recording's quiet part; ``white`` gives its second-difference level, uncorrelated."""
+def test_the_simulated_noise_has_the_recorded_channels_colour():
+    """A coloured channel (AR(1), phi 0.9) gets coloured simulated noise of its model: the same rms and lag-one
+    correlation as the recording's quiet part; without a model, white noise at the series' second-difference level."""
+    from lsdjax.data import estimate_noise
     from lsdjax.fit._calibrate import series_noise
 
     rng = np.random.Generator(np.random.PCG64(3))
@@ -131,15 +132,29 @@ def test_the_simulated_noise_has_the_recorded_series_colour():
     x = np.zeros(6000)
     for i in range(1, 6000):
         x[i] = 0.9 * x[i - 1] + e[i]
-    quiet = np.zeros(6000, dtype=bool)
-    quiet[:1500] = True
-    draw = series_noise(x, quiet, np.random.Generator(np.random.PCG64(4)))
+    model = estimate_noise([x[:1500], x[3000:4500]])
+    draw = series_noise(x, model, np.random.Generator(np.random.PCG64(4)))
     lag1 = lambda y: float(np.corrcoef(y[:-1], y[1:])[0, 1])  # noqa: E731
     assert draw.shape == x.shape
     assert np.std(draw) == pytest.approx(np.std(x), rel=0.15)
     assert lag1(draw) == pytest.approx(0.9, abs=0.03)
     white = series_noise(x, None, np.random.Generator(np.random.PCG64(4)))
     assert abs(lag1(white)) < 0.05 and np.std(white) < 0.5 * np.std(x)
+
+
+def test_the_calibrations_noise_models_are_pooled_over_the_legs_and_white_on_white_records():
+    """The bundled campaign's noise is white: its pooled free-fall models are white (order 0), at the levels
+    truth.toml states within 5 %."""
+    import tomllib
+
+    from lsdjax.fit._calibrate import channel_noise_models
+
+    models = channel_noise_models(load_dataset(BUNDLED))
+    truth = tomllib.loads((BUNDLED / "truth.toml").read_text())["noise_rms"]
+    assert set(models) == {"stroke_m", "main_force_N", "aux_force_N"}
+    assert all(m.order == 0 for m in models.values()), {k: m.order for k, m in models.items()}
+    assert models["stroke_m"].sigma == pytest.approx(truth["stroke_m"], rel=0.05)
+    assert models["main_force_N"].sigma == pytest.approx(truth["force_N"], rel=0.05)
 
 
 def test_the_bias_factors_are_pooled_only_where_the_dampers_agree_within_their_errors():

@@ -8,9 +8,9 @@ is not a statistical error.
 
 The calibration measures it where the fit landed: each leg is simulated with its fitted set by the
 3-DOF model (:class:`lsdjax.Simulation`) at every recorded drop's height, duration and sample rate,
-noise of each recorded series' own model is added (seeded): its autoregressive model estimated from
-the series' free fall (:func:`lsdjax.data.estimate_noise`; white where the free fall is too short,
-at the record's second-difference level, :func:`lsdjax.data.noise_rms`), so a coloured channel's
+noise of each channel's model is added (seeded): its autoregressive model estimated from the
+drops' free falls, pooled over the legs (:func:`channel_noise_models`; white at the record's
+second-difference level where they are too short, :func:`lsdjax.data.noise_rms`), so a coloured channel's
 share of the bias (hum and coloured noise in the filtered velocity) is reproduced; drift slower
 than the free fall is not seen there and is not reproduced.  The drop stage is run on that
 simulation exactly as on the recordings.  Its coefficient
@@ -56,23 +56,22 @@ def simulated_drops(dataset: Dataset, sets: dict, base: Parameters, *, seed: int
                     model: DamperModel = DamperModel(), noise: str = "recorded") -> Dataset:
     """A copy of ``dataset`` whose drops are the 3-DOF model's landings of each leg with its set
     ``sets[leg]`` (a symmetric landing per leg, as :mod:`lsdjax.synth` makes a campaign), sampled on
-    the record's own times, with noise of each recorded series' model (seeded by ``seed``).
+    the record's own times, with noise of each channel's recorded model (seeded by ``seed``).
     Quasi-static tests, the body acceleration (the drop stage does not read it) and channels a record
-    lacks are left as they are (absent stays absent).  ``noise``: ``"recorded"`` (each series' own model,
+    lacks are left as they are (absent stays absent).  ``noise``: ``"recorded"`` (each channel's model,
     module docstring) or ``"white"`` (each series' second-difference level)."""
     if noise not in ("recorded", "white"):
         raise ValueError(f"simulated_drops: noise {noise!r}: expected 'recorded' or 'white'")
     rng = np.random.Generator(np.random.PCG64(seed))
     sims = {d: Simulation(base.replace(damper=DamperParams(**s)), damper=model, name=f"calibration, damper {d}")
             for d, s in sets.items()}
+    models = channel_noise_models(dataset) if noise == "recorded" else {}
     tests = []
     for t in dataset.tests:
         if not isinstance(t, DropTest):
             tests.append(t)
             continue
         time = np.asarray(t.time_s)
-        ends = [free_fall_end_s(time, x) for x in t.stroke_m.values()]
-        quiet = time < min(ends) if ends else np.zeros(time.size, dtype=bool)
         runs = {d: sims[d].drop(t.drop_height_m, t_end_s=float(time[-1]), sample_rate_hz=t.sample_rate_hz)
                 for d in sorted(set(t.stroke_m) & set(sims))}
         chans = {}
@@ -83,23 +82,38 @@ def simulated_drops(dataset: Dataset, sets: dict, base: Parameters, *, seed: int
                     chans[ch][leg] = x
                     continue
                 clean = np.interp(time, runs[leg]["time_s"], runs[leg][ch])
-                chans[ch][leg] = clean + series_noise(x, quiet if noise == "recorded" else None, rng)
+                chans[ch][leg] = clean + series_noise(x, models.get(ch), rng)
         tests.append(dataclasses.replace(t, **chans))
     return dataclasses.replace(dataset, tests=tuple(tests))
 
 
-def series_noise(x, quiet, rng) -> np.ndarray:
-    """A draw of ``x``'s noise, as long as ``x``: its AR model estimated from the samples ``quiet``
-    (:func:`lsdjax.data.estimate_noise`, started a thousand samples early so it is stationary), or
-    white at its second-difference level where ``quiet`` is None or holds too few samples."""
+def channel_noise_models(dataset: Dataset) -> dict:
+    """channel -> its AR noise model (:func:`lsdjax.data.estimate_noise`), pooled over every drop's legs'
+    free falls, as :func:`lsdjax.diagnose` models each channel: one free fall holds a few hundred samples,
+    too few to tell a colour from chance (a spurious low-order model passes the filter whole)."""
+    quiet = []
+    for t in dataset.drops():
+        time = np.asarray(t.time_s)
+        ends = [free_fall_end_s(time, x) for x in t.stroke_m.values()]
+        quiet.append((t, time < min(ends) if ends else np.zeros(time.size, dtype=bool)))
+    out = {}
+    for ch in CHANNELS:
+        series = [(np.asarray(x), q) for t, q in quiet for x in getattr(t, ch).values()]
+        if series:
+            out[ch] = estimate_noise([x[q] for x, q in series if np.any(q)], fallback=np.concatenate([x for x, _ in series]))
+    return out
+
+
+def series_noise(x, model, rng) -> np.ndarray:
+    """A draw of noise as long as ``x``: of the AR ``model`` (a :class:`lsdjax.data.ChannelNoise`, started a
+    thousand samples early so it is stationary), or, without one, white at ``x``'s second-difference level."""
     from scipy.signal import lfilter
 
     x = np.asarray(x, dtype=np.float64)
-    if quiet is None:
+    if model is None:
         return noise_rms(x) * rng.standard_normal(x.size)
-    nm = estimate_noise([x[quiet]] if np.any(quiet) else [], fallback=x)
-    burn = 1000 if nm.order else 0
-    return lfilter([1.0], np.asarray(nm.ar), nm.sigma * rng.standard_normal(x.size + burn))[burn:]
+    burn = 1000 if model.order else 0
+    return lfilter([1.0], np.asarray(model.ar), model.sigma * rng.standard_normal(x.size + burn))[burn:]
 
 
 def local_model_bias(dataset: Dataset, dampers, base: Parameters, qs, drop, *, window: int = 31, gains: bool = True,
