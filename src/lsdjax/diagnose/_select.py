@@ -279,6 +279,41 @@ def rrms_table(model: dict, records: P.DropRecords) -> dict:
     return table
 
 
+@dataclasses.dataclass
+class _Linearised:
+    """A member's fit linearised at its optimum: the channels at ``u`` and at ``u +- h`` along each of
+    its ``kk`` coordinates (``models[0]``, then ``+h, -h`` per coordinate), the residual's Jacobian by
+    central differences, ``s2 = SSR / (n - kk)``, ``a_inv = (J^T J)^+`` and the sandwich
+    ``a_inv Omega a_inv`` (``Omega`` the Newey-West long-run covariance of the scores over each series)."""
+
+    models: list
+    jac: np.ndarray
+    s2: float
+    a_inv: np.ndarray
+    sandwich: np.ndarray
+    h: float
+
+
+def _linearised(layout: P.Layout, fit: MemberFit, data: P.Data, records: P.DropRecords, width: int, kk: int,
+                h: float = 1e-3) -> _Linearised:
+    """:class:`_Linearised` of ``fit`` (its first ``kk`` coordinates), through the compiled channel function."""
+    us = [fit.u.copy()]
+    for j in range(kk):
+        for sgn in (+1, -1):
+            u = fit.u.copy()
+            u[j] += sgn * h
+            us.append(u)
+    models, _ = evaluate(layout, [(fit.names, u) for u in us], data, width)
+    rows = [_residual_np(m, records) for m in models]
+    r0 = rows[0]
+    jac = np.stack([(rows[1 + 2 * j] - rows[2 + 2 * j]) / (2 * h) for j in range(kk)], axis=1)
+    s2 = float(np.sum(r0 * r0) / max(r0.size - kk, 1))
+    a_inv = np.linalg.pinv(jac.T @ jac)
+    length = records.measured["accel_m_s2"].shape[-1]  # every part is (..., samples), time last
+    scores = (jac * r0[:, None]).reshape(-1, length, kk)
+    return _Linearised(models, jac, s2, a_inv, a_inv @ long_run_covariance(scores) @ a_inv, h)
+
+
 BASELINE_PROPAGATED_MAX_RELATIVE = 0.5  # a baseline parameter known to worse than this is not propagated (linearisation)
 
 
@@ -305,24 +340,9 @@ def standard_errors(layout: P.Layout, fit: MemberFit, data: P.Data, records: P.D
     ``propagated`` the number of baseline parameters carried."""
     member, _, k = members_arrays(layout, [fit.names], width)
     kk = int(k[0])
-    h = 1e-3
-    us = [fit.u.copy()]
-    for j in range(kk):
-        for s in (+1, -1):
-            u = fit.u.copy()
-            u[j] += s * h
-            us.append(u)
-    models, _ = evaluate(layout, [(fit.names, u) for u in us], data, width)
-    rows = [_residual_np(m, records) for m in models]
-    r0 = rows[0]
-    jac = np.stack([(rows[1 + 2 * j] - rows[2 + 2 * j]) / (2 * h) for j in range(kk)], axis=1)
-    n = r0.size
-    s2 = float(np.sum(r0 * r0) / max(n - kk, 1))
-    a_inv = np.linalg.pinv(jac.T @ jac)
-    length = records.measured["accel_m_s2"].shape[-1]  # every part is (..., samples), time last
-    scores = (jac * r0[:, None]).reshape(-1, length, kk)
-    sandwich = a_inv @ long_run_covariance(scores) @ a_inv
-    var_u = np.maximum(s2 * np.diag(a_inv), np.diag(sandwich))
+    lin = _linearised(layout, fit, data, records, width, kk)
+    jac, s2, a_inv = lin.jac, lin.s2, lin.a_inv
+    var_u = np.maximum(s2 * np.diag(a_inv), np.diag(lin.sandwich))
     propagated = 0
     if baseline is not None:
         params_by_leg, errors, correlations = baseline
@@ -365,35 +385,21 @@ def nuisance_errors(layout: P.Layout, fit: MemberFit, data: P.Data, records: P.D
     order: the member's fitted parameters ``u`` (``dN/du C_u dN/du^T``, ``C_u`` the Gauss-Newton
     covariance scaled as in :func:`standard_errors`, the Jacobians by central differences through the
     compiled channel function), and each damper's discharge coefficient from the baseline
-    (``cd_errors``: damper -> standard error, about ``params_by_leg``, the sets ``data`` holds): a damper's coefficient off by its error moves its own
-    leg's forces, which its transducers' gains absorb; the member's Cd scale re-fits the part common
+    (``cd_errors``: damper -> standard error, about ``params_by_leg``, the sets ``data`` holds): a
+    damper's coefficient off by its error moves its own leg's forces, which its transducers' gains absorb; the member's Cd scale re-fits the part common
     to the legs (``du = -A^-1 J^T dr``, the implicit-function theorem on the normal equations), and
     the dampers are independent.  Only the coefficient is carried of the baseline's parameters
-    (docs/noise.md; benchmarks/RESULTS.md measures the coverage this gives).  Returns channel -> ``{"gain_se": ..., "offset_se": ...}`` shaped as
-    :func:`._problem.nuisance_table`'s."""
-    member, _, k = members_arrays(layout, [fit.names], width)
+    (docs/noise.md; benchmarks/RESULTS.md measures the coverage this gives).  Returns channel ->
+    ``{"gain_se": ..., "offset_se": ...}`` shaped as :func:`._problem.nuisance_table`'s."""
+    _, _, k = members_arrays(layout, [fit.names], width)
     kk = int(k[0])
-    h = 1e-3
-    us = [fit.u.copy()]
-    for j in range(kk):
-        for sgn in (+1, -1):
-            u = fit.u.copy()
-            u[j] += sgn * h
-            us.append(u)
-    models, ok = evaluate(layout, [(fit.names, u) for u in us], data, width)
-    base_table = P.nuisance_table(models[0], records)
-    rows = [_residual_np(m, records) for m in models]
-    flats = [_flat_nuisances(P.nuisance_table(m, records)) for m in models]
-    r0 = rows[0]
-    jac = np.stack([(rows[1 + 2 * j] - rows[2 + 2 * j]) / (2 * h) for j in range(kk)], axis=1)
-    dn_du = np.stack([(flats[1 + 2 * j] - flats[2 + 2 * j]) / (2 * h) for j in range(kk)], axis=1)
-    s2 = float(np.sum(r0 * r0) / max(r0.size - kk, 1))
-    a_inv = np.linalg.pinv(jac.T @ jac)
-    length = records.measured["accel_m_s2"].shape[-1]
-    scores = (jac * r0[:, None]).reshape(-1, length, kk)
-    gn = s2 * a_inv
-    sandwich = a_inv @ long_run_covariance(scores) @ a_inv
-    widen = np.sqrt(np.maximum(np.diag(sandwich) / np.maximum(np.diag(gn), 1e-300), 1.0))  # as standard_errors: the larger
+    lin = _linearised(layout, fit, data, records, width, kk)
+    jac, a_inv = lin.jac, lin.a_inv
+    base_table = P.nuisance_table(lin.models[0], records)
+    flats = [_flat_nuisances(P.nuisance_table(m, records)) for m in lin.models]
+    dn_du = np.stack([(flats[1 + 2 * j] - flats[2 + 2 * j]) / (2 * lin.h) for j in range(kk)], axis=1)
+    gn = lin.s2 * a_inv
+    widen = np.sqrt(np.maximum(np.diag(lin.sandwich) / np.maximum(np.diag(gn), 1e-300), 1.0))  # as standard_errors: the larger
     cov_u = gn * np.outer(widen, widen)
     var = np.einsum("ia,ab,ib->i", dn_du, cov_u, dn_du)
     for d, e in sorted((cd_errors or {}).items() if params_by_leg else ()):
