@@ -196,3 +196,57 @@ def test_the_diagnosis_programs_can_be_keyed():
     step, _ = _make_step(Sel._residual_fn(P.Layout.of(("body_flexibility", "compliant_ground"))), 1e-5)
     assert programs.explain(step.fn) is None
     assert programs.explain(Sel._channels_fn(P.Layout.of(("body_flexibility",))).fn) is None
+
+
+def test_the_folder_is_pruned_to_its_budget_least_recently_used_first(cache):
+    """Over budget, the oldest entries go until the folder holds at most 80 % of it; under budget, or
+    without one, nothing is removed."""
+    import os
+
+    cache.mkdir(parents=True)
+    for i in range(10):
+        p = cache / f"e{i}.jaxexport"
+        p.write_bytes(b"x" * 1000)
+        os.utime(p, (1000.0 + i, 1000.0 + i))
+    assert programs.prune(cache, 20_000) == [] and programs.prune(cache, None) == []
+    gone = programs.prune(cache, 9_000)
+    assert [p.name for p in gone] == ["e0.jaxexport", "e1.jaxexport", "e2.jaxexport"]
+    assert sorted(p.name for p in cache.glob("*.jaxexport")) == [f"e{i}.jaxexport" for i in range(3, 10)]
+
+
+def test_a_loaded_entry_counts_as_just_used_and_a_write_prunes_to_the_budget(cache, monkeypatch):
+    """An entry loaded by a later process is touched, so it outlives older ones when the next write
+    prunes the folder to ``$LSDJAX_CACHE_MAX_GB``."""
+    import os
+
+    programs.jit(make(0.7))(*inputs())
+    (entry,) = list(cache.glob("*.jaxexport"))
+    assert entry.stat().st_size < 100_000
+    os.utime(entry, (500.0, 500.0))
+    for i in range(7):  # older than the entry was made to look, newer than 500
+        p = cache / f"e{i}.jaxexport"
+        p.write_bytes(b"x" * 100_000)
+        os.utime(p, (1000.0 + i, 1000.0 + i))
+    programs.jit(make(0.7))(*inputs())  # a new Program: loaded from the folder, and touched
+    assert entry.stat().st_mtime > 1e9
+    monkeypatch.setenv("LSDJAX_CACHE_MAX_GB", "0.0004")  # 400 kB: the next write prunes to 320 kB
+    programs.jit(make(0.9))(*inputs())
+    left = {p.name for p in cache.glob("*.jaxexport")}
+    assert entry.name in left and len(left - {entry.name}) >= 1
+    assert "e0.jaxexport" not in left and "e6.jaxexport" in left
+    assert sum(p.stat().st_size for p in cache.glob("*.jaxexport")) <= 320_000
+
+
+@pytest.mark.parametrize("value, budget", [("", 2_000_000_000), ("0", None), ("0.5", 500_000_000), (" 3 ", 3_000_000_000)])
+def test_the_budget_is_read_from_the_environment(monkeypatch, value, budget):
+    monkeypatch.setenv("LSDJAX_CACHE_MAX_GB", value)
+    assert programs.cache_budget_bytes() == budget
+
+
+@pytest.mark.parametrize("value", ["lots", "-1", "inf", "nan"])
+def test_a_bad_budget_is_refused_naming_the_variable(monkeypatch, value):
+    from lsdjax import LsdjaxError
+
+    monkeypatch.setenv("LSDJAX_CACHE_MAX_GB", value)
+    with pytest.raises(LsdjaxError, match="LSDJAX_CACHE_MAX_GB"):
+        programs.cache_budget_bytes()

@@ -40,11 +40,17 @@ def enable_compilation_cache() -> None:
 
     The traced programs of the fits and the diagnosis are then kept beside it, in ``<dir>-programs``
     (:mod:`lsdjax.programs`; ``$LSDJAX_PROGRAM_CACHE`` names another folder, ``off`` none), so a
-    later process neither traces nor compiles them again."""
+    later process neither traces nor compiles them again.  Each folder is kept within
+    ``$LSDJAX_CACHE_MAX_GB`` gigabytes (default 2; ``0``: no limit), the least recently used
+    entries removed first (:func:`lsdjax.programs.prune`; JAX's ``jax_compilation_cache_max_size``)."""
     import jax
 
+    from .programs import cache_budget_bytes
+
+    budget = cache_budget_bytes()
     path = os.environ.get("LSDJAX_JAX_CACHE", str(Path.home() / ".cache" / "lsdjax" / "jax"))
     jax.config.update("jax_compilation_cache_dir", path)
+    jax.config.update("jax_compilation_cache_max_size", -1 if budget is None else budget)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 

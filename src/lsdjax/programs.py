@@ -23,6 +23,12 @@ disk entry: it is jitted as by :func:`jax.jit`.  The disk cache is on where JAX'
 compilation cache is (beside it, ``<dir>-programs``) or where ``$LSDJAX_PROGRAM_CACHE`` names a
 folder (``off``: never).  An entry is written whole or not at all (a temporary file renamed), so
 processes running at once can share the folder.
+
+The folder is kept within a budget (``$LSDJAX_CACHE_MAX_GB``, default :data:`CACHE_MAX_GB`; ``0``:
+unbounded), as JAX's compilation cache is by :func:`lsdjax.enable_compilation_cache`: after an entry
+is written, the least recently used entries (by modification time, refreshed whenever an entry is
+loaded) are removed until the folder holds at most 80 % of it.  Every new lsdjax version or
+record length writes new entries, so without a budget the folder would only grow.
 """
 
 from __future__ import annotations
@@ -56,6 +62,57 @@ class _Opaque(Exception):
     """The walk met something it cannot describe exactly: no disk entry for this function."""
 
 
+CACHE_MAX_GB = 2.0  # default budget of the program folder and of JAX's compilation cache, each
+BUDGET_VARIABLE = "LSDJAX_CACHE_MAX_GB"
+
+
+def cache_budget_bytes() -> Optional[int]:
+    """The budget of each cache folder in bytes: ``$LSDJAX_CACHE_MAX_GB`` (default :data:`CACHE_MAX_GB`),
+    ``None`` for ``0`` (unbounded).  Raises :class:`lsdjax.LsdjaxError` naming the variable for a value
+    that is not a number of gigabytes >= 0."""
+    raw = os.environ.get(BUDGET_VARIABLE, "").strip()
+    if not raw:
+        return int(CACHE_MAX_GB * 1e9)
+    try:
+        gb = float(raw)
+    except ValueError:
+        gb = float("nan")
+    if not (gb >= 0.0 and gb < float("inf")):
+        from .errors import LsdjaxError
+
+        raise LsdjaxError(f"{BUDGET_VARIABLE}={raw!r}: expected a number of gigabytes >= 0 (0: no limit)")
+    return None if gb == 0.0 else int(gb * 1e9)
+
+
+def prune(folder: Path, budget_bytes: Optional[int]) -> list[Path]:
+    """Remove the least recently used entries of ``folder`` (``*.jaxexport`` by modification time) until
+    it holds at most 80 % of ``budget_bytes``, if it holds more than that budget; returns what was
+    removed.  An entry another process removes first, or cannot be removed, is passed over."""
+    if budget_bytes is None:
+        return []
+    entries = []
+    for p in folder.glob("*.jaxexport"):
+        try:
+            st = p.stat()
+        except OSError:
+            continue
+        entries.append((st.st_mtime, st.st_size, p))
+    total = sum(size for _, size, _ in entries)
+    if total <= budget_bytes:
+        return []
+    removed = []
+    for _, size, p in sorted(entries, key=lambda e: e[0]):
+        if total <= 0.8 * budget_bytes:
+            break
+        try:
+            p.unlink()
+        except OSError:
+            continue
+        total -= size
+        removed.append(p)
+    return removed
+
+
 def cache_dir() -> Optional[Path]:
     """The folder of exported programs: ``$LSDJAX_PROGRAM_CACHE`` (``off``/empty: none), else
     ``<JAX's compilation cache dir>-programs`` when that cache is on, else none."""
@@ -83,7 +140,7 @@ def _environment_digest() -> str:
     for flag in ("jax_enable_x64", "jax_default_matmul_precision", "jax_numpy_rank_promotion", "jax_numpy_dtype_promotion"):
         h.update(f"{flag}={getattr(jax.config, flag, None)!r};".encode())
     for k in sorted(os.environ):
-        if (k.startswith("EQX_") or k.startswith("LSDJAX_")) and not k.endswith("_CACHE"):
+        if (k.startswith("EQX_") or k.startswith("LSDJAX_")) and not k.endswith("_CACHE") and k != BUDGET_VARIABLE:
             h.update(f"{k}={os.environ[k]};".encode())
     return h.hexdigest()
 
@@ -271,6 +328,7 @@ class Program:
         path = folder / f"{name}-{key[:40]}.jaxexport"
         try:
             exported = jax.export.deserialize(bytearray(path.read_bytes()))
+            _touch(path)  # recently used: the last to be pruned
         except Exception:  # no entry yet, or a damaged one: traced (again) and written
             exported = None
         if exported is None:
@@ -289,12 +347,20 @@ class Program:
                 blob = None
             if blob is not None:
                 _write(path, blob)
+                prune(folder, cache_budget_bytes())
 
         def call(*leaves):
             return exported.call(*leaves)
 
         call.__name__ = call.__qualname__ = name
         return jax.jit(call)
+
+
+def _touch(path: Path) -> None:
+    try:
+        os.utime(path)
+    except OSError:
+        pass  # a read-only cache folder: the entry's age stays its writing time
 
 
 def _write(path: Path, blob: bytes) -> None:
