@@ -292,6 +292,7 @@ class _Linearised:
     a_inv: np.ndarray
     sandwich: np.ndarray
     h: float
+    ok: bool  # every evaluation integrated
 
 
 def _linearised(layout: P.Layout, fit: MemberFit, data: P.Data, records: P.DropRecords, width: int, kk: int,
@@ -303,7 +304,7 @@ def _linearised(layout: P.Layout, fit: MemberFit, data: P.Data, records: P.DropR
             u = fit.u.copy()
             u[j] += sgn * h
             us.append(u)
-    models, _ = evaluate(layout, [(fit.names, u) for u in us], data, width)
+    models, ok = evaluate(layout, [(fit.names, u) for u in us], data, width)
     rows = [_residual_np(m, records) for m in models]
     r0 = rows[0]
     jac = np.stack([(rows[1 + 2 * j] - rows[2 + 2 * j]) / (2 * h) for j in range(kk)], axis=1)
@@ -311,7 +312,7 @@ def _linearised(layout: P.Layout, fit: MemberFit, data: P.Data, records: P.DropR
     a_inv = np.linalg.pinv(jac.T @ jac)
     length = records.measured["accel_m_s2"].shape[-1]  # every part is (..., samples), time last
     scores = (jac * r0[:, None]).reshape(-1, length, kk)
-    return _Linearised(models, jac, s2, a_inv, a_inv @ long_run_covariance(scores) @ a_inv, h)
+    return _Linearised(models, jac, s2, a_inv, a_inv @ long_run_covariance(scores) @ a_inv, h, bool(all(ok)))
 
 
 BASELINE_PROPAGATED_MAX_RELATIVE = 0.5  # a baseline parameter known to worse than this is not propagated (linearisation)
@@ -390,12 +391,16 @@ def nuisance_errors(layout: P.Layout, fit: MemberFit, data: P.Data, records: P.D
     to the legs (``du = -A^-1 J^T dr``, the implicit-function theorem on the normal equations), and
     the dampers are independent.  Only the coefficient is carried of the baseline's parameters
     (docs/noise.md; benchmarks/RESULTS.md measures the coverage this gives).  Returns channel ->
-    ``{"gain_se": ..., "offset_se": ...}`` shaped as :func:`._problem.nuisance_table`'s."""
+    ``{"gain_se": ..., "offset_se": ...}`` shaped as :func:`._problem.nuisance_table`'s; the conditional
+    errors where a perturbed member fails to integrate."""
     _, _, k = members_arrays(layout, [fit.names], width)
     kk = int(k[0])
     lin = _linearised(layout, fit, data, records, width, kk)
     jac, a_inv = lin.jac, lin.a_inv
     base_table = P.nuisance_table(lin.models[0], records)
+    if not lin.ok:  # a perturbed member failed to integrate: no derivatives, the conditional errors stand
+        return {ch: {f"{k}_se": np.asarray(base_table[ch][f"{k}_se"], dtype=np.float64) for k in ("gain", "offset")}
+                for ch in P.CHANNEL_ORDER}
     flats = [_flat_nuisances(P.nuisance_table(m, records)) for m in lin.models]
     dn_du = np.stack([(flats[1 + 2 * j] - flats[2 + 2 * j]) / (2 * lin.h) for j in range(kk)], axis=1)
     gn = lin.s2 * a_inv
