@@ -157,13 +157,15 @@ def simulate_drops(variant, params_by_leg: Mapping[int, Any], drop_height_m: flo
     return {leg: {k: np.asarray(v[i]) for k, v in out.items()} for i, leg in enumerate(legs)}
 
 
-@eqx.filter_jit
-def _drop_solution(system, params, drop_height_m, ts, config):
+def _from_release(system, params, drop_height_m, ts, config):
     return drop_solution(system, params, drop_height_m, None, ts, from_release=True, config=config)
 
 
+_drop_solution = eqx.filter_jit(_from_release)
+
+
 def _drop_from_release(system, params, drop_height_m, ts, config):
-    sol = drop_solution(system, params, drop_height_m, None, ts, from_release=True, config=config)
+    sol = _from_release(system, params, drop_height_m, ts, config)
     return sol.outputs, succeeded(sol.result), sol.num_steps, sol.num_rejected
 
 

@@ -27,7 +27,8 @@ import numpy as np
 
 from ._errors import PrepError
 
-__all__ = ["ChannelNoise", "MAX_ORDER", "estimate_noise", "free_fall_end_s", "long_run_covariance", "noise_rms"]
+__all__ = ["ChannelNoise", "MAX_ORDER", "estimate_noise", "free_fall_end_s", "free_fall_mask", "long_run_covariance",
+           "noise_rms"]
 
 MAX_ORDER = 32  # longest whitening filter; a hum and its harmonics need two poles each
 MIN_SAMPLES = 64  # fewer pooled quiet samples than this: the white level only
@@ -142,6 +143,14 @@ def _levinson(r: np.ndarray, order: int) -> tuple[list, list]:
         phis.append(phi.copy())
         vars_.append(v)
     return phis, vars_
+
+
+def free_fall_mask(time_s, strokes) -> np.ndarray:
+    """The samples of one drop's free fall: before :func:`free_fall_end_s` of the first leg to touch
+    down (``strokes``: the legs' stroke records); none where there is no stroke."""
+    t = np.asarray(time_s, dtype=np.float64)
+    ends = [free_fall_end_s(t, s) for s in strokes]
+    return t < min(ends) if ends else np.zeros(t.size, dtype=bool)
 
 
 def estimate_noise(segments: Sequence, *, max_order: int = MAX_ORDER, fallback=None) -> ChannelNoise:

@@ -19,7 +19,7 @@ import math
 
 import numpy as np
 
-from ._noise import estimate_noise, free_fall_end_s
+from ._noise import estimate_noise, free_fall_mask
 from ._records import Dataset, DropTest
 
 __all__ = ["Offset", "Gain", "free_fall_offsets", "remove_offsets", "remove_gains"]
@@ -75,10 +75,7 @@ def free_fall_offsets(dataset: Dataset, gravity_m_s2: float) -> list[Offset]:
     :data:`MIN_FREE_FALL_SAMPLES` samples."""
     out = []
     for t in sorted(dataset.drops(), key=lambda x: x.condition):
-        ends = [free_fall_end_s(t.time_s, s) for s in t.stroke_m.values()]
-        if not ends:
-            continue
-        quiet = np.asarray(t.time_s) < min(ends)
+        quiet = free_fall_mask(t.time_s, t.stroke_m.values())
         n = int(np.count_nonzero(quiet))
         if n < MIN_FREE_FALL_SAMPLES:
             continue

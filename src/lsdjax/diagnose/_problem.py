@@ -27,7 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..catalogue import CATALOGUE, build_variant
-from ..data import MAX_ORDER, ChannelNoise, estimate_noise, free_fall_end_s, noise_rms
+from ..data import MAX_ORDER, ChannelNoise, estimate_noise, free_fall_mask, noise_rms
 from .. import optimize as O
 from ..nuisance import Nuisances, profile
 from ..fit import FitError
@@ -94,12 +94,7 @@ def drop_records(dataset, legs: Sequence[int], nuisances: Nuisances = Nuisances(
         if len(t.time_s) != len(t0) or not np.allclose(t.time_s, t0, atol=1e-9):
             raise FitError(f"diagnosis: drop {t.id} has another time base than {drops[0].test_id}; resample them to one")
     n, c, l = len(t0), len(drops), len(legs)
-    # the free fall of each drop: until just before the first leg touches down
-    ends = []
-    for t in drops:
-        e = [free_fall_end_s(t.time_s, t.stroke_m[leg]) for leg in legs if leg in t.stroke_m]
-        ends.append(min(e) if e else float(t.time_s[0]))
-    quiet = [np.asarray(t.time_s) < e for t, e in zip(drops, ends)]
+    quiet = [free_fall_mask(t.time_s, [t.stroke_m[leg] for leg in legs if leg in t.stroke_m]) for t in drops]
 
     def model_of(series):
         """Noise model of one transducer from its records ``series`` (one per drop, None where absent)."""

@@ -387,8 +387,8 @@ def nuisance_errors(layout: P.Layout, fit: MemberFit, data: P.Data, records: P.D
     covariance scaled as in :func:`standard_errors`, the Jacobians by central differences through the
     compiled channel function), and each damper's discharge coefficient from the baseline
     (``cd_errors``: damper -> standard error, about ``params_by_leg``, the sets ``data`` holds): a
-    damper's coefficient off by its error moves its own leg's forces, which its transducers' gains absorb; the member's Cd scale re-fits the part common
-    to the legs (``du = -A^-1 J^T dr``, the implicit-function theorem on the normal equations), and
+    damper's coefficient off by its error moves its own leg's forces, which its transducers' gains
+    absorb; the member's Cd scale re-fits the part common to the legs (``du = -A^-1 J^T dr``, the implicit-function theorem on the normal equations), and
     the dampers are independent.  Only the coefficient is carried of the baseline's parameters
     (docs/noise.md; benchmarks/RESULTS.md measures the coverage this gives).  Returns channel ->
     ``{"gain_se": ..., "offset_se": ...}`` shaped as :func:`._problem.nuisance_table`'s; the conditional
@@ -401,28 +401,24 @@ def nuisance_errors(layout: P.Layout, fit: MemberFit, data: P.Data, records: P.D
     if not lin.ok:  # a perturbed member failed to integrate: no derivatives, the conditional errors stand
         return {ch: {f"{k}_se": np.asarray(base_table[ch][f"{k}_se"], dtype=np.float64) for k in ("gain", "offset")}
                 for ch in P.CHANNEL_ORDER}
-    flats = [_flat_nuisances(P.nuisance_table(m, records)) for m in lin.models]
-    dn_du = np.stack([(flats[1 + 2 * j] - flats[2 + 2 * j]) / (2 * lin.h) for j in range(kk)], axis=1)
+    flats = [_flat_nuisances(P.nuisance_table(m, records)) for m in lin.models[1:]]  # u + h, u - h per coordinate
+    dn_du = np.stack([(flats[2 * j] - flats[2 * j + 1]) / (2 * lin.h) for j in range(kk)], axis=1)
     gn = lin.s2 * a_inv
     widen = np.sqrt(np.maximum(np.diag(lin.sandwich) / np.maximum(np.diag(gn), 1e-300), 1.0))  # as standard_errors: the larger
     cov_u = gn * np.outer(widen, widen)
     var = np.einsum("ia,ab,ib->i", dn_du, cov_u, dn_du)
+    jobs = []
     for d, e in sorted((cd_errors or {}).items() if params_by_leg else ()):
-        if d not in records.legs or not e > 0:
+        if d in records.legs and e > 0:
+            value = float(params_by_leg[d].damper.discharge_coefficient)
+            jobs += [(d, "discharge_coefficient", value + sgn * e) for sgn in (+1.0, -1.0)]
+    moved = _with_baseline_changes(layout, fit, data, records, width, params_by_leg, jobs)
+    for up, down in zip(moved[0::2], moved[1::2]):
+        if up is None or down is None:
             continue
-        legs = dict(params_by_leg)
-        value = float(legs[d].damper.discharge_coefficient)
-        pair = []
-        for sgn in (+1.0, -1.0):
-            changed = dict(legs)
-            changed[d] = legs[d].replace(discharge_coefficient=value + sgn * e)
-            m, good = evaluate(layout, [(fit.names, fit.u)], _with_params(data, records, changed), width)
-            pair.append(m[0] if good[0] else None)
-        if pair[0] is None or pair[1] is None:
-            continue
-        dr = 0.5 * (_residual_np(pair[0], records) - _residual_np(pair[1], records))
+        dr = 0.5 * (_residual_np(up, records) - _residual_np(down, records))
         du = -a_inv @ (jac.T @ dr)
-        dn = 0.5 * (_flat_nuisances(P.nuisance_table(pair[0], records)) - _flat_nuisances(P.nuisance_table(pair[1], records)))
+        dn = 0.5 * (_flat_nuisances(P.nuisance_table(up, records)) - _flat_nuisances(P.nuisance_table(down, records)))
         var = var + (dn + dn_du @ du) ** 2
     extra = _unflat_variances(var, base_table)
     out = {}
@@ -470,17 +466,26 @@ def _baseline_columns(layout: P.Layout, fit: MemberFit, data: P.Data, records: P
             if name != "discharge_coefficient" and 0.0 < e <= BASELINE_PROPAGATED_MAX_RELATIVE * abs(value):
                 jobs += [(d, name, value + sign * e) for sign in (+1.0, -1.0)]
 
-    def residual(job):
+    rows = [None if m is None else _residual_np(m, records)
+            for m in _with_baseline_changes(layout, fit, data, records, width, params_by_leg, jobs)]
+    ok = [i for i in range(0, len(rows), 2) if rows[i] is not None and rows[i + 1] is not None]
+    return [0.5 * (rows[i] - rows[i + 1]) for i in ok], [jobs[i][:2] for i in ok]
+
+
+def _with_baseline_changes(layout: P.Layout, fit: MemberFit, data: P.Data, records: P.DropRecords, width: int,
+                           params_by_leg: dict, jobs: Sequence[tuple]) -> list:
+    """The member's channels at its optimum with one damper's parameter changed per job ``(damper, name,
+    value)``, through the compiled channel function, :data:`WORKERS` evaluations at once; ``None`` where
+    a job's integration failed."""
+    def one(job):
         d, name, v = job
         legs = dict(params_by_leg)
         legs[d] = params_by_leg[d].replace(**{name: v})
         models, ok = evaluate(layout, [(fit.names, fit.u)], _with_params(data, records, legs), width)
-        return _residual_np(models[0], records) if ok[0] else None
+        return models[0] if ok[0] else None
 
     with ThreadPoolExecutor(max_workers=WORKERS) as pool:
-        rows = list(pool.map(residual, jobs))
-    ok = [i for i in range(0, len(rows), 2) if rows[i] is not None and rows[i + 1] is not None]
-    return [0.5 * (rows[i] - rows[i + 1]) for i in ok], [jobs[i][:2] for i in ok]
+        return list(pool.map(one, jobs))
 
 
 def _residual_np(model: dict, records: P.DropRecords) -> np.ndarray:

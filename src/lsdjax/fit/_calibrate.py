@@ -28,7 +28,7 @@ import dataclasses
 
 import numpy as np
 
-from ..data import Dataset, DropTest, estimate_noise, free_fall_end_s, noise_rms
+from ..data import Dataset, DropTest, estimate_noise, free_fall_mask, noise_rms
 from ..params import DamperParams, Parameters
 from ..simulation import Simulation
 from ..systems import DamperModel
@@ -91,11 +91,7 @@ def channel_noise_models(dataset: Dataset) -> dict:
     """channel -> its AR noise model (:func:`lsdjax.data.estimate_noise`), pooled over every drop's legs'
     free falls, as :func:`lsdjax.diagnose` models each channel: one free fall holds a few hundred samples,
     too few to tell a colour from chance (a spurious low-order model passes the filter whole)."""
-    quiet = []
-    for t in dataset.drops():
-        time = np.asarray(t.time_s)
-        ends = [free_fall_end_s(time, x) for x in t.stroke_m.values()]
-        quiet.append((t, time < min(ends) if ends else np.zeros(time.size, dtype=bool)))
+    quiet = [(t, free_fall_mask(t.time_s, t.stroke_m.values())) for t in dataset.drops()]
     out = {}
     for ch in CHANNELS:
         series = [(np.asarray(x), q) for t, q in quiet for x in getattr(t, ch).values()]
@@ -155,19 +151,22 @@ def _homogeneous(values: dict, errors: dict, z: float = 2.326) -> bool:
     n = len(values)
     if n < 2 or any(not errors[k] > 0 for k in values):
         return False
-    w = {k: 1.0 / errors[k] ** 2 for k in values}
-    mean = sum(w[k] * values[k] for k in values) / sum(w.values())
-    chi2 = sum(w[k] * (values[k] - mean) ** 2 for k in values)
+    mean, _ = _weighted_mean(values, errors)
+    chi2 = sum((values[k] - mean) ** 2 / errors[k] ** 2 for k in values)
     dof = n - 1
     q = dof * (1 - 2 / (9 * dof) + z * np.sqrt(2 / (9 * dof))) ** 3
     return chi2 <= q
 
 
+def _weighted_mean(values: dict, errors: dict):
+    """The inverse-variance weighted mean of ``values`` and its standard error."""
+    w = {k: 1.0 / errors[k] ** 2 for k in values}
+    return sum(w[k] * values[k] for k in values) / sum(w.values()), 1.0 / np.sqrt(sum(w.values()))
+
+
 def _pool(values: dict, errors: dict):
     """The weighted mean of ``values`` and its standard error, given to every key."""
-    w = {k: 1.0 / errors[k] ** 2 for k in values}
-    mean = sum(w[k] * values[k] for k in values) / sum(w.values())
-    se = 1.0 / np.sqrt(sum(w.values()))
+    mean, se = _weighted_mean(values, errors)
     return {k: float(mean) for k in values}, {k: float(se) for k in values}
 
 

@@ -307,8 +307,9 @@ def identify(dataset, dampers="all", *, config=None, starts: int = 1, joint: boo
     local model's own bias (the filtered strokes that drive it) by rerunning the drop stage on a
     3-DOF simulation of the fitted sets with the recordings' noise, and divide it out of the
     discharge coefficients and gains (``calibration``; :func:`lsdjax.fit.local_model_bias`; not applied to
-    the ``joint`` refit's values); ``True`` or ``"recorded"`` simulates each series' noise model from its
-    free fall, ``"white"`` white noise at each series' level, ``False`` does not calibrate.
+    the ``joint`` refit's values); ``True`` or ``"recorded"`` simulates each channel's noise model from the
+    drops' free falls (pooled over the legs), ``"white"`` white noise at each series' level, ``False`` does
+    not calibrate.
 
     Every option is checked before any work.  Raises :class:`lsdjax.LsdjaxError` (or its
     :class:`lsdjax.data.RecordingError`) on bad input and :class:`lsdjax.SolverError` when a
