@@ -139,7 +139,7 @@ def coverage(diag: dict, truth: dict, slow: dict | None = None) -> dict:
     return out
 
 
-def run(kind: str, seed: int, root: Path) -> dict:
+def run(kind: str, seed: int, root: Path, extra=()) -> dict:
     data = root / f"{kind}-s{seed}"
     t0 = time.perf_counter()
     if not (data / "manifest.toml").exists() or not (root / f"{kind}-s{seed}-diag" / ".checkpoints").exists():
@@ -148,7 +148,7 @@ def run(kind: str, seed: int, root: Path) -> dict:
     out = root / f"{kind}-s{seed}-diag"
     # an earlier run of this campaign that stopped part way continues from its checkpoints
     again = "--resume" if (out / ".checkpoints").exists() else "--fresh"
-    cmd = ["/usr/bin/time", "-v", sys.executable, "-m", "lsdjax.diagnose", "--data", str(data), "--out", str(out), again]
+    cmd = ["/usr/bin/time", "-v", sys.executable, "-m", "lsdjax.diagnose", "--data", str(data), "--out", str(out), again, *extra]
     t0 = time.perf_counter()
     p = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
     wall = time.perf_counter() - t0
@@ -163,6 +163,9 @@ def run(kind: str, seed: int, root: Path) -> dict:
     chi = {r["label"]: r["chi2_per_sample"] for r in diag["ranking"]}
     u = diag.get("unexplained")
     row.update(finding=diag["finding"], unexplained=None if u is None else bool(u["significant"]),
+               beyond=None if u is None else {"place": u.get("place"), "terms": u.get("terms"), "heldout": u.get("heldout"),
+                                               "before": u.get("chi2_per_sample_before"), "after": u.get("chi2_per_sample_after"),
+                                               "stage_s": diag.get("timings_s", {}).get("beyond the catalogue")},
                chi2_baseline=chi.get("baseline"), chi2_best=min(chi.values()), coverage=coverage(diag, truth),
                gains=[(r["channel"], r["leg"], r["gain"], r["gain_se"]) for r in diag["nuisances"].get("baseline", []) if "gain" in r],
                timings=diag.get("timings_s", {}))
@@ -183,6 +186,8 @@ def main(argv=None) -> int:
     ap.add_argument("--kinds", default="sharp,coloured,offsets,white,smoothing")
     ap.add_argument("--seeds", default="1")
     ap.add_argument("--table", action="store_true", help="print the table of the campaigns already in --out, run nothing")
+    ap.add_argument("--effects", default="all", help="the catalogue candidates the diagnoses test (--effects of lsdjax.diagnose)")
+    ap.add_argument("--learn", default="auto", help="--learn of lsdjax.diagnose: always runs the stage beyond the catalogue")
     args = ap.parse_args(argv)
     root = Path(args.out)
     root.mkdir(parents=True, exist_ok=True)
@@ -193,10 +198,10 @@ def main(argv=None) -> int:
         for kind in args.kinds.split(","):
             if (kind, seed) in done:
                 continue
-            row = run(kind, seed, root)
+            row = run(kind, seed, root, ["--effects", args.effects, "--learn", args.learn])
             with open(results, "a") as f:
                 f.write(json.dumps(row) + "\n")
-            print(json.dumps({k: row.get(k) for k in ("kind", "seed", "finding", "unexplained", "chi2_baseline", "chi2_best",
+            print(json.dumps({k: row.get(k) for k in ("kind", "seed", "finding", "unexplained", "beyond", "chi2_baseline", "chi2_best",
                                                        "wall_s", "peak_rss_gb", "coverage")}), flush=True)
     rows = list({(r["kind"], r["seed"]): r for r in map(json.loads, results.read_text().splitlines())}.values())  # the latest per campaign
     print("\n| kind | seed | finding | unexplained significant | chi2/N baseline | chi2/N best | wall s | peak RSS GB | offsets in 2 SE | gains in 2 SE |")

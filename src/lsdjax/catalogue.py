@@ -418,20 +418,80 @@ def parse_effects(text: str) -> list[str]:
 
 
 def build_variant(values: Mapping[str, Mapping[str, Any]], base_damper: DamperModel = DamperModel(),
-                  base_landing_effects: Optional[Sequence] = None) -> ModelVariant:
+                  base_landing_effects: Optional[Sequence] = None, discovered: Sequence = ()) -> ModelVariant:
     """The :class:`lsdjax.simulation.ModelVariant` with each named candidate at the given parameter values.
 
     ``values``: ``{name: {parameter: value}}``; each candidate's effect goes where its entry says
     (:attr:`Candidate.where`: the damper's or the landing's effects after the base ones, the sensor
     model, the initial tilt), assembled by :func:`lsdjax.simulation.model_variant`.  Values may be
-    tracers (the variant is built inside jit/vmap when a diagnosis fits it).
+    tracers (the variant is built inside jit/vmap when a diagnosis fits it).  ``discovered``:
+    :mod:`lsdjax.physics.discovered_term` effects found beyond the catalogue, each placed at its
+    place (:func:`place_discovered`).
     """
     slots = {"damper": [], "landing": [], "sensors": [], "initial": []}
     for name, vals in values.items():
         cand = get(name)
         slots[cand.where].append(cand.make(vals))
+    if discovered:
+        base_damper, base_landing_effects, sensor_terms = place_discovered(discovered, base_damper, base_landing_effects)
+        slots["sensors"] += sensor_terms
     sens = slots["sensors"]
     sensors = None if not sens else sens[0] if len(sens) == 1 else SensorChain(tuple(sens))
     return model_variant(slots["damper"], slots["landing"], sensors=sensors,
                          asymmetry=(slots["initial"] or [None])[-1], base_damper=base_damper,
                          base_landing_effects=base_landing_effects)
+
+
+def place_discovered(discovered: Sequence, base_damper: DamperModel = DamperModel(), base_landing_effects: Optional[Sequence] = None):
+    """Put discovered terms (:mod:`lsdjax.physics.discovered_term`) where they act: the damper's places after the
+    damper's own effects; the ground contact's right after :class:`~lsdjax.physics.GroundContact` (so the
+    ground's friction reads the changed normal force); the body's after the landing's effects; the
+    transducers' as sensor models.  Returns ``(damper, landing effects, sensor models)``."""
+    from .physics.discovered_term import PLACES
+    from .systems import Landing
+
+    landing = list(Landing().effects if base_landing_effects is None else base_landing_effects)
+    damper_terms, sensors = [], []
+    for term in discovered:
+        where = PLACES[term.place].where
+        if where == "damper":
+            damper_terms.append(term)
+        elif where == "sensors":
+            sensors.append(term)
+        elif term.place == "ground_contact":
+            at = next((i + 1 for i, e in enumerate(landing) if e.name == "ground_contact"), len(landing))
+            landing.insert(at, term)
+        else:
+            landing.append(term)
+    damper = DamperModel(cavitation=base_damper.cavitation, effects=tuple(base_damper.effects) + tuple(damper_terms))
+    return damper, tuple(landing), sensors
+
+
+def discovered_of(pset) -> list:
+    """The discovered terms a parameter file carries (its ``[lsdjax.discovered.PLACE]`` tables, ``terms`` and
+    ``coefficients``, as ``lsdjax.diagnose`` writes an improved model found beyond the catalogue), checked:
+    known places and terms, one finite coefficient per term.  Empty for a file without them."""
+    from .physics.discovered_term import PLACES, discovered_effect
+
+    table = pset.extra.get("lsdjax", {}).get("discovered", {})
+    where = f"{pset.source or 'parameter set'} [lsdjax.discovered]"
+    if not isinstance(table, Mapping):
+        raise ParameterError(f"{where}: expected tables [lsdjax.discovered.PLACE], got {table!r}")
+    out = []
+    for place, entry in table.items():
+        if place not in PLACES:
+            raise ParameterError(f"{where}: unknown place {place!r}; the places are {', '.join(PLACES)}")
+        if not isinstance(entry, Mapping) or set(entry) - {"terms", "coefficients", "units", "reading"} \
+                or "terms" not in entry or "coefficients" not in entry:
+            raise ParameterError(f"{where}.{place}: expected terms = [...] and coefficients = [...] (and optionally units, reading)")
+        terms, coefs = list(entry["terms"]), list(entry["coefficients"])
+        known = [t.name for t in PLACES[place].terms]
+        bad = [t for t in terms if t not in known]
+        if bad:
+            raise ParameterError(f"{where}.{place}: unknown term(s) {bad}; {place} has {known}")
+        if len(terms) != len(coefs) or not terms:
+            raise ParameterError(f"{where}.{place}: {len(terms)} term(s) but {len(coefs)} coefficient(s)")
+        if any(isinstance(c, bool) or not isinstance(c, (int, float)) or not np.isfinite(c) for c in coefs):
+            raise ParameterError(f"{where}.{place}.coefficients = {coefs!r}: expected finite numbers")
+        out.append(discovered_effect(place, terms, [float(c) for c in coefs]))
+    return out

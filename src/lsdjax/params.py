@@ -352,7 +352,7 @@ def _merged(current, value, where: str):
 
 # The tables lsdjax interprets in [lsdjax] (strict keys) and those it keeps as written (free-form).
 _TOOL_TABLES = {"damper_constants": DamperConstants, "vehicle": VehicleParams, "smoothing": Smoothing}
-_TOOL_FREE = ("mean_std_dev", "fit", "diagnose", "effects", "nuisances")  # effects: checked by lsdjax.catalogue.effects_of
+_TOOL_FREE = ("mean_std_dev", "fit", "diagnose", "effects", "nuisances", "discovered")  # effects, discovered: checked by lsdjax.catalogue
 _TOP_LEVEL = ("format", "source", "damper", "mean", "lsdjax")
 
 

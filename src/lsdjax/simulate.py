@@ -57,12 +57,14 @@ def build_campaign(pset, dampers: list, conditions: list[int], quasi_static: boo
     """Simulate; return (tests, drops-by-condition of the first leg, its quasi-static run, headline numbers).
 
     ``effects``: catalogue effects ``{name: {parameter: value}}`` added to the paper's model
-    (default: those the parameter file carries, :func:`lsdjax.catalogue.effects_of`)."""
-    from .catalogue import effects_of
+    (default: those the parameter file carries, :func:`lsdjax.catalogue.effects_of`), with any term found
+    beyond the catalogue it carries (:func:`lsdjax.catalogue.discovered_of`)."""
+    from .catalogue import discovered_of, effects_of
 
     legs = ["mean"] * 4 if dampers == ["mean"] else list(dampers)
     effects = effects_of(pset) if effects is None else effects
-    tests, raw = simulate_campaign(pset, legs, conditions=conditions, quasi_static=quasi_static, conceal=effects)
+    tests, raw = simulate_campaign(pset, legs, conditions=conditions, quasi_static=quasi_static, conceal=effects,
+                                   discovered=discovered_of(pset))
     drops = {c: raw[f"drop-c{c}"] for c in conditions}
     heads: dict = {c: headline_numbers(d) for c, d in drops.items()}
     qs_first = next((raw[t.id] for t in tests if t.kind == "quasi_static"), None)
@@ -118,7 +120,7 @@ def _run(args) -> int:
     import tempfile
 
     from ._cli import check_dataset_out, enable_compilation_cache, load_parameter_set_arg
-    from .catalogue import effects_of
+    from .catalogue import discovered_of, effects_of
     from .data import write_dataset
 
     # every option first, then --out, and only then the simulation (which takes seconds)
@@ -135,6 +137,9 @@ def _run(args) -> int:
     if effects:
         label += "; with " + ", ".join(f"{n} ({', '.join(f'{k} = {v:.4g}' for k, v in vals.items())})" for n, vals in effects.items())
         print(f"the parameter file carries catalogue effects, simulated with the paper's model: {label.split('; with ')[1]}")
+    for term in discovered_of(pset):
+        print(f"the parameter file carries a term found beyond the catalogue at {term.place}, simulated with the model: "
+              + " + ".join(f"{float(c):.4g} * {t}" for t, c in zip(term.terms, term.coefficients)))
     from .plots import drop_overview
 
     with tempfile.TemporaryDirectory() as tmp:  # the figure is written with the dataset, in one step

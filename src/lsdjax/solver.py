@@ -40,6 +40,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optimistix as optx
 
 from .errors import SolverError
 from ._rosenbrock import ROS34PW2
@@ -60,6 +61,9 @@ class SolverConfig(eqx.Module):
     pcoeff: float = eqx.field(static=True, default=0.3)
     icoeff: float = eqx.field(static=True, default=0.3)
     dtmax: Optional[float] = eqx.field(static=True, default=None)
+    # False: derivatives hold the step sizes fixed (the controller's error norm is not differentiated).  Where
+    # the local error is ~0 (an exact free fall) the norm's derivative is unbounded and swamps the sensitivities
+    controller_derivative: bool = eqx.field(static=True, default=True)
 
 
 LANDING_SOLVER = SolverConfig(solver="ros34pw2", rtol=1e-4, atol=1e-6, pcoeff=0.0, icoeff=1.0, max_steps=6_000)
@@ -92,7 +96,9 @@ def solve(system, params, y0, t0, t1, ts, config: SolverConfig = SolverConfig(),
         return jax.tree_util.tree_map(lambda a, s: a / s, dy, scale)
 
     z0 = jax.tree_util.tree_map(lambda a, s: a / s, y0, scale)
-    controller = diffrax.PIDController(rtol=config.rtol, atol=config.atol, dtmax=config.dtmax, pcoeff=config.pcoeff, icoeff=config.icoeff)
+    norm = optx.rms_norm if config.controller_derivative else (lambda x: jax.lax.stop_gradient(optx.rms_norm(x)))
+    controller = diffrax.PIDController(rtol=config.rtol, atol=config.atol, dtmax=config.dtmax, pcoeff=config.pcoeff, icoeff=config.icoeff,
+                                       norm=norm)
     if jump_ts is not None:
         controller = diffrax.ClipStepSizeController(controller, jump_ts=jnp.asarray(jump_ts, dtype=jnp.float64))
     sol = diffrax.diffeqsolve(

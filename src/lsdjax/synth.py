@@ -175,7 +175,7 @@ def _compose(base: Sequence[Effect], added: Sequence[Effect]) -> tuple:
 
 def simulate_campaign(pset: ParameterSet, legs: Sequence, *, conditions: Sequence[int] = (1, 2), quasi_static: bool = True,
                       damper_effects: Sequence[Effect] = (), landing_effects: Sequence[Effect] = (),
-                      conceal: Optional[dict] = None, solver=None):
+                      conceal: Optional[dict] = None, solver=None, discovered: Sequence = ()):
     """Noise-free records of a campaign.
 
     ``legs`` lists, per leg, the damper table to use (``"mean"`` or a number); leg ``k``
@@ -185,6 +185,7 @@ def simulate_campaign(pset: ParameterSet, legs: Sequence, *, conditions: Sequenc
     ``damper_effects`` and ``landing_effects`` are added after the paper's; one named like one of
     the paper's effects (``ground_contact``, ``seal_friction``, ...) replaces it where it stands,
     so the effects after it (the ground friction after the ground contact) see what it computes.
+    ``discovered``: terms found beyond the catalogue (:func:`lsdjax.catalogue.discovered_of`), each at its place.
     Returns ``(tests, raw)`` where ``raw`` maps test id to the full simulator outputs of the
     first leg (for plots and headline numbers).
     """
@@ -198,7 +199,7 @@ def simulate_campaign(pset: ParameterSet, legs: Sequence, *, conditions: Sequenc
     from .catalogue import build_variant
 
     variant = build_variant(conceal or {}, base_damper=DamperModel(effects=_compose(DamperModel().effects, damper_effects)),
-                            base_landing_effects=_compose(Landing().effects, landing_effects))
+                            base_landing_effects=_compose(Landing().effects, landing_effects), discovered=discovered)
     damper, landing = variant.landing.damper, variant.landing
     numbers = list(range(1, len(legs) + 1)) if all(l == "mean" for l in legs) else [int(l) for l in legs]
     # the campaign's truth is integrated with the explicit reference solver (rtol 1e-6), whatever

@@ -4,8 +4,8 @@
 :class:`Diagnosis`; ``python -m lsdjax.diagnose`` is its command line.  Modules, in the order
 the data flows: ``_problem`` (records -> batched residuals), ``_locate`` (where the residual
 lives: phases, spectra, states, channels), ``_select`` (batched fits, information criterion,
-held-out prediction), ``_run`` (the loop), ``_discover`` (learned residual and sparse
-regression), ``_report`` (report.md, diagnosis.toml, figures), ``_api`` (:func:`diagnose`).
+held-out prediction), ``_run`` (the loop), ``_beyond`` (beyond the catalogue: where physics is
+missing, its few-term form and reading, the model with it), ``_report`` (report.md, diagnosis.toml, figures), ``_api`` (:func:`diagnose`).
 The candidate effects are in :mod:`lsdjax.catalogue`, one physics module each.
 """
 

@@ -23,8 +23,8 @@ from .._cli import (default_data_path, enable_compilation_cache, finish_checkpoi
 
 # bumped whenever a stage's checkpointed result changes form, so --resume refuses (with a clear
 # error) checkpoints an older lsdjax wrote instead of failing on them; 6: the Diagnosis carries
-# its dataset, effects and fixed parameters
-CHECKPOINT_LAYOUT = 6
+# its dataset, effects and fixed parameters; 7: the stage beyond the catalogue (a Discovery, not a learned term)
+CHECKPOINT_LAYOUT = 7
 
 
 def main(argv=None) -> int:
@@ -40,8 +40,8 @@ def main(argv=None) -> int:
     ap.add_argument("--list", action="store_true", help="print the catalogue of candidate effects and exit")
     ap.add_argument("--max-iterations", type=int, default=10, help="Levenberg-Marquardt iterations per fit")
     ap.add_argument("--learn", default="auto", choices=("auto", "always", "never"),
-                    help="fit a learned residual term and state its sparse form: when the best model leaves structure (auto), always, never")
-    ap.add_argument("--learn-steps", type=int, default=150, help="Adam steps for the learned residual term, at most (a plateau of 30 steps ends it earlier)")
+                    help="look beyond the catalogue (where physics is missing, its form, the model with it): when the best model leaves structure (auto), always, never")
+    ap.add_argument("--learn-steps", type=int, default=4, help="Gauss-Newton iterations of each place's form beyond the catalogue, at most")
     ap.add_argument("--no-polish", action="store_true", help="name the winner's values from the screening fit, without "
                     "refitting it with each damper's discharge coefficient free")
     ap.add_argument("--no-offsets", action="store_true", help="take every recorded series as zeroed (default: a zero offset per "

@@ -1,7 +1,7 @@
 """``lsdjax.diagnose``: find the physics the paper's model is missing, as one call.
 
 Checks the options, loads what was given as paths, runs the loop of :mod:`._run` (baseline
-identification, locate, screen every candidate, held-out test, pairs, polish, learned term)
+identification, locate, screen every candidate, held-out test, pairs, polish, beyond the catalogue)
 and returns its :class:`~._run.Diagnosis`, which knows how to save itself.
 ``python -m lsdjax.diagnose`` is a thin face over this function.
 """
@@ -156,7 +156,7 @@ def _checkpointing(ck: Path, resume: bool, message):
 
 
 def diagnose(dataset, *, effects: Union[str, Sequence[str]] = "all", baseline=None, config=None, progress=True,
-             max_iterations: int = 10, learn: str = "auto", learn_steps: int = 150, polish: bool = True,
+             max_iterations: int = 10, learn: str = "auto", learn_steps: int = 4, polish: bool = True,
              checkpoint_dir=None, resume: bool = False, offsets: bool = True, gains: bool = True,
              noise_model: str = "free fall") -> Diagnosis:
     """Locate where the paper's model and the recordings disagree, name the missing effect, model it.
@@ -167,9 +167,10 @@ def diagnose(dataset, *, effects: Union[str, Sequence[str]] = "all", baseline=No
     :class:`ParameterSet`, an :class:`lsdjax.fit.Identification`, a params TOML of ``lsdjax.fit``
     or a diagnosis's ``baseline_params.toml``).  ``config``: the fixed parameters (default
     configs/paper.toml).  ``max_iterations``: Levenberg-Marquardt iterations per batched fit.
-    ``learn``: fit a learned residual term and state its sparse form when the best model leaves
-    structure (``"auto"``), ``"always"`` or ``"never"`` (at most ``learn_steps`` Adam steps; a plateau
-    ends the training earlier).  ``polish``:
+    ``learn``: look beyond the catalogue (:mod:`lsdjax.diagnose._beyond`: where physics is missing, a
+    few-term form with units and its reading, refitted with the physics and tested held-out) when the
+    best model leaves structure (``"auto"``), ``"always"`` or ``"never"`` (at most ``learn_steps``
+    Gauss-Newton iterations per place).  ``polish``:
     refit the winner with each damper's discharge coefficient free before naming its values.
     ``progress``: ``True`` (lines on stderr), ``False`` or an object like :class:`Progress`.
     ``checkpoint_dir``: a folder where each finished stage and the batched fits' iterations are

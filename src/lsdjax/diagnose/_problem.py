@@ -323,8 +323,8 @@ def cd_scales(layout: Layout, theta, n_legs: int, xp=jnp):
 def residual_parts(model: dict, rec, xp=jnp) -> dict:
     """The whitened residuals per channel, the transducer nuisances profiled out.
 
-    The one definition of the misfit (the fits, the scores, the standard errors and the learned
-    term all use it): for each channel, :func:`lsdjax.nuisance.profile` of the model against
+    The one definition of the misfit (the fits, the scores, the standard errors and the stage beyond
+    the catalogue all use it): for each channel, :func:`lsdjax.nuisance.profile` of the model against
     ``rec.measured`` under ``rec.filters`` and ``rec.weight``, with the offsets and gains
     ``rec.nuisances`` names (``rec``: :class:`DropRecords` or :class:`Data`).  Leg channels are
     ``(conditions, legs, n)``; the body acceleration is ``(conditions, n)``, its model the mean of

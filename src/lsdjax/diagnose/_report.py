@@ -15,6 +15,7 @@ from ..catalogue import CATALOGUE
 from ..params import save_parameter_set
 from . import _locate as L
 from ._figures import overlay_figure
+from ._select import HELDOUT_MIN_GAIN
 
 CH_LABEL = {"stroke_m": "stroke", "main_force_N": "main force", "aux_force_N": "aux force", "accel_m_s2": "acceleration"}
 
@@ -122,8 +123,8 @@ def word(note) -> str:
         return (f"standard errors scaled by the winner's reduced chi-square {v['reduced_chi2']:.3f}; statistical only, and "
                 "conditional on the baseline damper sets (whose own errors they do not carry: identified here, or given "
                 "without errors).")
-    if k == "learned":
-        return ("unexplained structure: " if v["significant"] else "no significant unexplained structure: ") + v["text"] + "."
+    if k == "discovered":
+        return ("beyond the catalogue, " if v["significant"] else "beyond the catalogue, nothing significant; ") + v["text"] + "."
     if k == "carried_exact":
         return (f"{v['candidate']}'s quasi-static parameters refitted at its value {v['value']:.5g}: quasi-static chi2/N "
                 f"{v['chi2_per_sample']:.4f} (the interpolated path's {v['path_chi2_per_sample']:.4f}).")
@@ -180,10 +181,9 @@ def toml_document(diag, data_dir, effects) -> dict:
         doc["tentative"] = {"pair": t["pair"], "chi2_per_sample_single": float(t["reduced_chi2"]),
                             "chi2_per_sample_pair": float(t["pair_reduced_chi2"]), "delta_bic": float(t["delta_bic"])}
     if diag.unexplained is not None:
-        u = diag.unexplained
-        doc["unexplained"] = {"significant": u.significant, "port": u.port, "inputs": list(u.inputs),
-                              "chi2_per_sample_before": u.chi2_before / diag.n_residuals,
-                              "chi2_per_sample_after": u.chi2_after / diag.n_residuals, "form": u.form, "text": u.text}
+        doc["unexplained"] = diag.unexplained.to_dict()
+        if diag.rrms_discovered:
+            doc["unexplained"]["rrms_after"] = {f"c{c}": row for c, row in diag.rrms_discovered.items()}
     if diag.finding != "none":
         doc["model"] = {
             "effect": diag.finding,
@@ -310,10 +310,14 @@ def write_outputs(out: Path, diag, *, dataset, data_dir, effects, pset) -> list[
         diag = dataclasses.replace(diag, dataset=dataset, effects=list(effects), parameter_set=pset)
     save_parameter_set(diag.baseline, out / "baseline_params.toml")
     written = [out / "baseline_params.toml"]
-    if diag.finding != "none":
+    if diag.finding != "none" or diag.discovered:
         save_parameter_set(diag.model, out / "params.toml")  # what lsdjax.simulate --config params.toml simulates
         written.append(out / "params.toml")
     figs = [L.mismatch_map_figure(diag.located_before, out / "mismatch_map.png")]
+    if diag.residuals_discovered:
+        u = diag.unexplained
+        shown = dataclasses.replace(diag, residuals_after=diag.residuals_discovered, finding=f"the term at {u.place}")
+        figs.append(overlay_figure(shown, out / "overlays_beyond.png"))
     if diag.residuals_after:
         figs.append(L.spectra_figure(diag.residuals_before, diag.residuals_after, out / "residual_spectra.png",
                                      labels=("paper's model", f"with {diag.finding}")))
@@ -329,9 +333,7 @@ def write_outputs(out: Path, diag, *, dataset, data_dir, effects, pset) -> list[
         lines += ["**The dataset is SYNTHETIC** (its manifest says so).", ""]
     lines += finding_lines(diag)
     if diag.unexplained is not None:
-        u = diag.unexplained
-        lines += ["", "## Beyond the catalogue", "",
-                  ("**Unexplained structure**: " if u.significant else "No significant unexplained structure: ") + u.text + "."]
+        lines += ["", "## Beyond the catalogue", ""] + beyond_lines(diag)
     lines += ["", "## Where the paper's model misses (located)", ""] + [f"* {s}" for s in diag.located_before.findings]
     lines += ["", "![mismatch map](mismatch_map.png)", "", "## Candidate ranking", "",
               "chi2 per sample overall and per channel (stroke, main force, aux force, acceleration: each over its own samples).", "",
@@ -364,6 +366,32 @@ def write_outputs(out: Path, diag, *, dataset, data_dir, effects, pset) -> list[
     lines += ["", "## Timings", ""] + [f"* {k}: {v:.1f} s" for k, v in diag.timings.items()]
     _atomic_write(out / "report.md", "\n".join(lines) + "\n")
     return [out / "report.md", out / "diagnosis.toml", *written, *figs]
+
+
+def beyond_lines(diag) -> list[str]:
+    """The report's "Beyond the catalogue" section: the answer in words, every place's form with its criterion
+    and held-out gains, and the Table 6 RRMS and overlays with a significant term."""
+    u = diag.unexplained
+    n = diag.n_residuals
+    lines = [("**Missing physics beyond the catalogue**: " if u.significant else "**No significant missing physics beyond the "
+              "catalogue.** Best place tried: ") + u.text + ".", ""]
+    lines += ["Each place's form: the terms of its library (at most three, indistinguishable ones merged) with the lowest "
+              "chi2 + k ln N, the physical parameters refitted with them; refitted through the full model where marked, "
+              "else linearised at the best model.", "",
+              "| place | form | delta chi2 | delta BIC | held-out gain | refitted | significant |", "|---|---|---|---|---|---|---|"]
+    for f in u.places:
+        form = (" + ".join(f"{c:.3g} {t}" for t, c in zip(f.terms, f.coefficients)) or "-").replace("|", "\\|")
+        hg = ", ".join(f"{k} {100 * g:.1f} %" for k, g in f.heldout.items()) or "-"
+        lines.append(f"| {f.place} | {form} | {f.delta_chi2:.0f} | {f.delta_bic:.0f} | {hg} | {'yes' if f.refined else 'no'} | "
+                     f"{'yes' if f.significant else 'no'} |")
+    lines += ["", f"Significance: delta BIC below -{_threshold()} and a held-out gain above {100 * HELDOUT_MIN_GAIN:g} % both ways, "
+              f"as for a catalogue effect ({u.passes} forward passes through every drop; chi2/N {u.chi2_before / n:.4f} with the "
+              "best model)."]
+    if diag.rrms_discovered:
+        lines += ["", "Table 6 RRMS with the term (legs averaged), before and after:", ""]
+        lines += _table6(diag.rrms_before, diag.rrms_discovered)
+        lines += ["", "![overlays with the term](overlays_beyond.png)"]
+    return lines
 
 
 def _threshold():

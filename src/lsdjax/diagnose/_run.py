@@ -26,10 +26,10 @@ from . import _locate as L
 from ..nuisance import Nuisances
 from . import _problem as P
 from . import _select as S
+from . import _beyond as B
 
 DESIGN_POINTS = 12  # Halton points per multi-parameter candidate in the global stage, besides its physical starts
 TOP_HELDOUT = 3  # candidates (best by delta BIC) whose held-out prediction is tested
-LEARN_PATIENCE = 30  # Adam steps of a learned term without a gain of a quarter of the held-out margin: the training stops
 COMBINE_IF_REDUCED_CHI2 = 1.3  # after the winner, look for a second effect when chi2/N is still above this
 
 
@@ -64,6 +64,14 @@ class Diagnosis:
     noise: dict = dataclasses.field(default_factory=dict)  # "channel leg N" -> lsdjax.data.ChannelNoise.to_dict()
     nuisance_model: str = ""  # in words: what was profiled
     explained: dict = dataclasses.field(default_factory=dict)  # how much of the baseline's excess the finding removes (:func:`explained`)
+    rrms_discovered: dict = dataclasses.field(default_factory=dict)  # Table 6 RRMS with the term found beyond the catalogue
+    residuals_discovered: list = dataclasses.field(default_factory=list)  # its ChannelResiduals (overlays)
+
+    @property
+    def discovered(self) -> dict:
+        """The term found beyond the catalogue as ``params.toml`` carries it (``{place: {...}}``), empty when none
+        is significant (:meth:`._beyond.Discovery.params_table`)."""
+        return self.unexplained.params_table() if self.unexplained is not None else {}
 
     @property
     def tentative(self) -> Optional[dict]:
@@ -83,12 +91,14 @@ class Diagnosis:
 
     @property
     def found_effects(self) -> dict:
-        """effect -> {parameter: fitted value} of the finding (empty when it is ``"none"``)."""
+        """effect -> {parameter: fitted value} of the finding (empty when it is ``"none"``), at the values refitted
+        with a term found beyond the catalogue where one is significant."""
         found: dict = {}
+        refit = self.unexplained.free_values if self.discovered else {}
         for key, v in self.winner_values.items():  # "name.parameter" (the Cd scale is folded into the sets)
             name, dot, par = key.partition(".")
             if dot:
-                found.setdefault(name, {})[par] = float(v)
+                found.setdefault(name, {})[par] = float(refit.get(key, v))
         return found
 
     def _sets_as_parameter_set(self, sets: dict, extra: dict):
@@ -121,15 +131,18 @@ class Diagnosis:
     @property
     def model(self):
         """The improved model as a :class:`lsdjax.ParameterSet`: the damper sets refitted with the found
-        effect, the effect's fitted parameters in ``extra["lsdjax"]["effects"]`` (what
-        ``lsdjax.simulate --config`` simulates); the baseline's when the finding is ``"none"``."""
-        if self.finding == "none":
+        effect, the effect's fitted parameters in ``extra["lsdjax"]["effects"]`` and a term found beyond the
+        catalogue in ``extra["lsdjax"]["discovered"]`` (what ``lsdjax.simulate --config`` simulates); the
+        baseline's when nothing was found."""
+        if self.finding == "none" and not self.discovered:
             return self.baseline
-        return self._sets_as_parameter_set(self.damper_sets, {"lsdjax": {
-            "effects": self.found_effects,
-            "diagnose": {"role": "improved", "effect": self.finding,
-                         "effect_parameters": {k: float(v) for k, v in self.winner_values.items()}},
-            **self._nuisance_table("model")}})
+        diagnose = {"role": "improved", "effect": self.finding,
+                    "effect_parameters": {k: float(v) for k, v in self.winner_values.items()}}
+        extra = {"effects": self.found_effects, "diagnose": diagnose, **self._nuisance_table("model")}
+        if self.discovered:
+            extra["discovered"] = self.discovered
+            diagnose["discovered_at"] = self.unexplained.place
+        return self._sets_as_parameter_set(self.damper_sets, {"lsdjax": extra})
 
     def save(self, out_dir) -> list:
         """Write figures, diagnosis.toml, report.md, baseline_params.toml (and params.toml of the improved
@@ -830,11 +843,10 @@ def model_stage(loop: Loop, b: BaselineStage, loc: LocateStage, pair: PairStage,
     unexplained = None
     if learn == "always" or (learn == "auto" and best_fit.chi2 / n > DISCOVER_IF_REDUCED_CHI2):
         t = time.perf_counter()
-        unexplained = loop.run("learned", lambda: learn_residual(layout, best_fit, b.records, b.params_by_leg,
-                                                                 located1 or loc.located, carries=b.carries,
-                                                                 steps=learn_steps, progress=loop.progress))
-        loop.timings["learned residual"] = time.perf_counter() - t
-        loop.note("model", "learned", significant=bool(unexplained.significant), text=unexplained.text)
+        unexplained = loop.run("beyond", lambda: B.discover(layout, best_fit, b.records, b.params_by_leg, carries=b.carries,
+                                                            iterations=learn_steps, progress=loop.progress))
+        loop.timings["beyond the catalogue"] = time.perf_counter() - t
+        loop.note("model", "discovered", significant=bool(unexplained.significant), text=unexplained.text)
     improved_sets = {d: dict(b.sets[d]) for d in legs}
     for d, scale in zip(legs, np.asarray(P.cd_scales(layout, best_fit.theta, len(legs), np))):
         improved_sets[d]["discharge_coefficient"] = b.sets[d]["discharge_coefficient"] * float(scale)
@@ -845,6 +857,10 @@ def model_stage(loop: Loop, b: BaselineStage, loc: LocateStage, pair: PairStage,
             improved_sets, carried_chi2[c.candidate] = C.exact_sets(c, dataset, base, improved_sets, v)
             loop.note("model", "carried_exact", candidate=c.candidate, value=v, chi2_per_sample=carried_chi2[c.candidate] / c.n_qs,
                       path_chi2_per_sample=(c.qs_chi2_knots[0] + c.qs_delta_chi2(v)) / c.n_qs)
+    if unexplained is not None and unexplained.significant:
+        # the term found beyond the catalogue was refitted with the discharge coefficients: the improved sets take those
+        for d, scale in zip(legs, np.asarray(P.cd_scales(layout, unexplained.theta, len(legs), np))):
+            improved_sets[d]["discharge_coefficient"] = b.sets[d]["discharge_coefficient"] * float(scale)
     qs_check = {}
     if pair.winner is not None:
         t = time.perf_counter()
@@ -860,7 +876,7 @@ def model_stage(loop: Loop, b: BaselineStage, loc: LocateStage, pair: PairStage,
 def diagnose_loop(dataset, base, effects: Sequence[str], *, progress: Optional[Callable] = None, message: Callable = print,
                   stage_cache: Optional[Callable] = None, max_iterations: int = 10, given_sets: Optional[dict] = None,
                   given_errors: Optional[dict] = None, given_correlations: Optional[dict] = None,
-                  learn: str = "auto", learn_steps: int = 150, iterations: Optional[Callable] = None, polish: bool = True,
+                  learn: str = "auto", learn_steps: int = 4, iterations: Optional[Callable] = None, polish: bool = True,
                   nuisances=None, noise_model: str = "free fall") -> Diagnosis:
     """Run the whole loop on ``dataset`` for the catalogue ``effects``: the stages above, in order.
 
@@ -876,8 +892,9 @@ def diagnose_loop(dataset, base, effects: Sequence[str], *, progress: Optional[C
     correlation within each damper, ``given_correlations`` (damper -> ``{"names", "matrix"}``, as
     ``lsdjax.fit`` writes them), where given; ``nuisances`` (:class:`lsdjax.nuisance.Nuisances`, default
     offsets on every series and gains on the force transducers) and ``noise_model`` (``"free fall"``
-    or ``"white"``) say how the residuals are formed (:func:`._problem.drop_records`); ``learn``: ``"auto"`` fits a learned residual term
-    when the best model still leaves ``chi2/N > DISCOVER_IF_REDUCED_CHI2``, ``"always"``, ``"never"``.
+    or ``"white"``) say how the residuals are formed (:func:`._problem.drop_records`); ``learn``: ``"auto"`` looks beyond the catalogue
+    (:func:`._beyond.discover`, at most ``learn_steps`` Gauss-Newton iterations per place) when the best model still
+    leaves ``chi2/N > DISCOVER_IF_REDUCED_CHI2``, ``"always"``, ``"never"``.
     """
     t0 = time.perf_counter()
     loop = Loop(dataset, base, list(effects), sorted({d for t in dataset.drops() for d in t.stroke_m}), max_iterations,
@@ -919,7 +936,16 @@ def diagnose_loop(dataset, base, effects: Sequence[str], *, progress: Optional[C
         noise={f"{ch}{'' if leg is None else f' leg {leg}'}": nm_.to_dict() for (ch, leg), nm_ in records.noise.items()},
         nuisance_model=records.nuisances.describe(),
         explained=explained(held.ranking[0].chi2, nm.best_fit.chi2 if pair.winner is not None else None, n),
+        **_discovered_outputs(mod.unexplained, records, loc.test_ids),
     )
+
+
+def _discovered_outputs(unexplained, records, test_ids) -> dict:
+    """The Table 6 RRMS and the residuals of the model with a significant term found beyond the catalogue."""
+    if unexplained is None or not unexplained.significant or unexplained.model is None:
+        return {}
+    return {"rrms_discovered": S.rrms_table(unexplained.model, records),
+            "residuals_discovered": _residuals(records, unexplained.model, test_ids)}
 
 
 PARTIAL_IF_REDUCED_CHI2 = 2.0  # a finding that leaves the residuals above the noise by as much as the noise itself is partial
@@ -941,134 +967,3 @@ def explained(chi2_baseline: float, chi2_finding: Optional[float], n: int) -> di
 
 # ----------------------------------------------------------------------------- beyond the catalogue
 DISCOVER_IF_REDUCED_CHI2 = 1.15  # the best model's chi2/N above this: look for unexplained structure
-
-
-@dataclasses.dataclass
-class Unexplained:
-    port: str
-    inputs: tuple
-    chi2_before: float
-    chi2_after: float
-    significant: bool
-    form: dict  # SparseForm.to_dict()
-    steps: int
-    history: np.ndarray
-    text: str
-    heldout: dict = dataclasses.field(default_factory=dict)  # "c1->c2": fraction of the prediction chi-square gained
-
-
-def learn_residual(layout, fit, records: P.DropRecords, params_by_leg: dict, located, *, carries=(), steps: int = 150,
-                   learning_rate: float = 3e-2, progress: Optional[Callable] = None) -> Unexplained:
-    """A small network term fitted with the physics, then the sparse form of what it learned.
-
-    The port follows the located pattern: a mismatch that is acceleration-led or shows in the
-    free-fall acceleration gets a force on the body's balance (inputs: body velocity and strut
-    shortening; the free fall is then integrated too), any other a force in the damper (inputs:
-    damper stroke and velocity).  The model is the best one found (``fit``'s
-    candidate effects at their fitted values); the network's weights are trained with optax
-    Adam on the chi-square of every drop, gradients by reverse-mode autodiff through diffrax.
-    The trained term, evaluated along the fitted trajectories, is then regressed on a library
-    of state functions (:func:`._discover.sparse_form`).
-
-    The held-out test comes first, as for a catalogue effect: the term is trained on each drop
-    condition alone and must lower the other condition's chi-square by more than
-    ``HELDOUT_MIN_GAIN`` both ways.  When it does not, the excess is reported as not reproducible
-    across conditions (no form is read, nothing is significant); when it does, the term is trained
-    on every drop and is significant if it also passes the in-sample criterion.
-    """
-    import equinox as eqx
-    import jax
-    import jax.numpy as jnp
-
-    from ..catalogue import build_variant
-    from ..physics.learned_residual import LearnedForce
-    from ..simulation import drop_channels
-    from ..systems import DamperModel, Landing
-    from ._discover import sparse_form, train
-
-    # the body's force balance when the mismatch is acceleration-led or already shows in free fall
-    # (no strut carries load then: only a force on the body can explain it), else the damper
-    free_fall = any(c.channel == "accel_m_s2" and (c.phase("free_fall") is not None) and c.phase("free_fall").excess > 1.5
-                    for c in located.channels)
-    acc_led = free_fall or "acceleration" in str(located.patterns.get("leading", ""))
-    if acc_led:
-        port, inputs, outs, scales = "body_force_N", ("body_v_m_s", "main_stroke_m"), ("vc_m_s", "main_shortening_m"), (1.0, 0.02)
-        fscale = float(params_by_leg[records.legs[0]].vehicle.upper_mass_kg) * float(np.mean(records.sigma["accel_m_s2"]))
-    else:
-        port, inputs, outs, scales = "damper_force_N", ("stroke_m", "velocity_m_s"), ("stroke_m", "velocity_m_s"), (0.02, 1.0)
-        fscale = 10.0 * float(np.mean(records.sigma["main_force_N"]))
-    learned0 = LearnedForce.init(port, inputs, scales, fscale, jax.random.PRNGKey(0), width=16, depth=2)
-    values = {c: v for c, v in layout.values(fit.theta).items() if c in fit.names}
-    cd_of_leg = dict(zip(records.legs, np.asarray(P.cd_scales(layout, fit.theta, len(records.legs), np))))
-
-    def data_of(recs):
-        data = P.make_data(recs, {d: p.replace(discharge_coefficient=p.damper.discharge_coefficient * float(cd_of_leg[d]))
-                                  for d, p in params_by_leg.items()}, carries)
-        if layout.carry:  # a carried winner's quasi-static parameters, at its fitted value
-            data = eqx.tree_at(lambda x: x.params_legs, data, P.carried(layout, jnp.asarray(fit.theta), data.params_legs, data.carry))
-        return data
-
-    def variant_of(lrn):
-        if port == "damper_force_N":
-            return build_variant(values, base_damper=DamperModel(effects=DamperModel().effects + (lrn,)))
-        return build_variant(values, base_landing_effects=Landing().effects + (lrn,))
-
-    def outputs(lrn, keys, data):
-        v = variant_of(lrn)
-        per_cond = lambda h: jax.vmap(lambda p, l: drop_channels(v, p, h, l, data.ts, keys=keys, from_release=acc_led)[0])(
-            data.params_legs, data.legs)
-        return jax.vmap(per_cond)(data.heights_m)
-
-    def chi2_loss(lrn, args):
-        """The whitened, nuisance-profiled chi-square of every drop in ``args = (data, 1 / N)``, times 1 / N."""
-        data, inv_n = args
-        out = outputs(lrn, ("stroke_m", "main_force_N", "aux_force_N", "accel_m_s2"), data)
-        return sum(jnp.sum(r * r) for r in P.residual_parts(out, data).values()) * inv_n
-
-    chi2_jit = eqx.filter_jit(chi2_loss)  # one compiled evaluation per data shape (the data are arguments)
-
-    def chi2_on(data):
-        return lambda lrn: float(chi2_jit(lrn, (data, jnp.asarray(1.0))))
-
-    def trained_on(data, n_residuals, label):
-        # a plateau ends the training: LEARN_PATIENCE steps that gain a quarter of the held-out margin cannot pass it
-        return train(chi2_loss, learned0, steps=steps, learning_rate=learning_rate, args=(data, jnp.asarray(1.0 / n_residuals)),
-                     progress=(lambda i, c: progress(label, i, np.asarray([c]))) if progress else None,
-                     patience=LEARN_PATIENCE, min_gain=S.HELDOUT_MIN_GAIN / 4)
-
-    n = records.n_residuals
-    # the held-out test first: trained on each drop condition alone, does it predict the other?
-    heldout = {}
-    if len(records.conditions) > 1:
-        by_cond = {c: records.subset([c]) for c in records.conditions}
-        data_by_cond = {c: data_of(r) for c, r in by_cond.items()}
-        for c in records.conditions:
-            net, _ = trained_on(data_by_cond[c], by_cond[c].n_residuals, f"learned term on c{c}")
-            for other in records.conditions:
-                if other != c:
-                    chi2 = chi2_on(data_by_cond[other])
-                    before, after = chi2(learned0), chi2(net)
-                    heldout[f"c{c}->c{other}"] = (before - after) / before
-    reproducible = bool(heldout) and all(g > S.HELDOUT_MIN_GAIN for g in heldout.values())
-    words = ", ".join(f"{k} {100 * g:.1f} %" for k, g in heldout.items())
-    if heldout and not reproducible:
-        # not reproducible across conditions: no form is read from a term that does not predict
-        chi_b = chi2_on(data_of(records))(learned0)
-        text = (f"the best model fits to chi2/N {chi_b / n:.3f}; a learned force on {port} (inputs {', '.join(inputs)}) trained on "
-                f"one drop condition does not predict the other (held-out gains {words}): the excess is not reproducible "
-                "across conditions")
-        return Unexplained(port, inputs, chi_b, chi_b, False, {}, steps, np.zeros(0), text, heldout)
-    data = data_of(records)
-    trained, history = trained_on(data, n, "learned term")
-    feats = eqx.filter_jit(lambda l: outputs(l, outs, data))(trained)
-    features = {name: np.asarray(feats[o]).reshape(-1) for name, o in zip(inputs, outs)}
-    target = np.asarray(trained.evaluate({k: jnp.asarray(v) for k, v in features.items()}))
-    form = sparse_form(features, target, degree=2, target_name="F", target_units="N")
-    chi_b, chi_a = float(history[0]) * n, float(np.min(history)) * n
-    excess = chi_b - n
-    sig = bool((chi_b - chi_a) > max(0.1 * excess, 0.0) and (chi_b - chi_a) > S.BIC_THRESHOLD + form.n_terms * np.log(n)
-               and (reproducible or not heldout))
-    text = (f"a learned force on {port} (inputs {', '.join(inputs)}) lowers chi2/N from {chi_b / n:.3f} to {chi_a / n:.3f}"
-            + (f" and predicts the other drop condition (held-out gains {words})" if heldout else " (one drop condition: no held-out test)")
-            + f"; its sparse form: {form.text} (R^2 {form.r2:.3f} against the network along the fitted trajectories)")
-    return Unexplained(port, inputs, chi_b, chi_a, sig, form.to_dict(), len(history) - 1, np.asarray(history), text, heldout)

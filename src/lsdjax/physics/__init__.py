@@ -20,7 +20,8 @@ body_flexibility, strut_compliance, joint_freeplay, ground_compliance,
 reynolds_discharge, air_release, wall_compliance, oil_heating,
 viscous_seal_friction, transducer (observation models: first-order lag and delay,
 second-order transducers), asymmetric_landing
-(initial condition); learned_residual (a small network on a port).
+(initial condition); discovered_term (a sparse sum of library terms at one place of the
+model, found beyond the catalogue).
 """
 
 from .. import _x64  # noqa: F401  (float64)

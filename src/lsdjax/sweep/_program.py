@@ -104,17 +104,24 @@ def landing_of(pset):
     """The landing model of a parameter set: the paper's, plus the catalogue effects it carries.
 
     The effects come from :func:`lsdjax.catalogue.effects_of` (e.g. an improved model written
-    by lsdjax.diagnose).  Sensor dynamics and an asymmetric (tilted) landing act on recordings
-    and across legs, not on one quarter vehicle's loads, so they are left out.  Returns
+    by lsdjax.diagnose), and a term found beyond the catalogue from :func:`lsdjax.catalogue.discovered_of`.
+    Sensor dynamics (and a discovered transducer term) and an asymmetric (tilted) landing act on
+    recordings and across legs, not on one quarter vehicle's loads, so they are left out.  Returns
     ``(landing, kept, left_out)``: ``landing`` is ``None`` for the paper's model, ``kept`` maps
-    the swept effects to their parameters, ``left_out`` names the others.
+    the swept effects to their parameters (a discovered term as ``discovered_PLACE``), ``left_out``
+    names the others.
     """
-    from ..catalogue import CATALOGUE, build_variant, effects_of
+    from ..catalogue import CATALOGUE, build_variant, discovered_of, effects_of
 
     effects = effects_of(pset)
-    if not effects:
+    found = discovered_of(pset)
+    if not effects and not found:
         return None, {}, ()
     left_out = tuple(n for n in effects if CATALOGUE[n].where in ("sensors", "initial"))
+    left_out += tuple(f"discovered_{d.place}" for d in found if d.place == "transducers")
+    terms = [d for d in found if d.place != "transducers"]
     kept = {n: v for n, v in effects.items() if n not in left_out}
-    return (build_variant(kept).landing if kept else None), kept, left_out
+    kept.update({f"discovered_{d.place}": {t: float(c) for t, c in zip(d.terms, d.coefficients)} for d in terms})
+    catalogue_kept = {n: v for n, v in kept.items() if n in CATALOGUE}
+    return ((build_variant(catalogue_kept, discovered=terms).landing if (catalogue_kept or terms) else None), kept, left_out)
 

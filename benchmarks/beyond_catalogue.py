@@ -1,0 +1,186 @@
+"""Beyond the catalogue: conceal effects the catalogue does NOT have, at different places, and diagnose them.
+
+    python benchmarks/beyond_catalogue.py --out /tmp/beyond --kinds drag,seal,pin,loadcell --seeds 1,2 [--effects all]
+
+Each kind is a test effect written here (never added to the catalogue), acting at one place of the model,
+its size drawn with the seed:
+
+* ``drag``     - the body's force balance: a drag ``-c v|v|`` on the falling body (rig or aerodynamic drag),
+  ``c`` in [3, 8] kg/m;
+* ``seal``     - the seal's friction: a pressure-energised seal, ``mu A_s (P1 - Patm) tanh(v / 5 mm/s)``,
+  ``mu A_s`` in [4, 10] e-6 m^2 (friction growing with chamber-1 pressure);
+* ``pin``      - the damper's force: a metering pin, a damping ``c s v`` growing with the stroke,
+  ``c`` in [0.8, 2.0] e5 N s/m^2;
+* ``loadcell`` - the transducers: the load cell reads the strut's force plus the inertia of a mass
+  ``m`` in [8, 20] kg between it and the strut, ``F + m a_body``;
+* ``laminar``  - the orifice's law: a laminar passage in series, an extra loss ``R Q``, ``R`` in [2, 5] e8 Pa s/m^3.
+
+For each campaign ``lsdjax.diagnose`` runs (``--effects``: the catalogue candidates; ``--learn always``: the
+stage beyond the catalogue runs whatever the catalogue found) and a row is printed: the kind, the seed, the
+true place, the place found first, the form with its reading, held-out gains, chi2/N before/after, whether it
+is significant, the stage's time.  Results append to ``OUT/results.jsonl``; a finished (kind, seed) is
+skipped when run again.  Synthetic data only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+import tomllib
+from pathlib import Path
+from typing import ClassVar
+
+import jax.numpy as jnp
+import numpy as np
+
+from lsdjax.physics._effect import Effect, parameter
+
+TRUE_PLACE = {"drag": "body_balance", "seal": "seal_friction", "pin": "damper_force", "loadcell": "transducers",
+              "laminar": "orifice_law"}
+RANGES = {"drag": (3.0, 8.0), "seal": (4.0e-6, 1.0e-5), "pin": (0.8e5, 2.0e5), "loadcell": (8.0, 20.0), "laminar": (2.0e8, 5.0e8)}
+
+
+class RigDrag(Effect):
+    """Test effect (not in the catalogue): quadratic drag on the body, ``-c v|v|`` on ``body_force_N``."""
+
+    drag_kg_m: jnp.ndarray = parameter(0.0)
+    name: ClassVar[str] = "rig_drag"
+    equations: ClassVar[str] = "test effect"
+    ports: ClassVar[tuple[str, ...]] = ("body_force_N",)
+
+    def __call__(self, ctx, state, params):
+        v = ctx["body_v_m_s"]
+        return {"body_force_N": -self.drag_kg_m * v * jnp.abs(v)}, state
+
+
+class PressureSeal(Effect):
+    """Test effect: a pressure-energised seal, ``mu A_s (P1 - Patm) tanh(v / v0)`` on the damper's force."""
+
+    area_m2: jnp.ndarray = parameter(0.0)
+    name: ClassVar[str] = "pressure_seal"
+    equations: ClassVar[str] = "test effect"
+    ports: ClassVar[tuple[str, ...]] = ("damper_force_N", "friction_force_N")
+
+    def __call__(self, ctx, state, params):
+        gauge = ctx["p1_Pa"] - params.constants.atmospheric_pressure_Pa
+        f = self.area_m2 * gauge * jnp.tanh(ctx["velocity_m_s"] / 5.0e-3)
+        return {"damper_force_N": f, "friction_force_N": f}, state
+
+
+class MeteringPin(Effect):
+    """Test effect: damping growing with the stroke, ``c s v`` on the damper's force."""
+
+    coefficient_N_s_m2: jnp.ndarray = parameter(0.0)
+    name: ClassVar[str] = "metering_pin"
+    equations: ClassVar[str] = "test effect"
+    ports: ClassVar[tuple[str, ...]] = ("damper_force_N",)
+
+    def __call__(self, ctx, state, params):
+        return {"damper_force_N": self.coefficient_N_s_m2 * ctx["stroke_m"] * ctx["velocity_m_s"]}, state
+
+
+class LaminarPassage(Effect):
+    """Test effect: a laminar passage in series with the orifice, an extra loss ``R Q`` (an input-port modifier)."""
+
+    resistance_Pa_s_m3: jnp.ndarray = parameter(0.0)
+    name: ClassVar[str] = "laminar_passage"
+    equations: ClassVar[str] = "test effect"
+    ports: ClassVar[tuple[str, ...]] = ()
+
+    def modify(self, ctx, state, params):
+        return {"orifice_linear_resistance_Pa_s_m3": self.resistance_Pa_s_m3 * jnp.ones_like(ctx["flow_m3_s"])}
+
+
+def make(kind: str, seed: int, out: Path) -> dict:
+    """Write the campaign of ``kind`` and ``seed`` into ``out``; returns the truth of the test effect."""
+    from lsdjax.synth import DEFAULT_NOISE, add_noise, make_campaign, simulate_campaign, truth_document
+    from lsdjax.params import load_parameter_set
+    from lsdjax.data import write_dataset
+    from lsdjax.synth import default_config_path
+
+    rng = np.random.default_rng(1000 + seed)
+    value = float(rng.uniform(*RANGES[kind]))
+    desc = f"Test effect outside the catalogue: {kind} = {value:.4g} (benchmarks/beyond_catalogue.py)."
+    if kind == "loadcell":
+        pset = load_parameter_set(default_config_path())
+        legs = sorted(pset.dampers)
+        tests, _ = simulate_campaign(pset, legs)
+        import dataclasses
+        tests = [dataclasses.replace(t, main_force_N={k: v + value * t.accel_m_s2 for k, v in t.main_force_N.items()})
+                 if t.kind == "drop" else t for t in tests]
+        noise = dict(DEFAULT_NOISE)
+        noisy = add_noise(tests, noise, seed)
+        truth = truth_document(pset, legs, noise, seed, (1, 2), [], default_config_path().name)
+        truth["test_effect"] = {"kind": kind, "value": value}
+        write_dataset(out, "beyond-catalogue-loadcell", "SYNTHETIC test campaign made by benchmarks/beyond_catalogue.py: "
+                      f"the paper's model, its main force read by a load cell with {value:.3g} kg of inertia. Not a measurement.",
+                      noisy, synthetic=True, overwrite=True, truth=truth)
+    else:
+        effect = {"drag": lambda: RigDrag(value), "seal": lambda: PressureSeal(value), "pin": lambda: MeteringPin(value),
+                  "laminar": lambda: LaminarPassage(value)}[kind]()
+        where = "landing_effects" if kind == "drag" else "damper_effects"
+        make_campaign(out, seed=seed, overwrite=True, description=desc, **{where: (effect,)})
+    return {"kind": kind, "value": value, "place": TRUE_PLACE[kind]}
+
+
+def run(kind: str, seed: int, root: Path, effects: str) -> dict:
+    camp = root / f"{kind}-s{seed}" / "campaign"
+    camp.parent.mkdir(parents=True, exist_ok=True)
+    truth = make(kind, seed, camp)
+    out = camp.parent / "diagnosis"
+    t = time.perf_counter()
+    from lsdjax.diagnose.__main__ import main as diagnose
+
+    rc = diagnose(["--data", str(camp), "--out", str(out), "--effects", effects, "--learn", "always"])
+    wall = time.perf_counter() - t
+    doc = tomllib.loads((out / "diagnosis.toml").read_text())
+    u = doc.get("unexplained", {})
+    places = u.get("places", [])
+    row = {"kind": kind, "seed": seed, "true_place": truth["place"], "value": truth["value"], "finding": doc["finding"], "rc": rc,
+           "place": u.get("place"), "significant": u.get("significant"), "terms": u.get("terms"), "coefficients": u.get("coefficients"),
+           "readings": u.get("readings"), "heldout": u.get("heldout"), "before": u.get("chi2_per_sample_before"),
+           "after": u.get("chi2_per_sample_after"), "stage_s": doc["timings_s"].get("beyond the catalogue"), "wall_s": wall,
+           "ranked": [p["place"] for p in places], "text": u.get("text")}
+    return row
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--out", default="out/beyond")
+    ap.add_argument("--kinds", default="drag,seal,pin,loadcell")
+    ap.add_argument("--seeds", default="1,2")
+    ap.add_argument("--effects", default="all")
+    args = ap.parse_args(argv)
+    os.environ.setdefault("EQX_ON_ERROR", "nan")
+    root = Path(args.out)
+    root.mkdir(parents=True, exist_ok=True)
+    done_path = root / "results.jsonl"
+    rows = [json.loads(x) for x in done_path.read_text().splitlines()] if done_path.exists() else []
+    done = {(r["kind"], r["seed"]) for r in rows}
+    for kind in args.kinds.split(","):
+        for seed in (int(s) for s in args.seeds.split(",")):
+            if (kind, seed) in done:
+                continue
+            row = run(kind, seed, root, args.effects)
+            rows.append(row)
+            with done_path.open("a") as f:
+                f.write(json.dumps(row) + "\n")
+            print(json.dumps(row), flush=True)
+    print("\n| effect | seed | true place | place found | catalogue finding | form | reading | held-out gains | chi2/N before -> after "
+          "| significant | stage s |\n|---|---|---|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        form = " + ".join(f"{c:.3g} {t}" for t, c in zip(r["terms"] or [], r["coefficients"] or [])) or "-"
+        gains = ", ".join(f"{k} {100 * g:.0f} %" for k, g in (r["heldout"] or {}).items()) or "-"
+        print(f"| {r['kind']} ({r['value']:.3g}) | {r['seed']} | {r['true_place']} | {r['place']} | {r['finding']} | {form} | "
+              f"{'; '.join(r['readings'] or [])} | {gains} | {r['before'] or float('nan'):.3f} -> {r['after'] or float('nan'):.3f} | "
+              f"{r['significant']} | {r['stage_s'] or float('nan'):.0f} |")
+    wrong = [r for r in rows if r["place"] != r["true_place"] or not r["significant"]]
+    print(f"\n{len(rows) - len(wrong)} of {len(rows)} with the right place first and significant")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
