@@ -10,7 +10,7 @@ its size drawn with the seed:
 * ``seal``     - the seal's friction: a pressure-energised seal, ``mu A_s (P1 - Patm) tanh(v / 5 mm/s)``,
   ``mu A_s`` in [4, 10] e-6 m^2 (friction growing with chamber-1 pressure);
 * ``pin``      - the damper's force: a metering pin, a damping ``c s v`` growing with the stroke,
-  ``c`` in [0.8, 2.0] e5 N s/m^2;
+  ``c`` in [1, 3] e4 N s/m^2;
 * ``loadcell`` - the transducers: the load cell reads the strut's force plus the inertia of a mass
   ``m`` in [8, 20] kg between it and the strut, ``F + m a_body``;
 * ``laminar``  - the orifice's law: a laminar passage in series, an extra loss ``R Q``, ``R`` in [2, 5] e8 Pa s/m^3.
@@ -40,7 +40,7 @@ from lsdjax.physics._effect import Effect, parameter
 
 TRUE_PLACE = {"drag": "body_balance", "seal": "seal_friction", "pin": "damper_force", "loadcell": "transducers",
               "laminar": "orifice_law"}
-RANGES = {"drag": (3.0, 8.0), "seal": (4.0e-6, 1.0e-5), "pin": (0.8e5, 2.0e5), "loadcell": (8.0, 20.0), "laminar": (2.0e8, 5.0e8)}
+RANGES = {"drag": (3.0, 8.0), "seal": (4.0e-6, 1.0e-5), "pin": (1.0e4, 3.0e4), "loadcell": (8.0, 20.0), "laminar": (2.0e8, 5.0e8)}
 
 
 class RigDrag(Effect):
