@@ -15,10 +15,15 @@ its size drawn with the seed:
   ``m`` in [8, 20] kg between it and the strut, ``F + m a_body``;
 * ``laminar``  - the orifice's law: a laminar passage in series, an extra loss ``R Q``, ``R`` in [2, 5] e8 Pa s/m^3.
 
-For each campaign ``lsdjax.diagnose`` runs (``--effects``: the catalogue candidates; ``--learn always``: the
-stage beyond the catalogue runs whatever the catalogue found) and a row is printed: the kind, the seed, the
-true place, the place found first, the form with its reading, held-out gains, chi2/N before/after, whether it
-is significant, the stage's time.  Results append to ``OUT/results.jsonl``; a finished (kind, seed) is
+Null kinds (``null-white``, ``null-coloured``, ``null-smoothing``: ``benchmarks/null_campaigns.py``'s campaigns)
+must give nothing significant.
+
+By default (``--stage``) each campaign's baseline is identified as the diagnosis identifies it
+(``lsdjax.diagnose._run.baseline_sets``: the stages of ``lsdjax.fit``) and the stage beyond the catalogue runs on
+it (``lsdjax.diagnose._beyond.discover``), without the catalogue's search; ``--full`` runs ``lsdjax.diagnose``
+instead (``--effects``: its candidates; ``--learn always``).  A row is printed per campaign: the kind, the seed,
+the true place, the place found first, the form with its reading, held-out gains, chi2/N before/after, whether
+it is significant, the stage's time.  Results append to ``OUT/results.jsonl``; a finished (kind, seed) is
 skipped when run again.  Synthetic data only.
 """
 
@@ -96,6 +101,12 @@ class LaminarPassage(Effect):
 
 def make(kind: str, seed: int, out: Path) -> dict:
     """Write the campaign of ``kind`` and ``seed`` into ``out``; returns the truth of the test effect."""
+    if kind.startswith("null-"):
+        sys.path.insert(0, str(Path(__file__).resolve().parent))
+        import null_campaigns
+
+        null_campaigns.make(kind.removeprefix("null-"), seed, out)
+        return {"kind": kind, "value": 0.0, "place": None}
     from lsdjax.synth import DEFAULT_NOISE, add_noise, make_campaign, simulate_campaign, truth_document
     from lsdjax.params import load_parameter_set
     from lsdjax.data import write_dataset
@@ -126,25 +137,49 @@ def make(kind: str, seed: int, out: Path) -> dict:
     return {"kind": kind, "value": value, "place": TRUE_PLACE[kind]}
 
 
-def run(kind: str, seed: int, root: Path, effects: str) -> dict:
+def _stage_only(camp: Path) -> tuple[dict, float]:
+    """The baseline identified as the diagnosis does, then the stage beyond the catalogue on it."""
+    from lsdjax.data import load_dataset
+    from lsdjax.diagnose import _beyond as B, _problem as P
+    from lsdjax.diagnose._run import baseline_sets
+    from lsdjax.diagnose._select import MemberFit
+    from lsdjax.params import DamperParams, default_config_path, load_parameter_set
+
+    ds = load_dataset(camp)
+    legs = sorted({d for t in ds.drops() for d in t.stroke_m})
+    base = load_parameter_set(default_config_path()).parameters("mean")
+    sets, _ = baseline_sets(ds, legs, base, with_errors=True)
+    records = P.drop_records(ds, legs)
+    params = {d: base.replace(damper=DamperParams(**sets[d])) for d in legs}
+    layout = P.Layout.of([])
+    fit = MemberFit("baseline", (), 1, np.zeros(1), layout.neutral(), 0.0, True, False, 0, np.zeros(0))
+    t = time.perf_counter()
+    d = B.discover(layout, fit, records, params)
+    return d.to_dict(), time.perf_counter() - t
+
+
+def run(kind: str, seed: int, root: Path, effects: str, full: bool) -> dict:
     camp = root / f"{kind}-s{seed}" / "campaign"
     camp.parent.mkdir(parents=True, exist_ok=True)
     truth = make(kind, seed, camp)
     out = camp.parent / "diagnosis"
     t = time.perf_counter()
-    from lsdjax.diagnose.__main__ import main as diagnose
+    finding = "-"
+    if full:
+        from lsdjax.diagnose.__main__ import main as diagnose
 
-    rc = diagnose(["--data", str(camp), "--out", str(out), "--effects", effects, "--learn", "always"])
+        diagnose(["--data", str(camp), "--out", str(out), "--effects", effects, "--learn", "always"])
+        doc = tomllib.loads((out / "diagnosis.toml").read_text())
+        u, stage_s, finding = doc.get("unexplained", {}), doc["timings_s"].get("beyond the catalogue"), doc["finding"]
+    else:
+        u, stage_s = _stage_only(camp)
     wall = time.perf_counter() - t
-    doc = tomllib.loads((out / "diagnosis.toml").read_text())
-    u = doc.get("unexplained", {})
     places = u.get("places", [])
-    row = {"kind": kind, "seed": seed, "true_place": truth["place"], "value": truth["value"], "finding": doc["finding"], "rc": rc,
-           "place": u.get("place"), "significant": u.get("significant"), "terms": u.get("terms"), "coefficients": u.get("coefficients"),
-           "readings": u.get("readings"), "heldout": u.get("heldout"), "before": u.get("chi2_per_sample_before"),
-           "after": u.get("chi2_per_sample_after"), "stage_s": doc["timings_s"].get("beyond the catalogue"), "wall_s": wall,
-           "ranked": [p["place"] for p in places], "text": u.get("text")}
-    return row
+    return {"kind": kind, "seed": seed, "true_place": truth["place"], "value": truth["value"], "finding": finding,
+            "place": u.get("place"), "significant": u.get("significant"), "terms": u.get("terms"), "coefficients": u.get("coefficients"),
+            "readings": u.get("readings"), "heldout": u.get("heldout"), "before": u.get("chi2_per_sample_before"),
+            "after": u.get("chi2_per_sample_after"), "stage_s": stage_s, "wall_s": wall,
+            "ranked": [p["place"] for p in places], "text": u.get("text")}
 
 
 def main(argv=None) -> int:
@@ -153,8 +188,12 @@ def main(argv=None) -> int:
     ap.add_argument("--kinds", default="drag,seal,pin,loadcell")
     ap.add_argument("--seeds", default="1,2")
     ap.add_argument("--effects", default="all")
+    ap.add_argument("--full", action="store_true", help="run lsdjax.diagnose (the catalogue's search too), not the stage alone")
     args = ap.parse_args(argv)
     os.environ.setdefault("EQX_ON_ERROR", "nan")
+    from lsdjax._cli import enable_compilation_cache
+
+    enable_compilation_cache()  # the campaigns after the first load their compiled programs
     root = Path(args.out)
     root.mkdir(parents=True, exist_ok=True)
     done_path = root / "results.jsonl"
@@ -164,7 +203,7 @@ def main(argv=None) -> int:
         for seed in (int(s) for s in args.seeds.split(",")):
             if (kind, seed) in done:
                 continue
-            row = run(kind, seed, root, args.effects)
+            row = run(kind, seed, root, args.effects, args.full)
             rows.append(row)
             with done_path.open("a") as f:
                 f.write(json.dumps(row) + "\n")
@@ -177,8 +216,11 @@ def main(argv=None) -> int:
         print(f"| {r['kind']} ({r['value']:.3g}) | {r['seed']} | {r['true_place']} | {r['place']} | {r['finding']} | {form} | "
               f"{'; '.join(r['readings'] or [])} | {gains} | {r['before'] or float('nan'):.3f} -> {r['after'] or float('nan'):.3f} | "
               f"{r['significant']} | {r['stage_s'] or float('nan'):.0f} |")
-    wrong = [r for r in rows if r["place"] != r["true_place"] or not r["significant"]]
-    print(f"\n{len(rows) - len(wrong)} of {len(rows)} with the right place first and significant")
+    real = [r for r in rows if r["true_place"] is not None]
+    right = [r for r in real if r["place"] == r["true_place"] and r["significant"]]
+    false = [r for r in rows if r["significant"] and r["place"] != r["true_place"]]
+    print(f"\n{len(right)} of {len(real)} concealed effects found at their place and significant; "
+          f"{len(false)} false findings (a significant form at another place, or on a null campaign)")
     return 0
 
 

@@ -174,7 +174,51 @@ def test_release_sensitivity_of_a_body_force_matches_finite_differences(params):
 
     _, tangent = jax.jit(lambda c: jax.jvp(main_force, (c,), (1.0,)))(0.0)
     f = jax.jit(main_force)
-    fd = (np.asarray(f(2.0)) - np.asarray(f(-2.0))) / 4.0
-    scale = np.max(np.abs(fd))
-    assert scale > 10.0  # a 1 N push on the body shifts the touchdown: tens of N at the front per N
-    assert np.max(np.abs(np.asarray(tangent) - fd)) < 0.2 * scale
+    fd = (np.asarray(f(0.5)) - np.asarray(f(-0.5))) / 1.0
+    assert np.max(np.abs(fd)) > 10.0  # a 1 N push on the body shifts the touchdown: tens of N at the front per N
+    rms = lambda x: float(np.sqrt(np.mean(x * x)))  # noqa: E731
+    # the step held under the footpad mode's limit in the free fall: without it the tangent grew to 1e8 N per N
+    assert rms(np.asarray(tangent) - fd) < 0.1 * rms(fd)
+
+
+@pytest.fixture(scope="module")
+def drag_campaigns(tmp_path_factory):
+    """A campaign with a drag on the body (a test effect outside the catalogue) and its null twin (same seed)."""
+    import sys
+
+    sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "benchmarks"))
+    from beyond_catalogue import RigDrag
+    from lsdjax.synth import make_campaign
+
+    root = tmp_path_factory.mktemp("beyond")
+    return {"drag": make_campaign(root / "drag", seed=5, landing_effects=(RigDrag(2.0),)), "null": make_campaign(root / "null", seed=5)}
+
+
+def _discover_leg1(path):
+    from lsdjax.data import load_dataset
+    from lsdjax.diagnose import _problem as P
+    from lsdjax.diagnose._select import MemberFit
+
+    pset = load_parameter_set(CONFIG)
+    rec = P.drop_records(load_dataset(path), [1])  # one leg: the stage's passes a quarter of a campaign's
+    layout = P.Layout.of([])
+    fit = MemberFit("baseline", (), 1, np.zeros(1), layout.neutral(), 0.0, True, False, 0, np.zeros(0))
+    return B.discover(layout, fit, rec, {1: pset.parameters(1)})
+
+
+@pytest.mark.slow
+def test_a_concealed_body_drag_is_found_at_its_place_with_its_form(drag_campaigns):
+    d = _discover_leg1(drag_campaigns["drag"])
+    assert d.significant and d.place == "body_balance" and d.places[0].place == "body_balance"
+    assert d.terms == ["vc*|vc|"]
+    assert abs(d.coefficients[0] + 2.0) < max(3 * d.std_errors[0], 0.1)  # the drag of 2 kg/m, recovered
+    assert "aerodynamic or rig drag" in d.text and "N s^2/m^2" in d.text
+    assert d.chi2_after < d.chi2_before and all(g > 0.01 for g in d.heldout.values())
+    assert d.params_table()["body_balance"]["terms"] == ["vc*|vc|"]
+
+
+@pytest.mark.slow
+def test_no_structure_is_found_in_its_null_twin(drag_campaigns):
+    d = _discover_leg1(drag_campaigns["null"])
+    assert not d.significant and d.params_table() == {}
+    assert not any(f.significant for f in d.places)

@@ -367,6 +367,11 @@ def _heldout(r_by: dict, j_by: dict, free: Sequence[int], cols_fit: Sequence[int
     return out
 
 
+def _chi2_free(r: np.ndarray, j: np.ndarray, free: Sequence[int]) -> float:
+    res = r + j[:, list(free)] @ _lstsq(j[:, list(free)], r)
+    return float(res @ res)
+
+
 def _labels(records: P.DropRecords) -> np.ndarray:
     """Each residual's block (one per recorded series: channel, condition, leg), in :func:`_residual_columns`'s order."""
     out, k = [], 0
@@ -568,9 +573,11 @@ def discover(layout, fit, records: P.DropRecords, params_by_leg: dict, *, carrie
         if not ok:
             raise FloatingPointError(f"beyond the catalogue: the best model's drops failed to integrate (places {cols.places})")
         r, j, by = _linearisations(m, tan, records)
-        if chi2_before is None or not cols.from_release:
-            chi2_before = float(r @ r)  # from the free-fall start where there is one, as every other stage
         free = list(range(len(cols.free)))
+        if chi2_before is None or not cols.from_release:
+            # the best model, its physical parameters at their linear optimum (the fit's own, for an optimum), from the
+            # free-fall start where there is one, as every other stage
+            chi2_before = _chi2_free(r, j, free)
         for place in cols.places:
             ch = choose(r, j, cols, place, n)
             terms = [cols.terms[c - len(cols.free)][1] for c in ch.sub]
