@@ -222,3 +222,34 @@ def test_no_structure_is_found_in_its_null_twin(drag_campaigns):
     d = _discover_leg1(drag_campaigns["null"])
     assert not d.significant and d.params_table() == {}
     assert not any(f.significant for f in d.places)
+
+
+def test_sweep_and_simulate_take_the_discovered_term(tmp_path):
+    from lsdjax.sweep import landing_of
+
+    pset = load_parameter_set(CONFIG)
+    table = {"body_balance": {"terms": ["vc*|vc|"], "coefficients": [-3.0]},
+             "transducers": {"terms": ["a"], "coefficients": [10.0]}}
+    carried = pset.replace(extra={"lsdjax": {"discovered": table}})
+    landing, kept, left_out = landing_of(carried)
+    assert [e.name for e in landing.effects][-1] == "discovered_body_balance"
+    assert kept == {"discovered_body_balance": {"vc*|vc|": -3.0}} and left_out == ("discovered_transducers",)
+    assert landing_of(pset) == (None, {}, ())
+
+
+@pytest.mark.slow
+def test_simulate_runs_the_improved_model_with_its_discovered_term():
+    from lsdjax.simulate import build_campaign
+
+    pset = load_parameter_set(CONFIG)
+    carried = pset.replace(extra={"lsdjax": {"discovered": {"body_balance": {"terms": ["vc*|vc|"], "coefficients": [-5.0]}}}})
+    _, plain, _, _ = build_campaign(pset, [1], [1], False)
+    _, dragged, _, _ = build_campaign(carried, [1], [1], False)
+    # the drag slows the fall: a later, softer touchdown
+    assert np.max(np.abs(dragged[1]["main_force_N"])) < np.max(np.abs(plain[1]["main_force_N"]))
+    def touchdown_s(run):  # when the stroke first passes 0.1 mm, interpolated between samples
+        s, t = run["stroke_m"], run["time_s"]
+        i = int(np.argmax(s > 1e-4))
+        return float(t[i - 1] + (1e-4 - s[i - 1]) / (s[i] - s[i - 1]) * (t[i] - t[i - 1]))
+
+    assert touchdown_s(dragged[1]) > touchdown_s(plain[1])

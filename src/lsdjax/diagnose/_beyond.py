@@ -299,11 +299,12 @@ class _Choice:
 
 
 def choose(r: np.ndarray, j: np.ndarray, cols: Columns, place: str, n_pen: float, normal: Optional[_Normal] = None,
-           labels: Optional[np.ndarray] = None) -> _Choice:
-    """The subset of ``place``'s terms (at most :data:`MAX_TERMS`, indistinguishable ones merged first) with the
-    lowest ``chi2 + k ln(n_pen)`` of the linear model ``r + J x``, the physical parameters free with every subset."""
+           labels: Optional[np.ndarray] = None, allowed: Optional[Sequence[int]] = None) -> _Choice:
+    """The subset of ``place``'s terms (at most :data:`MAX_TERMS`, indistinguishable ones merged first; only the
+    combined-vector indices ``allowed`` when given) with the lowest ``chi2 + k ln(n_pen)`` of the linear model
+    ``r + J x``, the physical parameters free with every subset."""
     free = list(range(len(cols.free)))
-    place_cols = cols.of_place(place)
+    place_cols = [c for c in cols.of_place(place) if allowed is None or c in allowed]
     names = [cols.terms[c - len(cols.free)][1] for c in place_cols]
     kept, aliases = _merge(j, free, place_cols, names)
     allc = free + kept
@@ -392,20 +393,22 @@ def _linearisations(m, tan, records) -> tuple:
 
 
 def refine(cols: Columns, place: str, first: tuple, theta0, data, records, n_pen: float, *, iterations: int = GN_ITERATIONS,
-           progress: Optional[Callable] = None) -> tuple:
+           progress: Optional[Callable] = None, allowed: Optional[Sequence[int]] = None) -> tuple:
     """Gauss-Newton through the full model for ``place``'s terms, re-chosen at each linearisation: at the point ``z``
     the linear model with every term removed (``r - J_c c``) chooses the subset and its coefficients afresh
     (:func:`choose`), the physical parameters stepping with them; a step that raises the chi-square is halved (at
-    most twice).  ``first``: the screening pass ``(z0, model, tangents, r, J)`` at the best model.  Returns the best
-    point seen ``(z, model, tangents, r, J, chi2)`` and the number of forward passes."""
+    most twice).  ``first``: the screening pass ``(z0, model, tangents, r, J)`` at the best model.  ``allowed``: only
+    these terms (combined-vector indices) may be chosen, and the first step is taken whatever its chi-square (it
+    removes the others from ``first``'s point).  Returns the best point seen ``(z, model, tangents, r, J, chi2)``
+    and the number of forward passes."""
     nf = len(cols.free)
     coef = np.arange(nf, cols.size)
     z, m, tan, r, j = first
-    best = (z, m, tan, r, j, float(r @ r))
+    best = (z, m, tan, r, j, float(r @ r) if allowed is None else math.inf)
     passes, halvings, last_sub = 0, 0, None
     for it in range(iterations):
         r_eff = best[3] - best[4][:, coef] @ best[0][coef]
-        ch = choose(r_eff, best[4], cols, place, n_pen)
+        ch = choose(r_eff, best[4], cols, place, n_pen, allowed=allowed)
         z_new = best[0].copy()
         z_new[:nf] += ch.step[:nf]
         z_new[coef] = 0.0
@@ -547,8 +550,29 @@ def _formula(place: str, terms, coefs, errors) -> str:
     return f"{lhs} = " + " + ".join(parts) if parts else f"{lhs} = 0"
 
 
+def _refined_form(cols: Columns, linear: PlaceForm, point: tuple, chi2_before: float, base_by: dict, records, labels, rng) -> PlaceForm:
+    """A place's form at a refitted ``point = (z, model, tangents, r, J, chi2)``: its terms and coefficients, the
+    chi-square change against the best model, the held-out gains (each condition's linear model about the point,
+    every term removed, against ``base_by``: the best model's own) and each term's bootstrap confidence."""
+    z, m, tan, r, j, c2 = point
+    nf = len(cols.free)
+    n = records.n_residuals
+    sub = [i for i in range(nf, cols.size) if z[i] != 0.0]
+    coef = np.arange(nf, cols.size)
+    g = PlaceForm(linear.place, [cols.terms[i - nf][1] for i in sub], [float(z[i]) for i in sub], c2 - chi2_before,
+                  c2 - chi2_before + len(sub) * math.log(n), linear.aliases, {}, refined=True)
+    if sub and base_by:
+        by = {c: _residual_columns(m, tan, records, [c]) for c in records.conditions}
+        by_eff = {c: v[0] - v[1][:, coef] @ z[coef] for c, v in by.items()}
+        g.heldout = _heldout(by_eff, {c: v[1] for c, v in by.items()}, list(range(nf)), list(range(nf)) + sub, base_by)
+    if sub:
+        g.confidence = _confidence(r - j[:, coef] @ z[coef], j, cols, linear.place, n, labels, rng, tuple(sub))
+    return g
+
+
 REFINE_PLACES = 2  # the places with the largest linear gains are fitted through the full model ...
 NOTHING_LEFT = 1.1  # ... unless one already leaves chi2/N below this
+STABLE = 0.6  # a refitted form keeps the terms at least this fraction of the bootstrap resamples choose again
 
 
 def discover(layout, fit, records: P.DropRecords, params_by_leg: dict, *, carries=(), places: Sequence[str] = tuple(PLACES),
@@ -564,14 +588,15 @@ def discover(layout, fit, records: P.DropRecords, params_by_leg: dict, *, carrie
     n = records.n_residuals
     rng = np.random.default_rng(seed)
     labels = _labels(records)
-    forms, screened, passes = {}, {}, 0
+    forms, screened, passes, failed = {}, {}, 0, []
     chi2_before = None
     for cols in columns_of(layout, fit.names, places):
         z0 = cols.start(theta0)
         m, tan, ok = forward_pass(cols, z0, theta0, data)
         passes += 1
-        if not ok:
-            raise FloatingPointError(f"beyond the catalogue: the best model's drops failed to integrate (places {cols.places})")
+        if not ok:  # the places of this group are not tried; the others still are
+            failed += cols.places
+            continue
         r, j, by = _linearisations(m, tan, records)
         free = list(range(len(cols.free)))
         if chi2_before is None or not cols.from_release:
@@ -601,24 +626,24 @@ def discover(layout, fit, records: P.DropRecords, params_by_leg: dict, *, carrie
         (z, m, tan, r, j, c2), k = refine(cols, f.place, first, theta0, data, records, n, iterations=iterations, progress=progress)
         passes += k
         nf = len(cols.free)
+        g = _refined_form(cols, f, (z, m, tan, r, j, c2), chi2_before, base_by, records, labels, rng)
+        stable = [i for i in range(nf, cols.size) if z[i] != 0.0 and g.confidence[cols.terms[i - nf][1]] >= STABLE]
+        if stable and len(stable) < len(g.terms):
+            # a term the resampled series do not choose again is dropped, and the others refitted without it
+            (z, m, tan, r, j, c2), k = refine(cols, f.place, (z, m, tan, r, j), theta0, data, records, n,
+                                              iterations=max(iterations // 2, 1), progress=progress, allowed=stable)
+            passes += k
+            g = _refined_form(cols, f, (z, m, tan, r, j, c2), chi2_before, base_by, records, labels, rng)
         sub = [i for i in range(nf, cols.size) if z[i] != 0.0]
-        coef = np.arange(nf, cols.size)
-        r_eff = r - j[:, coef] @ z[coef]
-        by = {c: _residual_columns(m, tan, records, [c]) for c in records.conditions} if base_by else {}
-        by_eff = {c: v[0] - v[1][:, coef] @ z[coef] for c, v in by.items()}
-        g = PlaceForm(f.place, [cols.terms[i - nf][1] for i in sub], [float(z[i]) for i in sub], c2 - chi2_before,
-                      c2 - chi2_before + len(sub) * math.log(n), f.aliases, {}, refined=True)
-        if sub and by:
-            g.heldout = _heldout(by_eff, {c: v[1] for c, v in by.items()}, list(range(nf)), list(range(nf)) + sub, base_by)
-        if sub:
-            g.confidence = _confidence(r_eff, j, cols, f.place, n, labels, rng, tuple(sub))
         forms[f.place] = g
         refined[f.place] = (cols, z, m, r, j, sub, c2)
     ranked = sorted(forms.values(), key=lambda f: (not f.significant, not f.refined, f.delta_bic))
     top = next((f for f in ranked if f.refined and f.terms), None)
+    unsolved = (f"; the drops failed to integrate with the terms of {', '.join(failed)} (not tried)" if failed else "")
     if top is None:
-        return Discovery(ranked, None, [], [], [], [], {}, {}, chi2_before, chi2_before, n, {}, False,
-                         "no place of the model gains from a term of its library", passes=passes)
+        return Discovery(ranked, None, [], [], [], [], {}, {}, chi2_before if chi2_before is not None else math.nan,
+                         chi2_before if chi2_before is not None else math.nan, n, {}, False,
+                         "no place of the model gains from a term of its library" + unsolved, passes=passes)
     cols, z, m, r, j, sub, _ = refined[top.place]
     nf = len(cols.free)
     idx = list(range(nf)) + sub
@@ -633,7 +658,7 @@ def discover(layout, fit, records: P.DropRecords, params_by_leg: dict, *, carrie
                   {nm: float(v) for nm, v in zip(cols.free_names, z[:nf])}, m, passes)
     d.theta = theta0.copy()
     d.theta[list(cols.free)] = z[:nf]
-    d.text = sentence(d)
+    d.text = sentence(d) + unsolved
     return d
 
 

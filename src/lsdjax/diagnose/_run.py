@@ -35,6 +35,13 @@ COMBINE_IF_REDUCED_CHI2 = 1.3  # after the winner, look for a second effect when
 
 @dataclasses.dataclass
 class Diagnosis:
+    """What :func:`lsdjax.diagnose` found: ``finding`` (a catalogue effect, ``"a+b"`` for a pair, or ``"none"``), the
+    candidates' ``ranking`` (baseline first), where the paper's model misses (``located``), the Table 6 RRMS before and
+    after, the finding's values and standard errors, the improved model (``model``, a :class:`lsdjax.ParameterSet`),
+    and ``unexplained``: the stage beyond the catalogue (a :class:`lsdjax.diagnose._beyond.Discovery`: every place's
+    form, the first refitted, its held-out gains and ``text``; ``None`` when it did not run), with ``discovered``,
+    ``rrms_discovered`` and ``residuals_discovered`` for a significant term.  ``save(out_dir)`` writes the report."""
+
     finding: str
     ranking: list  # of _select.Score, baseline first
     located_before: object
