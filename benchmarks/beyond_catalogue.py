@@ -179,7 +179,8 @@ def run(kind: str, seed: int, root: Path, effects: str, full: bool) -> dict:
             "place": u.get("place"), "significant": u.get("significant"), "terms": u.get("terms"), "coefficients": u.get("coefficients"),
             "readings": u.get("readings"), "heldout": u.get("heldout"), "before": u.get("chi2_per_sample_before"),
             "after": u.get("chi2_per_sample_after"), "stage_s": stage_s, "wall_s": wall,
-            "ranked": [p["place"] for p in places], "text": u.get("text")}
+            "ranked": [p["place"] for p in places], "text": u.get("text"),
+            "places": [{k: p[k] for k in ("place", "terms", "delta_bic", "heldout", "significant")} for p in places]}
 
 
 def main(argv=None) -> int:
