@@ -37,7 +37,7 @@ def main(argv=None) -> int:
                     "use its damper sets instead of identifying them again")
     ap.add_argument("--resume", action="store_true", help="continue an interrupted run from its checkpoints")
     ap.add_argument("--fresh", action="store_true", help="discard the checkpoints another run left in --out")
-    ap.add_argument("--list", action="store_true", help="print the catalogue of candidate effects and exit")
+    ap.add_argument("--list", action="store_true", help="print the catalogue of candidate effects, the places beyond it, and exit")
     ap.add_argument("--max-iterations", type=int, default=10, help="Levenberg-Marquardt iterations per fit")
     ap.add_argument("--learn", default="auto", choices=("auto", "always", "never"),
                     help="look beyond the catalogue (where physics is missing, its form, the model with it): when the best model leaves structure (auto), always, never")
@@ -59,8 +59,14 @@ def main(argv=None) -> int:
         if args.list:
             from ..catalogue import CATALOGUE
 
+            from ..physics.discovered_term import PLACES
+
             for cand in CATALOGUE.values():
                 print(cand.describe())
+            print("\nbeyond the catalogue (--learn): the places a term may be missing at, and their libraries")
+            for place in PLACES.values():
+                print(f"{place.name}: {place.title} [{place.where}]; {place.target} in {place.unit}; "
+                      f"terms {', '.join(t.name for t in place.terms)} ({', '.join(f'{k} = {v}' for k, v in place.symbols.items())})")
             return 0
         return _run(args, progress)
 

@@ -10,7 +10,7 @@ place           where the term enters                      its states
 damper_force    the damper's force (``damper_force_N``)    stroke ``s``, stroke rate ``v``
 orifice_law     the orifice's pressure loss (eq 11-13)     flow ``Q``, stroke ``s``
 chamber_law     the chambers' compliance (eq 10)           chamber pressure ``p``
-seal_friction   the seal's friction force (eqs 31-34)      stroke rate ``v``, chamber pressure ``p1``
+seal_friction   the seal's friction force (eqs 31-34)      stroke rate ``v``, mean chamber pressure
 body_balance    the body's force balance (eq 1)            body velocity ``v_c``, strut shortening
 ground_contact  the footpad's normal force (eq 36)         penetration ``d``, its rate
 transducers     what the transducers read                  the recorded channels
@@ -181,7 +181,7 @@ _CHAMBER_LAW = Place(
 
 _SEAL_FRICTION = Place(
     "seal_friction", "the seal's friction", "damper", "force", ("damper_force_N", "friction_force_N"), "F", "N",
-    {"v": "velocity_m_s", "p1": "p1_Pa"},
+    {"v": "velocity_m_s", "p1": "(p1_Pa + p2_Pa) / 2 (the chambers' mean pressure)"},
     (
         Term("sign(v)", "1", lambda c: _sgn(c["velocity_m_s"]),
              "a friction force of constant size opposing the motion: Coulomb friction (a bearing or gland) beyond the seal model",
