@@ -1,6 +1,6 @@
 """Beyond the catalogue: conceal effects the catalogue does NOT have, at different places, and diagnose them.
 
-    python benchmarks/beyond_catalogue.py --out /tmp/beyond --kinds drag,seal,pin,loadcell --seeds 1,2 [--effects all]
+    python benchmarks/beyond_catalogue.py --out /tmp/beyond --kinds drag,seal,valve,loadcell --seeds 1,2 [--effects all]
 
 Each kind is a test effect written here (never added to the catalogue), acting at one place of the model,
 its size drawn with the seed:
@@ -9,8 +9,11 @@ its size drawn with the seed:
   ``c`` in [3, 8] kg/m;
 * ``seal``     - the seal's friction: a pressure-energised seal, ``mu A_s (P1 - Patm) tanh(v / 5 mm/s)``,
   ``mu A_s`` in [4, 10] e-6 m^2 (friction growing with chamber-1 pressure);
-* ``pin``      - the damper's force: a metering pin, a damping ``c s v`` growing with the stroke,
-  ``c`` in [1, 3] e4 N s/m^2;
+* ``valve``    - the damper's force: a check valve, a damping ``c v`` in compression only (``v > 0``),
+  ``c`` in [150, 400] N s/m;
+* ``pin``      - a metering pin written as a damper force, a damping ``c s v`` growing with the stroke,
+  ``c`` in [1, 3] e4 N s/m^2: with the flow ``Q ~ A v`` it is nearly an orifice loss ``c' s Q`` too, so
+  either place is its own (a real metering pin acts at the orifice);
 * ``loadcell`` - the transducers: the load cell reads the strut's force plus the inertia of a mass
   ``m`` in [8, 20] kg between it and the strut, ``F + m a_body``;
 * ``laminar``  - the orifice's law: a laminar passage in series, an extra loss ``R Q``, ``R`` in [2, 5] e8 Pa s/m^3.
@@ -38,14 +41,16 @@ import tomllib
 from pathlib import Path
 from typing import ClassVar
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
 from lsdjax.physics._effect import Effect, parameter
 
-TRUE_PLACE = {"drag": "body_balance", "seal": "seal_friction", "pin": "damper_force", "loadcell": "transducers",
-              "laminar": "orifice_law"}
-RANGES = {"drag": (3.0, 8.0), "seal": (4.0e-6, 1.0e-5), "pin": (1.0e4, 3.0e4), "loadcell": (8.0, 20.0), "laminar": (2.0e8, 5.0e8)}
+TRUE_PLACE = {"drag": "body_balance", "seal": "seal_friction", "valve": "damper_force", "pin": "damper_force|orifice_law",
+              "loadcell": "transducers", "laminar": "orifice_law"}
+RANGES = {"drag": (3.0, 8.0), "seal": (4.0e-6, 1.0e-5), "valve": (150.0, 400.0), "pin": (1.0e4, 3.0e4), "loadcell": (8.0, 20.0),
+          "laminar": (2.0e8, 5.0e8)}
 
 
 class RigDrag(Effect):
@@ -85,6 +90,19 @@ class MeteringPin(Effect):
 
     def __call__(self, ctx, state, params):
         return {"damper_force_N": self.coefficient_N_s_m2 * ctx["stroke_m"] * ctx["velocity_m_s"]}, state
+
+
+class CheckValve(Effect):
+    """Test effect: damping in compression only, ``c v H(v)`` on the damper's force (a smooth step of 2 mm/s)."""
+
+    coefficient_N_s_m: jnp.ndarray = parameter(0.0)
+    name: ClassVar[str] = "check_valve"
+    equations: ClassVar[str] = "test effect"
+    ports: ClassVar[tuple[str, ...]] = ("damper_force_N",)
+
+    def __call__(self, ctx, state, params):
+        v = ctx["velocity_m_s"]
+        return {"damper_force_N": self.coefficient_N_s_m * v * jax.nn.sigmoid(v / 2.0e-3)}, state
 
 
 class LaminarPassage(Effect):
@@ -131,7 +149,7 @@ def make(kind: str, seed: int, out: Path) -> dict:
                       noisy, synthetic=True, overwrite=True, truth=truth)
     else:
         effect = {"drag": lambda: RigDrag(value), "seal": lambda: PressureSeal(value), "pin": lambda: MeteringPin(value),
-                  "laminar": lambda: LaminarPassage(value)}[kind]()
+                  "valve": lambda: CheckValve(value), "laminar": lambda: LaminarPassage(value)}[kind]()
         where = "landing_effects" if kind == "drag" else "damper_effects"
         make_campaign(out, seed=seed, overwrite=True, description=desc, **{where: (effect,)})
     return {"kind": kind, "value": value, "place": TRUE_PLACE[kind]}
@@ -180,13 +198,14 @@ def run(kind: str, seed: int, root: Path, effects: str, full: bool) -> dict:
             "readings": u.get("readings"), "heldout": u.get("heldout"), "before": u.get("chi2_per_sample_before"),
             "after": u.get("chi2_per_sample_after"), "stage_s": stage_s, "wall_s": wall,
             "ranked": [p["place"] for p in places], "text": u.get("text"),
-            "places": [{k: p[k] for k in ("place", "terms", "delta_bic", "heldout", "significant")} for p in places]}
+            "places": [{k: p[k] for k in ("place", "terms", "delta_bic", "heldout", "significant")} for p in places],
+            "rivals": u.get("rivals", [])}
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--out", default="out/beyond")
-    ap.add_argument("--kinds", default="drag,seal,pin,loadcell")
+    ap.add_argument("--kinds", default="drag,seal,valve,loadcell")
     ap.add_argument("--seeds", default="1,2")
     ap.add_argument("--effects", default="all")
     ap.add_argument("--full", action="store_true", help="run lsdjax.diagnose (the catalogue's search too), not the stage alone")
@@ -218,8 +237,8 @@ def main(argv=None) -> int:
               f"{'; '.join(r['readings'] or [])} | {gains} | {r['before'] or float('nan'):.3f} -> {r['after'] or float('nan'):.3f} | "
               f"{r['significant']} | {r['stage_s'] or float('nan'):.0f} |")
     real = [r for r in rows if r["true_place"] is not None]
-    right = [r for r in real if r["place"] == r["true_place"] and r["significant"]]
-    false = [r for r in rows if r["significant"] and r["place"] != r["true_place"]]
+    right = [r for r in real if r["place"] in r["true_place"].split("|") and r["significant"]]
+    false = [r for r in rows if r["significant"] and r["place"] not in (r["true_place"] or "").split("|")]
     print(f"\n{len(right)} of {len(real)} concealed effects found at their place and significant; "
           f"{len(false)} false findings (a significant form at another place, or on a null campaign)")
     return 0

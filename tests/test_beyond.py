@@ -64,6 +64,9 @@ def test_force_places_add_their_sum(params):
     np.testing.assert_allclose(float(out["body_force_N"]), 6.0 * 1.44)  # drag: upward on a falling body
     out, _ = DiscoveredTerm("seal_friction", ["sign(v)"], [50.0])(ctx, jnp.zeros(0), params)
     assert out["damper_force_N"] == out["friction_force_N"] and float(out["damper_force_N"]) == pytest.approx(-50.0)
+    out, _ = DiscoveredTerm("seal_friction", ["p1*sign(v)"], [1e-5])(ctx, jnp.zeros(0), params)
+    patm = float(params.constants.atmospheric_pressure_Pa)
+    assert float(out["damper_force_N"]) == pytest.approx(-1e-5 * (4e6 - patm))  # on chamber 1's gauge pressure
     out, _ = DiscoveredTerm("ground_contact", ["d+*dd"], [1e6])(ctx, jnp.zeros(0), params)
     assert float(out["ground_normal_N"]) == pytest.approx(1e6 * 1e-3 * 0.3, rel=1e-3)
     away = dict(ctx, penetration_m=jnp.asarray(-0.01))

@@ -461,6 +461,7 @@ class Discovery:
     model: Optional[dict] = None
     passes: int = 0
     theta: Optional[np.ndarray] = None  # the best model's full parameter vector, refitted with the term
+    rivals: list = dataclasses.field(default_factory=list)  # PlaceForms of other places the recordings barely tell from it
 
     def readings(self) -> list[str]:
         """One phrase per term: what its coefficient's sign means physically."""
@@ -496,7 +497,9 @@ class Discovery:
             out.update({"place": self.place, "terms": list(self.terms), "coefficients": [float(c) for c in self.coefficients],
                         "std_errors": [float(e) for e in self.std_errors], "units": list(self.units), "readings": self.readings(),
                         "confidence": {k: float(v) for k, v in self.confidence.items()},
-                        "aliases": {k: list(v) for k, v in self.aliases.items()}})
+                        "aliases": {k: list(v) for k, v in self.aliases.items()},
+                        "rivals": [{"place": f.place, "terms": list(f.terms), "coefficients": [float(c) for c in f.coefficients],
+                                    "delta_chi2": float(f.delta_chi2)} for f in self.rivals]})
         return out
 
 
@@ -572,6 +575,7 @@ def _refined_form(cols: Columns, linear: PlaceForm, point: tuple, chi2_before: f
 
 REFINE_PLACES = 2  # the places with the largest linear gains are fitted through the full model ...
 NOTHING_LEFT = 1.1  # ... unless one already leaves chi2/N below this
+RIVAL_FRACTION = 0.9  # a second place whose form removes this fraction of the first's chi-square is named beside it
 STABLE = 0.6  # a refitted form keeps the terms at least this fraction of the bootstrap resamples choose again
 
 
@@ -656,6 +660,9 @@ def discover(layout, fit, records: P.DropRecords, params_by_leg: dict, *, carrie
                   [coefficient_unit(top.place, t) for t in top.terms], top.confidence, top.aliases, chi2_before,
                   chi2_before + top.delta_chi2, n, top.heldout, top.significant, "",
                   {nm: float(v) for nm, v in zip(cols.free_names, z[:nf])}, m, passes)
+    # another place whose refitted form explains nearly as much and passes the same tests: the recordings barely tell them apart
+    d.rivals = [f for f in ranked if f.refined and f is not top and f.terms and f.significant
+                and f.delta_chi2 <= RIVAL_FRACTION * top.delta_chi2]
     d.theta = theta0.copy()
     d.theta[list(cols.free)] = z[:nf]
     d.text = sentence(d) + unsolved
@@ -679,7 +686,12 @@ def sentence(d: Discovery) -> str:
     alias = "".join(f"; {t} stands for {', '.join(v)} too (indistinguishable on these drops)" for t, v in d.aliases.items())
     conf = ", ".join(f"{t} {100 * c:.0f} %" for t, c in d.confidence.items())
     head = ("missing physics at " if d.significant else "the best place, not significant: ") + pl.title
-    return (f"{head}: {_formula(d.place, d.terms, d.coefficients, d.std_errors)} ({words}){alias}; "
+    rival = "".join(
+        f"; the recordings barely tell it from {PLACES[f.place].title}: "
+        f"{_formula(f.place, f.terms, f.coefficients, [math.nan] * len(f.terms))} "
+        f"({'; '.join(dict.fromkeys(PLACES[f.place].term(t).reading(c) for t, c in zip(f.terms, f.coefficients)))}), "
+        f"which removes {100 * f.delta_chi2 / (d.chi2_after - d.chi2_before):.0f} % as much chi-square" for f in d.rivals)
+    return (f"{head}: {_formula(d.place, d.terms, d.coefficients, d.std_errors)} ({words}){alias}{rival}; "
             f"chi2/N {d.chi2_before / d.n_residuals:.3f} -> {d.chi2_after / d.n_residuals:.3f}"
             + (f", held-out gains {gains}" if gains else ", one drop condition: no held-out test")
             + (f"; bootstrap confidence of the terms: {conf}" if conf else ""))

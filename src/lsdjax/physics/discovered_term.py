@@ -10,7 +10,7 @@ place           where the term enters                      its states
 damper_force    the damper's force (``damper_force_N``)    stroke ``s``, stroke rate ``v``
 orifice_law     the orifice's pressure loss (eq 11-13)     flow ``Q``, stroke ``s``
 chamber_law     the chambers' compliance (eq 10)           chamber pressure ``p``
-seal_friction   the seal's friction force (eqs 31-34)      stroke rate ``v``, mean chamber pressure
+seal_friction   the seal's friction force (eqs 31-34)      stroke rate ``v``, chamber gauge pressures
 body_balance    the body's force balance (eq 1)            body velocity ``v_c``, strut shortening
 ground_contact  the footpad's normal force (eq 36)         penetration ``d``, its rate
 transducers     what the transducers read                  the recorded channels
@@ -53,8 +53,8 @@ class Term:
     """One library function of a place.
 
     ``name``: the form, in the place's symbols (``"v*|v|"``); ``unit``: the unit of its value;
-    ``fn(ctx) -> array``: its value from the context (or, for the transducers, the recorded
-    channels); ``more`` / ``less``: what a positive / negative coefficient means physically
+    ``fn(ctx) -> array``: its value from the context (with ``atmospheric_pressure_Pa`` added, for gauge
+    pressures), or, for the transducers, the recorded channels, or, for the chamber law, a chamber's pressure; ``more`` / ``less``: what a positive / negative coefficient means physically
     (sentences without a full stop); ``channel``: the recorded channel a transducer term adds to.
     """
 
@@ -108,10 +108,6 @@ def _contact(d):
     return smooth.gated_positive(d, D_WIDTH_M)
 
 
-def _mean_pressure(ctx):
-    return 0.5 * (ctx["p1_Pa"] + ctx["p2_Pa"])
-
-
 _DAMPER_FORCE = Place(
     "damper_force", "the damper's force", "damper", "force", ("damper_force_N",), "F", "N",
     {"s": "stroke_m", "v": "velocity_m_s"},
@@ -126,8 +122,8 @@ _DAMPER_FORCE = Place(
              "damping growing with the cube of the stroke rate: a loss that stiffens at high speed (a blow-off valve closing)",
              "damping that falls off at high speed: a relief or blow-off valve opening"),
         Term("v+", "m/s", lambda c: _pos(c["velocity_m_s"]),
-             "damping in compression only: a check valve or a direction-dependent orifice",
-             "damping in rebound only: a rebound check valve or a direction-dependent orifice"),
+             "damping in compression only: a check valve, a direction-dependent orifice or a lip seal's one-way drag",
+             "damping in rebound only: a rebound check valve, a direction-dependent orifice or a lip seal's one-way drag"),
         Term("s", "m", lambda c: c["stroke_m"],
              "a spring force growing with the stroke: a stiffness in parallel with the liquid spring (a gas spring or elastic stop)",
              "a softer spring than the model: the liquid spring is less stiff than its bulk-modulus law"),
@@ -179,19 +175,23 @@ _CHAMBER_LAW = Place(
     ),
 )
 
+def _gauge(ctx, i):
+    return ctx[f"p{i}_Pa"] - ctx["atmospheric_pressure_Pa"]
+
+
 _SEAL_FRICTION = Place(
     "seal_friction", "the seal's friction", "damper", "force", ("damper_force_N", "friction_force_N"), "F", "N",
-    {"v": "velocity_m_s", "p1": "(p1_Pa + p2_Pa) / 2 (the chambers' mean pressure)"},
+    {"v": "velocity_m_s", "p1": "p1_Pa - Patm (chamber 1, the piston seal's)", "p2": "p2_Pa - Patm (chamber 2, the rod seal's)"},
     (
         Term("sign(v)", "1", lambda c: _sgn(c["velocity_m_s"]),
              "a friction force of constant size opposing the motion: Coulomb friction (a bearing or gland) beyond the seal model",
              "less Coulomb friction than the seal model has"),
-        Term("p1*sign(v)", "Pa", lambda c: _mean_pressure(c) * _sgn(c["velocity_m_s"]),
-             "friction growing with the chamber pressure: a pressure-energised seal",
-             "friction falling with the chamber pressure"),
-        Term("v+", "m/s", lambda c: _pos(c["velocity_m_s"]),
-             "drag in compression only: a lip seal whose drag depends on the sliding direction",
-             "drag in rebound only: a lip seal whose drag depends on the sliding direction"),
+        Term("p1*sign(v)", "Pa", lambda c: _gauge(c, 1) * _sgn(c["velocity_m_s"]),
+             "friction growing with chamber 1's pressure: a pressure-energised piston seal",
+             "friction falling as chamber 1's pressure rises"),
+        Term("p2*sign(v)", "Pa", lambda c: _gauge(c, 2) * _sgn(c["velocity_m_s"]),
+             "friction growing with chamber 2's pressure: a pressure-energised rod seal",
+             "friction falling as chamber 2's pressure rises"),
     ),
 )
 
@@ -308,7 +308,7 @@ class DiscoveredTerm(Effect):
         p = PLACES[self.place]
         if p.stage != "force":
             return {}, state
-        f = self._sum(ctx)
+        f = self._sum(dict(ctx, atmospheric_pressure_Pa=params.constants.atmospheric_pressure_Pa))  # gauge pressures
         return {port: f for port in p.ports}, state
 
     def modify(self, ctx, state, params):
