@@ -1,29 +1,32 @@
 """Beyond the catalogue: where physics is missing, its form, and the model with it (an addition; not in the paper).
 
-Follow the stage:
+Follow the stage (:func:`discover`):
 
-1. **Columns** (:func:`linearise`).  The best model found (the baseline or the catalogue's answer)
-   gets a :class:`lsdjax.physics.discovered_term.DiscoveredTerm` at every :data:`PLACES` entry with
-   all its library terms at coefficient zero (the model unchanged).  One forward-mode pass through
-   every drop gives the model's channels and their derivative along each coefficient and each
-   physical parameter the best model frees (its discharge-coefficient scale, its effect's
-   parameters): one batched problem for every place, as the catalogue's screen is for candidates.
-   The whitened, nuisance-profiled residuals are linearised on the host side of that pass
+1. **Columns** (:func:`columns_of`, :func:`forward_pass`).  The best model found (the baseline or the
+   catalogue's answer) gets a :class:`lsdjax.physics.discovered_term.DiscoveredTerm` at every
+   :data:`~lsdjax.physics.discovered_term.PLACES` entry with all its library terms at coefficient zero
+   (the model unchanged).  One forward-mode pass through every drop gives the model's channels and their
+   derivative along each coefficient and each physical parameter the best model frees (its
+   discharge-coefficient scale, its effect's parameters): one batched problem for every place, as the
+   catalogue's screen is for candidates (the places acting in the free fall in a second pass from the
+   release).  The whitened, nuisance-profiled residuals are linearised on the host side of that pass
    (:func:`_residual_columns`), for all the drops and for each drop condition alone.
-2. **Forms** (:func:`best_form`).  At each place, every subset of up to :data:`MAX_TERMS` terms
-   (terms indistinguishable on these drops merged first, :func:`_merge`) is fitted by linear least
-   squares with the physical parameters free, and the one with the lowest
-   ``chi2 + k ln N`` kept; its confidence is the fraction of block-bootstrap resamples (drops
-   resampled by condition and leg) that choose its terms again.
-3. **Held-out test and rank** (:func:`rank_places`).  Each place's form is fitted on one drop
-   condition and predicts the other; it must lower that prediction's chi-square by more than
-   ``HELDOUT_MIN_GAIN``, both ways, as a catalogue effect must.  Places are ranked by their
-   smallest held-out gain; a place is reported even when its form is unclear.
-4. **Model it** (:func:`refit`).  The first place's form is refitted jointly with the physical
-   parameters by Gauss-Newton iterations through the full model (the same compiled pass), on all
-   the drops and on each condition alone, for the final chi-square and held-out gains.  The result
-   reads the form (:meth:`Discovery.sentence`) and carries it into the improved model's
-   ``params.toml`` (``[lsdjax.discovered.PLACE]``).
+2. **Forms** (:func:`choose`).  At each place, every subset of up to :data:`MAX_TERMS` terms (terms
+   indistinguishable on these drops merged first, :func:`_merge`) is fitted by linear least squares
+   with the physical parameters free, and the one with the lowest ``chi2 + k ln N`` kept; its linear
+   held-out gains are computed (:func:`_heldout`).
+3. **Through the full model** (:func:`refine`).  The :data:`REFINE_PLACES` places with the largest linear
+   gains are refitted by Gauss-Newton through the model (the same compiled pass), the terms re-chosen at
+   each linearisation; each term's confidence is the fraction of block-bootstrap resamples of the
+   recorded series that choose it again (:func:`_confidence`), and a term below :data:`STABLE` is dropped
+   and the rest refitted.
+4. **Held-out test, rank, the answer.**  A form must lower the criterion by more than ``BIC_THRESHOLD``
+   and, fitted on one drop condition, predict the other with :data:`HELDOUT_MIN_GAIN` less chi-square
+   than the best model refitted on the same condition, both ways.  Places are ranked significant first,
+   then by the criterion; every place is reported, even when its form is unclear.  The first refitted
+   place is the answer (:class:`Discovery`: a formula with units and errors, the sentence that reads it,
+   any rival place the recordings barely tell from it), and a significant one goes into the improved
+   model's ``params.toml`` (``[lsdjax.discovered.PLACE]``, :meth:`Discovery.params_table`).
 """
 
 from __future__ import annotations
@@ -46,9 +49,13 @@ from ..physics.discovered_term import PLACES, discovered_effect
 from ..simulation import CHANNELS, DROP_CONFIG, drop_channels
 from ..solver import adjoint as solver_adjoint, succeeded
 from . import _problem as P
-from ._select import BIC_THRESHOLD, HELDOUT_MIN_GAIN
+from ._select import BIC_THRESHOLD
 
 MAX_TERMS = 3  # a form a reader can take in: at most this many terms per place
+# each way, the fraction of the prediction's chi-square a form must remove: a few-term form at any of seven places is far
+# more flexible than one catalogue effect, and on null campaigns the best place's held-out gains reached 1.1 % both
+# ways under coloured noise (benchmarks/RESULTS.md, "Beyond the catalogue"); the catalogue's own margin is 1 %
+HELDOUT_MIN_GAIN = 0.05
 ALIAS_CORRELATION = 0.995  # two terms whose residual columns correlate this closely are one term on these drops
 BOOTSTRAP = 200  # block-bootstrap resamples for each term's confidence
 # the drops' solver, its step sizes held fixed in the derivatives: the free fall's local error is ~0, where the

@@ -15,7 +15,7 @@ from ..catalogue import CATALOGUE
 from ..params import save_parameter_set
 from . import _locate as L
 from ._figures import overlay_figure
-from ._select import HELDOUT_MIN_GAIN
+from ._beyond import HELDOUT_MIN_GAIN as BEYOND_MIN_GAIN
 
 CH_LABEL = {"stroke_m": "stroke", "main_force_N": "main force", "aux_force_N": "aux force", "accel_m_s2": "acceleration"}
 
@@ -384,8 +384,8 @@ def beyond_lines(diag) -> list[str]:
         hg = ", ".join(f"{k} {100 * g:.1f} %" for k, g in f.heldout.items()) or "-"
         lines.append(f"| {f.place} | {form} | {f.delta_chi2:.0f} | {f.delta_bic:.0f} | {hg} | {'yes' if f.refined else 'no'} | "
                      f"{'yes' if f.significant else 'no'} |")
-    lines += ["", f"Significance: delta BIC below -{_threshold()} and a held-out gain above {100 * HELDOUT_MIN_GAIN:g} % both ways, "
-              f"as for a catalogue effect ({u.passes} forward passes through every drop; chi2/N {u.chi2_before / n:.4f} with the "
+    lines += ["", f"Significance: delta BIC below -{_threshold()} and a held-out gain above {100 * BEYOND_MIN_GAIN:g} % both ways "
+              f"(a catalogue effect's margin is 1 %; this one is calibrated on null campaigns) ({u.passes} forward passes through every drop; chi2/N {u.chi2_before / n:.4f} with the "
               "best model)."]
     if diag.rrms_discovered:
         lines += ["", "Table 6 RRMS with the term (legs averaged), before and after:", ""]
