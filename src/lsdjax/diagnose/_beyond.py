@@ -290,9 +290,6 @@ class PlaceForm:
     def significant(self) -> bool:
         return bool(self.terms) and self.delta_bic < -BIC_THRESHOLD and (self.reproducible or not self.heldout)
 
-    @property
-    def worst_gain(self) -> float:
-        return min(self.heldout.values()) if self.heldout else float("nan")
 
 
 @dataclasses.dataclass
@@ -305,58 +302,53 @@ class _Choice:
     kept: list
 
 
-def choose(r: np.ndarray, j: np.ndarray, cols: Columns, place: str, n_pen: float, normal: Optional[_Normal] = None,
-           labels: Optional[np.ndarray] = None, allowed: Optional[Sequence[int]] = None) -> _Choice:
+def _place_columns(j: np.ndarray, cols: Columns, place: str, allowed: Optional[Sequence[int]] = None) -> tuple[list, dict]:
+    """``place``'s columns (only those ``allowed``, when given), indistinguishable ones merged (:func:`_merge`)."""
+    place_cols = [c for c in cols.of_place(place) if allowed is None or c in allowed]
+    return _merge(j, range(len(cols.free)), place_cols, [cols.terms[c - len(cols.free)][1] for c in place_cols])
+
+
+def _best_subset(normal: _Normal, nf: int, n_terms: int, n_pen: float, w: Optional[np.ndarray] = None) -> tuple:
+    """The subset (positions among the ``n_terms`` term columns after the ``nf`` physical ones of ``normal``) of at
+    most :data:`MAX_TERMS` terms with the lowest ``chi2 + k ln(n_pen)``, the blocks weighted by ``w``: its positions,
+    chi-square and solution, and the chi-square with the physical parameters alone."""
+    pen = math.log(max(n_pen, 2.0))
+    chi_free, x_free = normal.solve(list(range(nf)), w)
+    best = ((), chi_free, x_free)
+    for k in range(1, min(MAX_TERMS, n_terms) + 1):
+        for sub in itertools.combinations(range(n_terms), k):
+            c2, x = normal.solve(list(range(nf)) + [nf + i for i in sub], w)
+            if c2 + k * pen < best[1] + len(best[0]) * pen:
+                best = (sub, c2, x)
+    return best + (chi_free,)
+
+
+def choose(r: np.ndarray, j: np.ndarray, cols: Columns, place: str, n_pen: float,
+           allowed: Optional[Sequence[int]] = None) -> _Choice:
     """The subset of ``place``'s terms (at most :data:`MAX_TERMS`, indistinguishable ones merged first; only the
     combined-vector indices ``allowed`` when given) with the lowest ``chi2 + k ln(n_pen)`` of the linear model
     ``r + J x``, the physical parameters free with every subset."""
-    free = list(range(len(cols.free)))
-    place_cols = [c for c in cols.of_place(place) if allowed is None or c in allowed]
-    names = [cols.terms[c - len(cols.free)][1] for c in place_cols]
-    kept, aliases = _merge(j, free, place_cols, names)
-    allc = free + kept
-    if normal is None:
-        normal = _Normal(r, j[:, allc], np.zeros(len(r), dtype=int) if labels is None else labels)
-    pos = {c: i for i, c in enumerate(allc)}
-    nf = len(free)
-    chi_free, x_free = normal.solve(list(range(nf)))
-    best = (chi_free, (), x_free)
-    pen = math.log(max(n_pen, 2.0))
-    for k in range(1, min(MAX_TERMS, len(kept)) + 1):
-        for sub in itertools.combinations(kept, k):
-            c2, x = normal.solve(list(range(nf)) + [pos[c] for c in sub])
-            if c2 + k * pen < best[0] + len(best[1]) * pen:
-                best = (c2, sub, x)
-    return _Choice(best[1], best[0], chi_free, best[2], aliases, kept)
+    nf = len(cols.free)
+    kept, aliases = _place_columns(j, cols, place, allowed)
+    normal = _Normal(r, j[:, list(range(nf)) + kept], np.zeros(len(r), dtype=int))
+    sub, c2, x, chi_free = _best_subset(normal, nf, len(kept), n_pen)
+    return _Choice(tuple(kept[i] for i in sub), c2, chi_free, x, aliases, kept)
 
 
 def _confidence(r, j, cols, place, n_pen, labels, rng, sub) -> dict:
     """Each chosen term's block-bootstrap confidence: the fraction of :data:`BOOTSTRAP` resamples of the residuals'
     series (with replacement) whose own choice contains it."""
-    free = list(range(len(cols.free)))
-    place_cols = cols.of_place(place)
-    names = [cols.terms[c - len(cols.free)][1] for c in place_cols]
-    kept, _ = _merge(j, free, place_cols, names)
-    normal = _Normal(r, j[:, free + kept], labels)
+    nf = len(cols.free)
+    kept, _ = _place_columns(j, cols, place)
+    normal = _Normal(r, j[:, list(range(nf)) + kept], labels)
     hits = {c: 0 for c in sub}
     nb = len(normal.blocks)
     for _ in range(BOOTSTRAP):
         w = np.bincount(rng.integers(0, nb, nb), minlength=nb).astype(np.float64)
-        picked = _choose_weighted(normal, len(free), kept, n_pen, w)
+        picked = {kept[i] for i in _best_subset(normal, nf, len(kept), n_pen, w)[0]}
         for c in sub:
             hits[c] += c in picked
-    return {cols.terms[c - len(cols.free)][1]: hits[c] / BOOTSTRAP for c in sub}
-
-
-def _choose_weighted(normal: _Normal, nf: int, kept: list, n_pen: float, w: np.ndarray) -> tuple:
-    pen = math.log(max(n_pen, 2.0))
-    best_c, best_sub = normal.solve(list(range(nf)), w)[0], ()
-    for k in range(1, min(MAX_TERMS, len(kept)) + 1):
-        for sub in itertools.combinations(range(len(kept)), k):
-            c2, _ = normal.solve(list(range(nf)) + [nf + i for i in sub], w)
-            if c2 + k * pen < best_c + len(best_sub) * pen:
-                best_c, best_sub = c2, sub
-    return tuple(kept[i] for i in best_sub)
+    return {cols.terms[c - nf][1]: hits[c] / BOOTSTRAP for c in sub}
 
 
 def _heldout(r_by: dict, j_by: dict, free: Sequence[int], cols_fit: Sequence[int], base_by: dict) -> dict:
@@ -674,13 +666,6 @@ def discover(layout, fit, records: P.DropRecords, params_by_leg: dict, *, carrie
     d.theta[list(cols.free)] = z[:nf]
     d.text = sentence(d) + unsolved
     return d
-
-
-def chi2_on(model: dict, records: P.DropRecords, conditions: Sequence[int]) -> float:
-    """The chi-square of ``conditions``' drops (their nuisances profiled on them alone) of every condition's ``model``."""
-    idx = [records.conditions.index(c) for c in conditions]
-    parts = P.residual_parts({k: np.asarray(v)[idx] for k, v in model.items()}, records.subset(conditions), np)
-    return float(sum(np.sum(x * x) for x in parts.values()))
 
 
 def sentence(d: Discovery) -> str:

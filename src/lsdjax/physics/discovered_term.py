@@ -331,14 +331,6 @@ class DiscoveredTerm(Effect):
             return out
         return {}
 
-    def values(self, ctx) -> jnp.ndarray:
-        """What the term adds at a point of the place's context (port units; the chamber law's: the
-        fraction of chamber 1's liquid compliance)."""
-        if self.place == "chamber_law":
-            pl = PLACES[self.place]
-            return sum(self.coefficients[j] * pl.term(t).fn(ctx["p1_Pa"]) for j, t in enumerate(self.terms))
-        return self._sum(ctx)
-
 
 class DiscoveredSensorTerm(eqx.Module):
     """The transducers' place: ``sum_j c_j phi_j(recorded channels)`` added to each term's channel (addition).
