@@ -16,7 +16,12 @@ its size drawn with the seed:
   either place is its own (a real metering pin acts at the orifice);
 * ``loadcell`` - the transducers: the load cell reads the strut's force plus the inertia of a mass
   ``m`` in [8, 20] kg between it and the strut, ``F + m a_body``;
-* ``laminar``  - the orifice's law: a laminar passage in series, an extra loss ``R Q``, ``R`` in [2, 5] e8 Pa s/m^3.
+* ``laminar``  - the orifice's law: a laminar passage in series, an extra loss ``R Q``, ``R`` in [2, 5] e8 Pa s/m^3;
+* ``bladder``  - the chambers' law: a gas-charged bladder accumulator on chamber 1, precharged to 2 MPa, its gas
+  compressing isothermally above the precharge, an extra compliance ``V_g p_pre / p^2`` for ``p > p_pre``
+  (the entrapped air of the paper's eq (10) is free gas from the atmosphere up), ``V_g`` in [0.5, 1.5] cm^3;
+* ``soil``     - the footpad's contact: a lossy soil layer, a damping ``c d' H(d)`` while in contact that does not
+  grow with the penetration (the library's nearest term is Hunt-Crossley's ``d d'``), ``c`` in [1, 3] e4 N s/m.
 
 Null kinds (``null-white``, ``null-coloured``, ``null-smoothing``: ``benchmarks/null_campaigns.py``'s campaigns)
 must give nothing significant.
@@ -48,9 +53,9 @@ import numpy as np
 from lsdjax.physics._effect import Effect, parameter
 
 TRUE_PLACE = {"drag": "body_balance", "seal": "seal_friction", "valve": "damper_force", "pin": "damper_force|orifice_law",
-              "loadcell": "transducers", "laminar": "orifice_law"}
+              "loadcell": "transducers", "laminar": "orifice_law", "soil": "ground_contact", "bladder": "chamber_law"}
 RANGES = {"drag": (3.0, 8.0), "seal": (4.0e-6, 1.0e-5), "valve": (150.0, 400.0), "pin": (1.0e4, 3.0e4), "loadcell": (8.0, 20.0),
-          "laminar": (2.0e8, 5.0e8)}
+          "laminar": (2.0e8, 5.0e8), "soil": (1.0e4, 3.0e4), "bladder": (0.5e-6, 1.5e-6)}
 
 
 class RigDrag(Effect):
@@ -117,6 +122,36 @@ class LaminarPassage(Effect):
         return {"orifice_linear_resistance_Pa_s_m3": self.resistance_Pa_s_m3 * jnp.ones_like(ctx["flow_m3_s"])}
 
 
+class LossySoil(Effect):
+    """Test effect: a lossy soil layer, a damping ``c d' H(d)`` on the ground's normal force while in contact
+    (``H`` a smooth step 10 um wide), the same at every penetration."""
+
+    damping_N_s_m: jnp.ndarray = parameter(0.0)
+    name: ClassVar[str] = "lossy_soil"
+    equations: ClassVar[str] = "test effect"
+    ports: ClassVar[tuple[str, ...]] = ("ground_normal_N",)
+
+    def __call__(self, ctx, state, params):
+        d = ctx["penetration_m"]
+        return {"ground_normal_N": self.damping_N_s_m * ctx["penetration_rate_m_s"] * jax.nn.sigmoid(d / 1.0e-5)}, state
+
+
+class BladderAccumulator(Effect):
+    """Test effect: a bladder accumulator on chamber 1, precharged to ``p_pre = 2 MPa``; above it the gas volume
+    ``V_g p_pre / p`` (isothermal) adds a compliance ``V_g p_pre / p^2``, switched on smoothly over 0.1 MPa."""
+
+    gas_volume_m3: jnp.ndarray = parameter(0.0)
+    name: ClassVar[str] = "bladder_accumulator"
+    equations: ClassVar[str] = "test effect"
+    ports: ClassVar[tuple[str, ...]] = ()
+    precharge_Pa: ClassVar[float] = 2.0e6
+
+    def modify(self, ctx, state, params):
+        p = jnp.maximum(ctx["p1_Pa"], 1.0e5)
+        on = jax.nn.sigmoid((p - self.precharge_Pa) / 1.0e5)
+        return {"chamber_compliance1_m3_Pa": self.gas_volume_m3 * self.precharge_Pa / p ** 2 * on}
+
+
 def make(kind: str, seed: int, out: Path) -> dict:
     """Write the campaign of ``kind`` and ``seed`` into ``out``; returns the truth of the test effect."""
     if kind.startswith("null-"):
@@ -149,8 +184,9 @@ def make(kind: str, seed: int, out: Path) -> dict:
                       noisy, synthetic=True, overwrite=True, truth=truth)
     else:
         effect = {"drag": lambda: RigDrag(value), "seal": lambda: PressureSeal(value), "pin": lambda: MeteringPin(value),
-                  "valve": lambda: CheckValve(value), "laminar": lambda: LaminarPassage(value)}[kind]()
-        where = "landing_effects" if kind == "drag" else "damper_effects"
+                  "valve": lambda: CheckValve(value), "laminar": lambda: LaminarPassage(value),
+                  "soil": lambda: LossySoil(value), "bladder": lambda: BladderAccumulator(value)}[kind]()
+        where = "landing_effects" if kind in ("drag", "soil") else "damper_effects"
         make_campaign(out, seed=seed, overwrite=True, description=desc, **{where: (effect,)})
     return {"kind": kind, "value": value, "place": TRUE_PLACE[kind]}
 

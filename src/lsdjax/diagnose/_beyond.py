@@ -65,6 +65,7 @@ CONFIG = dataclasses.replace(DROP_CONFIG, controller_derivative=False)
 # error (~0 in the free fall) would let them grow while the tangents excite that mode
 RELEASE_CONFIG = dataclasses.replace(CONFIG, dtmax=1.0e-4, max_steps=8_000)
 GN_ITERATIONS = 4  # Gauss-Newton iterations of the final refit (each one forward pass through every drop)
+HALVINGS = 3  # a Gauss-Newton step that raises the chi-square is halved at most this many times
 
 
 @dataclasses.dataclass(frozen=True)
@@ -396,16 +397,27 @@ def refine(cols: Columns, place: str, first: tuple, theta0, data, records, n_pen
     """Gauss-Newton through the full model for ``place``'s terms, re-chosen at each linearisation: at the point ``z``
     the linear model with every term removed (``r - J_c c``) chooses the subset and its coefficients afresh
     (:func:`choose`), the physical parameters stepping with them; a step that raises the chi-square is halved (at
-    most twice).  ``first``: the screening pass ``(z0, model, tangents, r, J)`` at the best model.  ``allowed``: only
-    these terms (combined-vector indices) may be chosen, and the first step is taken whatever its chi-square (it
-    removes the others from ``first``'s point).  Returns the best point seen ``(z, model, tangents, r, J, chi2)``
-    and the number of forward passes."""
+    most ``HALVINGS`` times per iteration).  ``first``: the screening pass ``(z0, model, tangents, r, J)`` at the best
+    model.  ``allowed``: only these terms (combined-vector indices) may be chosen; the refit then starts from
+    ``first``'s point with the other terms' coefficients set to zero, whatever its chi-square.  Returns the best
+    point seen ``(z, model, tangents, r, J, chi2)`` and the number of forward passes."""
     nf = len(cols.free)
     coef = np.arange(nf, cols.size)
     z, m, tan, r, j = first
-    best = (z, m, tan, r, j, float(r @ r) if allowed is None else math.inf)
-    passes, halvings, last_sub = 0, 0, None
+    passes, last_sub = 0, None
+    if allowed is None:
+        best = (z, m, tan, r, j, float(r @ r))
+    else:
+        z = z.copy()
+        z[[i for i in coef if i not in set(allowed)]] = 0.0
+        m, tan, ok = forward_pass(cols, z, theta0, data)
+        passes += 1
+        r, j = _residual_columns(m, tan, records)
+        best = (z, m, tan, r, j, float(r @ r) if ok else math.inf)
+        if not ok:
+            return best, passes
     for it in range(iterations):
+        halvings = 0
         r_eff = best[3] - best[4][:, coef] @ best[0][coef]
         ch = choose(r_eff, best[4], cols, place, n_pen, allowed=allowed)
         z_new = best[0].copy()
@@ -421,7 +433,7 @@ def refine(cols: Columns, place: str, first: tuple, theta0, data, records, n_pen
             c2 = float(r @ r) if ok else math.inf
             if progress:
                 progress(f"beyond the catalogue: {place}", it + 1, np.asarray([c2]))
-            if c2 < best[5] or halvings >= 2:
+            if c2 < best[5] or halvings >= HALVINGS:
                 break
             halvings += 1
             z_new = best[0] + 0.5 * (z_new - best[0])
@@ -632,11 +644,14 @@ def discover(layout, fit, records: P.DropRecords, params_by_leg: dict, *, carrie
         g = _refined_form(cols, f, (z, m, tan, r, j, c2), chi2_before, base_by, records, labels, rng)
         stable = [i for i in range(nf, cols.size) if z[i] != 0.0 and g.confidence[cols.terms[i - nf][1]] >= STABLE]
         if stable and len(stable) < len(g.terms):
-            # a term the resampled series do not choose again is dropped, and the others refitted without it
-            (z, m, tan, r, j, c2), k = refine(cols, f.place, (z, m, tan, r, j), theta0, data, records, n,
-                                              iterations=max(iterations // 2, 1), progress=progress, allowed=stable)
+            # a term the resampled series do not choose again is dropped, and the others refitted without it; a refit
+            # that fails or explains nothing leaves the form as it was (its confidence shows the unstable term)
+            pruned, k = refine(cols, f.place, (z, m, tan, r, j), theta0, data, records, n,
+                               iterations=max(iterations // 2, 1), progress=progress, allowed=stable)
             passes += k
-            g = _refined_form(cols, f, (z, m, tan, r, j, c2), chi2_before, base_by, records, labels, rng)
+            if math.isfinite(pruned[5]) and pruned[5] < chi2_before:
+                (z, m, tan, r, j, c2) = pruned
+                g = _refined_form(cols, f, pruned, chi2_before, base_by, records, labels, rng)
         sub = [i for i in range(nf, cols.size) if z[i] != 0.0]
         forms[f.place] = g
         refined[f.place] = (cols, z, m, r, j, sub, c2)

@@ -12,7 +12,7 @@ orifice_law     the orifice's pressure loss (eq 11-13)     flow ``Q``, stroke ``
 chamber_law     the chambers' compliance (eq 10)           chamber pressure ``p``
 seal_friction   the seal's friction force (eqs 31-34)      stroke rate ``v``, chamber gauge pressures
 body_balance    the body's force balance (eq 1)            body velocity ``v_c``, strut shortening
-ground_contact  the footpad's normal force (eq 36)         penetration ``d``, its rate
+ground_contact  the footpad's normal force (eq 36)         penetration ``d``, its rate ``dd``
 transducers     what the transducers read                  the recorded channels
 ==============  =========================================  ===========================================
 
@@ -35,6 +35,7 @@ import dataclasses
 from typing import Callable, Mapping
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 
 from . import smooth
@@ -106,6 +107,10 @@ def _pos(x):
 
 def _contact(d):
     return smooth.gated_positive(d, D_WIDTH_M)
+
+
+def _in_contact(d):
+    return jax.nn.sigmoid(d / D_WIDTH_M)  # the smooth contact switch H(d): 0 in flight, 1 in contact
 
 
 _DAMPER_FORCE = Place(
@@ -228,6 +233,9 @@ _GROUND_CONTACT = Place(
         Term("d+^2", "m^2", lambda c: _contact(c["penetration_m"]) ** 2,
              "a contact stiffening with penetration: a progressive footpad or a compacting soil",
              "a contact softening with penetration: a crushable footpad"),
+        Term("H(d)*dd", "m/s", lambda c: _in_contact(c["penetration_m"]) * c["penetration_rate_m_s"],
+             "more contact damping than eq (36) has, at every penetration: a lossier footpad or soil than modelled",
+             "less contact damping than eq (36) has: a livelier footpad or ground than modelled"),
         Term("d+*dd", "m^2/s", lambda c: _contact(c["penetration_m"]) * c["penetration_rate_m_s"],
              "contact damping growing with penetration (Hunt-Crossley): a lossy footpad or soil",
              "less contact damping than modelled"),
