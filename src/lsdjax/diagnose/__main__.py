@@ -41,7 +41,7 @@ def main(argv=None) -> int:
     ap.add_argument("--max-iterations", type=int, default=10, help="Levenberg-Marquardt iterations per fit")
     ap.add_argument("--learn", default="auto", choices=("auto", "always", "never"),
                     help="look beyond the catalogue (where physics is missing, its form, the model with it): when the best model leaves structure (auto), always, never")
-    ap.add_argument("--learn-steps", type=int, default=4, help="Gauss-Newton iterations of each place's form beyond the catalogue, at most")
+    ap.add_argument("--learn-steps", type=int, default=8, help="Gauss-Newton iterations of each place's form beyond the catalogue, at most")
     ap.add_argument("--no-polish", action="store_true", help="name the winner's values from the screening fit, without "
                     "refitting it with each damper's discharge coefficient free")
     ap.add_argument("--no-offsets", action="store_true", help="take every recorded series as zeroed (default: a zero offset per "

@@ -64,7 +64,8 @@ CONFIG = dataclasses.replace(DROP_CONFIG, controller_derivative=False)
 # from the release: the free fall's steps held under the footpad mode's explicit stability limit, where the primal's
 # error (~0 in the free fall) would let them grow while the tangents excite that mode
 RELEASE_CONFIG = dataclasses.replace(CONFIG, dtmax=1.0e-4, max_steps=8_000)
-GN_ITERATIONS = 4  # Gauss-Newton iterations of the final refit (each one forward pass through every drop)
+GN_ITERATIONS = 8  # Gauss-Newton iterations of a place's refit at most (each one forward pass through every drop) ...
+GN_TOLERANCE = 1.0e-3  # ... stopped once the subset repeats and an iteration lowers the chi-square by less than this fraction
 HALVINGS = 3  # a Gauss-Newton step that raises the chi-square is halved at most this many times
 
 
@@ -441,7 +442,7 @@ def refine(cols: Columns, place: str, first: tuple, theta0, data, records, n_pen
             break
         gain = best[5] - c2
         best = (z_new, m, tan, r, j, c2)
-        if converged_sub and gain < 1e-4 * c2:
+        if converged_sub and gain < GN_TOLERANCE * c2:
             break
     return best, passes
 

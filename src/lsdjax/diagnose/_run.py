@@ -883,7 +883,7 @@ def model_stage(loop: Loop, b: BaselineStage, loc: LocateStage, pair: PairStage,
 def diagnose_loop(dataset, base, effects: Sequence[str], *, progress: Optional[Callable] = None, message: Callable = print,
                   stage_cache: Optional[Callable] = None, max_iterations: int = 10, given_sets: Optional[dict] = None,
                   given_errors: Optional[dict] = None, given_correlations: Optional[dict] = None,
-                  learn: str = "auto", learn_steps: int = 4, iterations: Optional[Callable] = None, polish: bool = True,
+                  learn: str = "auto", learn_steps: int = 8, iterations: Optional[Callable] = None, polish: bool = True,
                   nuisances=None, noise_model: str = "free fall") -> Diagnosis:
     """Run the whole loop on ``dataset`` for the catalogue ``effects``: the stages above, in order.
 
