@@ -221,6 +221,23 @@ def test_a_concealed_body_drag_is_found_at_its_place_with_its_form(drag_campaign
 
 
 @pytest.mark.slow
+def test_a_pressure_energised_seal_is_found_at_the_seal(tmp_path):
+    """A seal whose friction grows with chamber 1's pressure, its switch five times wider than the library's: the
+    Gauss-Newton refit through the model has to converge for the seal's place to beat the orifice's linear losses."""
+    import sys
+
+    sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "benchmarks"))
+    from beyond_catalogue import PressureSeal
+    from lsdjax.synth import make_campaign
+
+    d = _discover_leg1(make_campaign(tmp_path / "seal", seed=7, damper_effects=(PressureSeal(6.0e-6),)))
+    assert d.significant and d.place == "seal_friction"
+    k = d.terms.index("p1*sign(v)")
+    assert abs(d.coefficients[k] - 6.0e-6) < 0.15 * 6.0e-6  # mu A_s recovered within 15 %
+    assert "pressure-energised piston seal" in d.text and d.chi2_after < 0.2 * d.chi2_before
+
+
+@pytest.mark.slow
 def test_no_structure_is_found_in_its_null_twin(drag_campaigns):
     d = _discover_leg1(drag_campaigns["null"])
     assert not d.significant and d.params_table() == {}
