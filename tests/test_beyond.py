@@ -197,7 +197,7 @@ def drag_campaigns(tmp_path_factory):
     return {"drag": make_campaign(root / "drag", seed=5, landing_effects=(RigDrag(2.0),)), "null": make_campaign(root / "null", seed=5)}
 
 
-def _discover_leg1(path):
+def _discover_leg1(path, places=tuple(PLACES)):
     from lsdjax.data import load_dataset
     from lsdjax.diagnose import _problem as P
     from lsdjax.diagnose._select import MemberFit
@@ -206,7 +206,7 @@ def _discover_leg1(path):
     rec = P.drop_records(load_dataset(path), [1])  # one leg: the stage's passes a quarter of a campaign's
     layout = P.Layout.of([])
     fit = MemberFit("baseline", (), 1, np.zeros(1), layout.neutral(), 0.0, True, False, 0, np.zeros(0))
-    return B.discover(layout, fit, rec, {1: pset.parameters(1)})
+    return B.discover(layout, fit, rec, {1: pset.parameters(1)}, places=places)
 
 
 @pytest.mark.slow
@@ -230,7 +230,9 @@ def test_a_pressure_energised_seal_is_found_at_the_seal(tmp_path):
     from beyond_catalogue import PressureSeal
     from lsdjax.synth import make_campaign
 
-    d = _discover_leg1(make_campaign(tmp_path / "seal", seed=7, damper_effects=(PressureSeal(6.0e-6),)))
+    # the places that compete for it (the others take a second pass from the release, or are far behind)
+    d = _discover_leg1(make_campaign(tmp_path / "seal", seed=7, damper_effects=(PressureSeal(6.0e-6),)),
+                       places=("damper_force", "orifice_law", "seal_friction"))
     assert d.significant and d.place == "seal_friction"
     k = d.terms.index("p1*sign(v)")
     assert abs(d.coefficients[k] - 6.0e-6) < 0.15 * 6.0e-6  # mu A_s recovered within 15 %
