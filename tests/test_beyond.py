@@ -275,3 +275,23 @@ def test_simulate_runs_the_improved_model_with_its_discovered_term():
         return float(t[i - 1] + (1e-4 - s[i - 1]) / (s[i] - s[i - 1]) * (t[i] - t[i - 1]))
 
     assert touchdown_s(dragged[1]) > touchdown_s(plain[1])
+
+
+def test_a_catalogue_finding_the_term_explains_is_withdrawn():
+    import math
+    from types import SimpleNamespace as NS
+
+    from lsdjax.diagnose._run import withdrawal
+
+    n = 10_000
+    with_term = NS(chi2_after=1000.0, terms=["vc*|vc|"], significant=True, place="body_balance")
+    # the term alone does as well: the finding's parameter buys less than the threshold
+    alone = NS(chi2_after=1010.0, terms=["vc*|vc|"], significant=True, place="body_balance")
+    w = withdrawal("body_flexibility", 3, with_term, alone, n)
+    assert w["finding"] == "body_flexibility" and w["place"] == "body_balance"
+    assert math.isclose(w["delta_bic"], -10.0 + 3 * math.log(n))
+    # the finding still lowers the criterion by more than 50 beside the term: it stays
+    assert withdrawal("body_flexibility", 3, with_term, NS(**{**vars(alone), "chi2_after": 1300.0}), n) == {}
+    # a term that is not significant on the paper's model alone withdraws nothing
+    assert withdrawal("body_flexibility", 3, with_term, NS(**{**vars(alone), "significant": False}), n) == {}
+    assert withdrawal("body_flexibility", 3, with_term, None, n) == {}

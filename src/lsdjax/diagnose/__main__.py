@@ -24,7 +24,7 @@ from .._cli import (default_data_path, enable_compilation_cache, finish_checkpoi
 # bumped whenever a stage's checkpointed result changes form, so --resume refuses (with a clear
 # error) checkpoints an older lsdjax wrote instead of failing on them; 6: the Diagnosis carries
 # its dataset, effects and fixed parameters; 7: the stage beyond the catalogue (a Discovery, not a learned term)
-CHECKPOINT_LAYOUT = 7
+CHECKPOINT_LAYOUT = 8
 
 
 def main(argv=None) -> int:

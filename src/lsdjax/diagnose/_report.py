@@ -13,9 +13,11 @@ import numpy as np
 from .. import __version__
 from ..catalogue import CATALOGUE
 from ..params import save_parameter_set
+from ..physics.discovered_term import PLACES
 from . import _locate as L
 from ._figures import overlay_figure
 from ._beyond import HELDOUT_MIN_GAIN as BEYOND_MIN_GAIN
+from ._select import BIC_THRESHOLD
 
 CH_LABEL = {"stroke_m": "stroke", "main_force_N": "main force", "aux_force_N": "aux force", "accel_m_s2": "acceleration"}
 
@@ -123,6 +125,13 @@ def word(note) -> str:
         return (f"standard errors scaled by the winner's reduced chi-square {v['reduced_chi2']:.3f}; statistical only, and "
                 "conditional on the baseline damper sets (whose own errors they do not carry: identified here, or given "
                 "without errors).")
+    if k == "finding_reexamined":
+        return (f"{v['finding']} re-examined beside the term found beyond the catalogue: chi2/N {v['chi2_per_sample_with']:.4f} "
+                f"with both, {v['chi2_per_sample_alone']:.4f} with the term alone on the paper's model"
+                + ("" if v["alone_significant"] else " (not significant there)") + ".")
+    if k == "withdrawn":
+        return (f"{v['finding']} withdrawn: beside the term at the {v['place'].replace('_', ' ')} it changes the criterion by "
+                f"{v['delta_bic']:+.0f}, not below -{BIC_THRESHOLD:g}; the term alone explains what it was named for.")
     if k == "discovered":
         return ("beyond the catalogue, " if v["significant"] else "beyond the catalogue, nothing significant; ") + v["text"] + "."
     if k == "carried_exact":
@@ -176,6 +185,8 @@ def toml_document(diag, data_dir, effects) -> dict:
     }
     if diag.explained:
         doc["explained"] = dict(diag.explained)
+    if diag.withdrawn:
+        doc["withdrawn"] = dict(diag.withdrawn)
     if getattr(diag, "tentative", None) is not None:
         t = diag.tentative
         doc["tentative"] = {"pair": t["pair"], "chi2_per_sample_single": float(t["reduced_chi2"]),
@@ -237,7 +248,13 @@ def finding_lines(diag) -> list[str]:
     it removes per channel, its signature, the quasi-static check, its parameters and damper sets."""
     n = diag.n_residuals
     lines = ["## Finding", ""]
-    if diag.finding == "none":
+    if diag.finding == "none" and diag.withdrawn:
+        w = diag.withdrawn
+        lines += [f"**No catalogue effect**: the catalogue's search named {w['finding']}, but the term found beyond the "
+                  f"catalogue at {PLACES[w['place']].title} explains the recordings without it: beside the term, "
+                  f"{w['finding']} changes the information criterion by {w['delta_bic']:+.0f} (it must lower it by more than "
+                  f"{BIC_THRESHOLD:.0f}), so it is withdrawn (see \"Beyond the catalogue\").", ""]
+    elif diag.finding == "none":
         lines += ["**No missing physics found**: no candidate lowers the information criterion by more than the threshold "
                   "and improves the held-out prediction both ways.", ""]
     else:
@@ -395,8 +412,6 @@ def beyond_lines(diag) -> list[str]:
 
 
 def _threshold():
-    from ._select import BIC_THRESHOLD
-
     return f"{BIC_THRESHOLD:g}"
 
 

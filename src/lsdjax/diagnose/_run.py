@@ -12,6 +12,7 @@ parameters, standard errors and the Table 6 RRMS before/after are reported.
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from typing import Callable, Optional, Sequence
 
@@ -40,7 +41,9 @@ class Diagnosis:
     after, the finding's values and standard errors, the improved model (``model``, a :class:`lsdjax.ParameterSet`),
     and ``unexplained``: the stage beyond the catalogue (a :class:`lsdjax.diagnose._beyond.Discovery`: every place's
     form, the first refitted, its held-out gains and ``text``; ``None`` when it did not run), with ``discovered``,
-    ``rrms_discovered`` and ``residuals_discovered`` for a significant term.  ``save(out_dir)`` writes the report."""
+    ``rrms_discovered`` and ``residuals_discovered`` for a significant term; ``withdrawn``: the catalogue's finding
+    when that term explains the recordings without it (the finding is then ``"none"``).  ``save(out_dir)`` writes
+    the report."""
 
     finding: str
     ranking: list  # of _select.Score, baseline first
@@ -73,6 +76,7 @@ class Diagnosis:
     explained: dict = dataclasses.field(default_factory=dict)  # how much of the baseline's excess the finding removes (:func:`explained`)
     rrms_discovered: dict = dataclasses.field(default_factory=dict)  # Table 6 RRMS with the term found beyond the catalogue
     residuals_discovered: list = dataclasses.field(default_factory=list)  # its ChannelResiduals (overlays)
+    withdrawn: dict = dataclasses.field(default_factory=dict)  # the catalogue's finding, withdrawn for the term (:func:`withdrawal`)
 
     @property
     def discovered(self) -> dict:
@@ -84,6 +88,8 @@ class Diagnosis:
     def tentative(self) -> Optional[dict]:
         """A second effect the pair stage found but did not name because the pair still left chi2/N above
         :data:`PARTIAL_IF_REDUCED_CHI2` (its note's values: ``pair``, ``pair_reduced_chi2``, ...), or None."""
+        if self.withdrawn:
+            return None
         return next((dict(n.values) for n in self.notes if n.kind == "pair_tentative"), None)
 
     @property
@@ -831,12 +837,36 @@ def name_stage(loop: Loop, b: BaselineStage, loc: LocateStage, pair: PairStage, 
 @dataclasses.dataclass
 class ModelStage:
     """The improved model: its damper sets (the found Cd scales, the carried quasi-static parameters at the
-    found value), where it still disagrees, the learned term, the quasi-static check."""
+    found value), where it still disagrees, the learned term, the quasi-static check, and ``withdrawn``: the
+    catalogue's finding when the term found beyond it explains the recordings without it (:func:`withdrawal`)."""
 
     damper_sets: dict
     located: Optional[object]
     unexplained: Optional[object]
     quasi_static_check: dict
+    withdrawn: dict = dataclasses.field(default_factory=dict)
+
+
+def withdrawal(finding: str, k_finding: int, with_term, alone, n: int) -> dict:
+    """Whether the catalogue's ``finding`` (``k_finding``: its effects' own parameters) is still needed beside
+    a term found beyond the catalogue.
+
+    ``with_term``: the significant discovery on top of the finding; ``alone``: the same place's
+    discovery on the paper's model, with the same discharge coefficients free.  The finding stays only if, beside the term, it lowers the criterion
+    (``chi2 + k ln N``) by more than the catalogue's :data:`._select.BIC_THRESHOLD`; else, when the term
+    alone is significant, it is withdrawn: the term explains what it was named for.  Returns
+    ``{"finding", "delta_bic", "bic_with", "bic_alone", "place"}`` when withdrawn, else ``{}``."""
+    if alone is None or not alone.significant or alone.place is None:
+        return {}
+    ln_n = float(np.log(n))
+    # the parameters both share (the Cd scale, the dampers' Cd factors) cancel
+    bic_with = with_term.chi2_after + (k_finding + len(with_term.terms)) * ln_n
+    bic_alone = alone.chi2_after + len(alone.terms) * ln_n
+    delta = bic_with - bic_alone  # what the finding changes beside the term (negative: it helps)
+    if delta < -S.BIC_THRESHOLD:
+        return {}
+    return {"finding": finding, "delta_bic": float(delta), "bic_with": float(bic_with), "bic_alone": float(bic_alone),
+            "place": alone.place}
 
 
 def model_stage(loop: Loop, b: BaselineStage, loc: LocateStage, pair: PairStage, nm: NameStage, learn: str,
@@ -854,11 +884,27 @@ def model_stage(loop: Loop, b: BaselineStage, loc: LocateStage, pair: PairStage,
                                                             iterations=learn_steps, progress=loop.progress))
         loop.timings["beyond the catalogue"] = time.perf_counter() - t
         loop.note("model", "discovered", significant=bool(unexplained.significant), text=unexplained.text)
+    withdrawn = {}
+    if unexplained is not None and unexplained.significant and pair.winner is not None:
+        # the finding re-examined: the same place's term on the paper's model alone
+        t = time.perf_counter()
+        layout0 = P.Layout.of([], leg_cd=layout.leg_cd)
+        fit0 = S.MemberFit("baseline", (), 1, np.zeros(1), layout0.neutral(), math.nan, True, False, 0, np.zeros(0))
+        alone = loop.run("beyond alone", lambda: B.discover(layout0, fit0, b.records, b.params_by_leg, places=(unexplained.place,),
+                                                            iterations=learn_steps, progress=loop.progress))
+        loop.timings["beyond the catalogue, without the finding"] = time.perf_counter() - t
+        k_finding = sum(len(CATALOGUE[c].fit) for c in best_fit.names)
+        withdrawn = withdrawal(pair.winner.label, k_finding, unexplained, alone, n)
+        loop.note("model", "finding_reexamined", finding=pair.winner.label, chi2_per_sample_with=unexplained.chi2_after / n,
+                  chi2_per_sample_alone=alone.chi2_after / n, alone_significant=bool(alone.significant))
+        if withdrawn:
+            loop.note("model", "withdrawn", **withdrawn)
+            unexplained, layout, best_fit = alone, layout0, fit0
     improved_sets = {d: dict(b.sets[d]) for d in legs}
     for d, scale in zip(legs, np.asarray(P.cd_scales(layout, best_fit.theta, len(legs), np))):
         improved_sets[d]["discharge_coefficient"] = b.sets[d]["discharge_coefficient"] * float(scale)
     carried_chi2 = {}
-    for c in b.carries:
+    for c in b.carries if not withdrawn else ():
         if c.candidate in best_fit.names:  # the improved model's quasi-static parameters: refitted at the winner's value
             v = float(best_fit.theta[layout.index(c.candidate, c.parameter)])
             improved_sets, carried_chi2[c.candidate] = C.exact_sets(c, dataset, base, improved_sets, v)
@@ -869,7 +915,7 @@ def model_stage(loop: Loop, b: BaselineStage, loc: LocateStage, pair: PairStage,
         for d, scale in zip(legs, np.asarray(P.cd_scales(layout, unexplained.theta, len(legs), np))):
             improved_sets[d]["discharge_coefficient"] = b.sets[d]["discharge_coefficient"] * float(scale)
     qs_check = {}
-    if pair.winner is not None:
+    if pair.winner is not None and not withdrawn:
         t = time.perf_counter()
         qs_check = quasi_static_check(dataset, legs, base, b.sets, improved_sets, layout, best_fit, carried_chi2)
         if qs_check:
@@ -877,7 +923,7 @@ def model_stage(loop: Loop, b: BaselineStage, loc: LocateStage, pair: PairStage,
             loop.note("model", "quasi_static_check", carried=bool(qs_check["carried"]),
                       before=qs_check["chi2_per_sample_before"], after=qs_check["chi2_per_sample_after"],
                       effects=list(qs_check["effects"]))
-    return ModelStage(improved_sets, located1, unexplained, qs_check)
+    return ModelStage(improved_sets, None if withdrawn else located1, unexplained, qs_check, withdrawn)
 
 
 def diagnose_loop(dataset, base, effects: Sequence[str], *, progress: Optional[Callable] = None, message: Callable = print,
@@ -921,6 +967,9 @@ def diagnose_loop(dataset, base, effects: Sequence[str], *, progress: Optional[C
     mod = model_stage(loop, b, loc, pair, nm, learn, learn_steps)
     records, n = b.records, b.records.n_residuals
     base_model = scr.models[0]
+    if mod.withdrawn:  # the catalogue's finding withdrawn: the answer is the paper's model with the term beyond it
+        pair = dataclasses.replace(pair, winner=None, combination=None)
+        nm = dataclasses.replace(nm, model=None, values={}, std_error={})
     t = time.perf_counter()
     nuis_se = {"baseline": S.nuisance_errors(loc.layout, scr.fits[0], loc.data, records, loc.width, b.params_by_leg, b.cd_errors)}
     if nm.model is not None:
@@ -943,6 +992,7 @@ def diagnose_loop(dataset, base, effects: Sequence[str], *, progress: Optional[C
         noise={f"{ch}{'' if leg is None else f' leg {leg}'}": nm_.to_dict() for (ch, leg), nm_ in records.noise.items()},
         nuisance_model=records.nuisances.describe(),
         explained=explained(held.ranking[0].chi2, nm.best_fit.chi2 if pair.winner is not None else None, n),
+        withdrawn=mod.withdrawn,
         **_discovered_outputs(mod.unexplained, records, loc.test_ids),
     )
 
