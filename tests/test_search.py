@@ -193,8 +193,8 @@ def test_a_pair_that_stays_partial_is_a_tentative_second_effect():
                                                      gains={"c1->c2": 0.12, "c2->c1": 0.05}))
     other = _run.Note("pairs", "pair_not_reproducible", dict(pair="compliant_ground+transducer_resonance", delta_bic=-2e5,
                                                              gains={"c1->c2": -0.1}))
-    assert _run.Diagnosis.tentative.fget(SimpleNamespace(notes=[other])) is None
-    tentative = _run.Diagnosis.tentative.fget(SimpleNamespace(notes=[other, note]))
+    assert _run.Diagnosis.tentative.fget(SimpleNamespace(notes=[other], withdrawn={})) is None
+    tentative = _run.Diagnosis.tentative.fget(SimpleNamespace(notes=[other, note], withdrawn={}))
     assert tentative["pair"] == "compliant_ground+transducer_dynamics" and tentative["pair_reduced_chi2"] == 4.57
     diag = SimpleNamespace(finding=single.label, ranking=[base, single], combination=[single], n_residuals=n,
                            heldout_by_channel={}, explained=_run.explained(base.chi2, single.chi2, n), quasi_static_check={},
