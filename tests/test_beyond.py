@@ -295,3 +295,19 @@ def test_a_catalogue_finding_the_term_explains_is_withdrawn():
     # a term that is not significant on the paper's model alone withdraws nothing
     assert withdrawal("body_flexibility", 3, with_term, NS(**{**vars(alone), "significant": False}), n) == {}
     assert withdrawal("body_flexibility", 3, with_term, None, n) == {}
+    # alone, the term recruits another library term to stand in for the finding: the named effect stays
+    assert withdrawal("body_flexibility", 3, with_term, NS(**{**vars(alone), "terms": ["vc*|vc|", "vc"]}), n) == {}
+
+
+def test_a_kept_finding_takes_the_values_refitted_with_the_term():
+    from types import SimpleNamespace as NS
+
+    from lsdjax.diagnose._run import joint_values
+
+    values = {"cd_scale": 1.05, "viscous_seal_friction.viscous_coefficient_N_s_m": 503.0, "cd_factor_damper_3": 1.002}
+    errors = {"cd_scale": 0.01, "viscous_seal_friction.viscous_coefficient_N_s_m": 26.0, "cd_factor_damper_3": 0.001}
+    disc = NS(free_values={"cd_scale": 1.07, "viscous_seal_friction.viscous_coefficient_N_s_m": 599.5, "cd_factor.2": 1.0013},
+              free_errors={"cd_scale": 0.02, "viscous_seal_friction.viscous_coefficient_N_s_m": 3.0, "cd_factor.2": 0.0005})
+    v, e = joint_values(values, errors, disc, [1, 3, 4])  # the second leg is damper 3
+    assert v == {"cd_scale": 1.07, "viscous_seal_friction.viscous_coefficient_N_s_m": 599.5, "cd_factor_damper_3": 1.0013}
+    assert e["viscous_seal_friction.viscous_coefficient_N_s_m"] == 3.0 and e["cd_factor_damper_3"] == 0.0005

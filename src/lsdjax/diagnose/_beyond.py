@@ -474,6 +474,7 @@ class Discovery:
     passes: int = 0
     theta: Optional[np.ndarray] = None  # the best model's full parameter vector, refitted with the term
     rivals: list = dataclasses.field(default_factory=list)  # PlaceForms of other places the recordings barely tell from it
+    free_errors: dict = dataclasses.field(default_factory=dict)  # standard errors of ``free_values`` (refitted with the term)
 
     def readings(self) -> list[str]:
         """One phrase per term: what its coefficient's sign means physically."""
@@ -671,6 +672,7 @@ def discover(layout, fit, records: P.DropRecords, params_by_leg: dict, *, carrie
     scale2 = max(float(r @ r) / max(n - len(idx), 1), 1.0)  # the chi-square per degree of freedom, when above 1
     cov = np.linalg.pinv((a / s).T @ (a / s)) / np.outer(s, s) * scale2
     errors = [float(e) for e in np.sqrt(np.clip(np.diag(cov)[nf:], 0.0, None))]
+    free_errors = {nm: float(e) for nm, e in zip(cols.free_names, np.sqrt(np.clip(np.diag(cov)[:nf], 0.0, None)))}
     d = Discovery(ranked, top.place, list(top.terms), list(top.coefficients), errors,
                   [coefficient_unit(top.place, t) for t in top.terms], top.confidence, top.aliases, chi2_before,
                   chi2_before + top.delta_chi2, n, top.heldout, top.significant, "",
@@ -678,6 +680,7 @@ def discover(layout, fit, records: P.DropRecords, params_by_leg: dict, *, carrie
     # another place whose refitted form explains nearly as much and passes the same tests: the recordings barely tell them apart
     d.rivals = [f for f in ranked if f.refined and f is not top and f.terms and f.significant
                 and f.delta_chi2 <= RIVAL_FRACTION * top.delta_chi2]
+    d.free_errors = free_errors
     d.theta = theta0.copy()
     d.theta[list(cols.free)] = z[:nf]
     d.text = sentence(d) + unsolved

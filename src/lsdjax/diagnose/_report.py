@@ -127,8 +127,12 @@ def word(note) -> str:
                 "without errors).")
     if k == "finding_reexamined":
         return (f"{v['finding']} re-examined beside the term found beyond the catalogue: chi2/N {v['chi2_per_sample_with']:.4f} "
-                f"with both, {v['chi2_per_sample_alone']:.4f} with the term alone on the paper's model"
-                + ("" if v["alone_significant"] else " (not significant there)") + ".")
+                f"with both ({', '.join(v.get('terms_with', []))}), {v['chi2_per_sample_alone']:.4f} with the term alone on the "
+                f"paper's model ({', '.join(v.get('terms_alone', [])) or 'no term'})"
+                + ("" if v["alone_significant"] else "; not significant there") + ".")
+    if k == "refitted_with_term":
+        return ("the finding's values and standard errors below are those refitted jointly with the term found beyond the "
+                "catalogue (the improved model's): " + ", ".join(f"{key} {x:.5g}" for key, x in v["values"].items()) + ".")
     if k == "withdrawn":
         return (f"{v['finding']} withdrawn: beside the term at the {v['place'].replace('_', ' ')} it changes the criterion by "
                 f"{v['delta_bic']:+.0f}, not below -{BIC_THRESHOLD:g}; the term alone explains what it was named for.")

@@ -847,16 +847,37 @@ class ModelStage:
     withdrawn: dict = dataclasses.field(default_factory=dict)
 
 
+def joint_values(values: dict, errors: dict, discovery, legs) -> tuple[dict, dict]:
+    """The finding's ``values`` and ``errors`` (``"cd_scale"``, ``"effect.parameter"``, ``"cd_factor_damper_D"`` keys)
+    replaced by those ``discovery`` refitted jointly with its term (:attr:`._beyond.Discovery.free_values` and
+    ``free_errors``, whose damper factors are ``"cd_factor.K"`` for the K-th leg); keys it did not refit keep theirs."""
+    def key(name: str) -> str:
+        if name.startswith("cd_factor."):
+            return f"cd_factor_damper_{legs[int(name.split('.')[1]) - 1]}"
+        return name
+
+    out, err = dict(values), dict(errors)
+    for name, v in discovery.free_values.items():
+        if key(name) in values:
+            out[key(name)] = float(v)
+            err[key(name)] = float(discovery.free_errors.get(name, math.nan))
+    return out, err
+
+
 def withdrawal(finding: str, k_finding: int, with_term, alone, n: int) -> dict:
     """Whether the catalogue's ``finding`` (``k_finding``: its effects' own parameters) is still needed beside
     a term found beyond the catalogue.
 
     ``with_term``: the significant discovery on top of the finding; ``alone``: the same place's
-    discovery on the paper's model, with the same discharge coefficients free.  The finding stays only if, beside the term, it lowers the criterion
-    (``chi2 + k ln N``) by more than the catalogue's :data:`._select.BIC_THRESHOLD`; else, when the term
-    alone is significant, it is withdrawn: the term explains what it was named for.  Returns
+    discovery on the paper's model, with the same discharge coefficients free.  The finding stays if the term
+    alone needs a library term the form beside the finding did not (it then stands in for the named effect, and
+    a named effect is the better answer), or if, beside the term, the finding lowers the criterion
+    (``chi2 + k ln N``) by more than the catalogue's :data:`._select.BIC_THRESHOLD`; else, when the term alone
+    is significant, it is withdrawn: the term explains what it was named for.  Returns
     ``{"finding", "delta_bic", "bic_with", "bic_alone", "place"}`` when withdrawn, else ``{}``."""
     if alone is None or not alone.significant or alone.place is None:
+        return {}
+    if alone.place != with_term.place or not set(alone.terms) <= set(with_term.terms):
         return {}
     ln_n = float(np.log(n))
     # the parameters both share (the Cd scale, the dampers' Cd factors) cancel
@@ -896,7 +917,8 @@ def model_stage(loop: Loop, b: BaselineStage, loc: LocateStage, pair: PairStage,
         k_finding = sum(len(CATALOGUE[c].fit) for c in best_fit.names)
         withdrawn = withdrawal(pair.winner.label, k_finding, unexplained, alone, n)
         loop.note("model", "finding_reexamined", finding=pair.winner.label, chi2_per_sample_with=unexplained.chi2_after / n,
-                  chi2_per_sample_alone=alone.chi2_after / n, alone_significant=bool(alone.significant))
+                  chi2_per_sample_alone=alone.chi2_after / n, alone_significant=bool(alone.significant),
+                  terms_with=list(unexplained.terms), terms_alone=list(alone.terms))
         if withdrawn:
             loop.note("model", "withdrawn", **withdrawn)
             unexplained, layout, best_fit = alone, layout0, fit0
@@ -970,6 +992,11 @@ def diagnose_loop(dataset, base, effects: Sequence[str], *, progress: Optional[C
     if mod.withdrawn:  # the catalogue's finding withdrawn: the answer is the paper's model with the term beyond it
         pair = dataclasses.replace(pair, winner=None, combination=None)
         nm = dataclasses.replace(nm, model=None, values={}, std_error={})
+    elif pair.winner is not None and mod.unexplained is not None and mod.unexplained.significant:
+        # the finding kept beside the term: its values are those refitted jointly with the term (the improved model's)
+        values, errors = joint_values(nm.values, nm.std_error, mod.unexplained, loop.legs)
+        nm = dataclasses.replace(nm, values=values, std_error=errors)
+        loop.note("model", "refitted_with_term", values=values)
     t = time.perf_counter()
     nuis_se = {"baseline": S.nuisance_errors(loc.layout, scr.fits[0], loc.data, records, loc.width, b.params_by_leg, b.cd_errors)}
     if nm.model is not None:
