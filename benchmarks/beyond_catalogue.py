@@ -206,7 +206,7 @@ def _stage_only(camp: Path) -> tuple[dict, float]:
     records = P.drop_records(ds, legs)
     params = {d: base.replace(damper=DamperParams(**sets[d])) for d in legs}
     layout = P.Layout.of([])
-    fit = MemberFit("baseline", (), 1, np.zeros(1), layout.neutral(), 0.0, True, False, 0, np.zeros(0))
+    fit = MemberFit.paper(layout)
     t = time.perf_counter()
     d = B.discover(layout, fit, records, params)
     return d.to_dict(), time.perf_counter() - t

@@ -205,7 +205,7 @@ def _discover_leg1(path, places=tuple(PLACES)):
     pset = load_parameter_set(CONFIG)
     rec = P.drop_records(load_dataset(path), [1])  # one leg: the stage's passes a quarter of a campaign's
     layout = P.Layout.of([])
-    fit = MemberFit("baseline", (), 1, np.zeros(1), layout.neutral(), 0.0, True, False, 0, np.zeros(0))
+    fit = MemberFit.paper(layout)
     return B.discover(layout, fit, rec, {1: pset.parameters(1)}, places=places)
 
 

@@ -20,6 +20,7 @@ from .. import __version__
 from ..errors import check_folder
 from .._cli import (default_data_path, enable_compilation_cache, finish_checkpoints, load_dataset_arg,
                     load_parameter_set_arg, open_checkpoints, run_cli)
+from ._beyond import GN_ITERATIONS
 
 # bumped whenever a stage's checkpointed result changes form, so --resume refuses (with a clear
 # error) checkpoints an older lsdjax wrote instead of failing on them; 6: the Diagnosis carries
@@ -41,7 +42,7 @@ def main(argv=None) -> int:
     ap.add_argument("--max-iterations", type=int, default=10, help="Levenberg-Marquardt iterations per fit")
     ap.add_argument("--learn", default="auto", choices=("auto", "always", "never"),
                     help="look beyond the catalogue (where physics is missing, its form, the model with it): when the best model leaves structure (auto), always, never")
-    ap.add_argument("--learn-steps", type=int, default=8, help="Gauss-Newton iterations of each place's form beyond the catalogue, at most")
+    ap.add_argument("--learn-steps", type=int, default=GN_ITERATIONS, help="Gauss-Newton iterations of each place's form beyond the catalogue, at most")
     ap.add_argument("--no-polish", action="store_true", help="name the winner's values from the screening fit, without "
                     "refitting it with each damper's discharge coefficient free")
     ap.add_argument("--no-offsets", action="store_true", help="take every recorded series as zeroed (default: a zero offset per "

@@ -18,6 +18,7 @@ import numpy as np
 from ..catalogue import CATALOGUE, parse_effects
 from ..errors import LsdjaxError, check_folder
 from ..params import IDENTIFIED, ParameterSet
+from ._beyond import GN_ITERATIONS
 from ._run import Diagnosis, diagnose_loop, memory_budget_gb
 
 LEARN = ("auto", "always", "never")
@@ -156,7 +157,7 @@ def _checkpointing(ck: Path, resume: bool, message):
 
 
 def diagnose(dataset, *, effects: Union[str, Sequence[str]] = "all", baseline=None, config=None, progress=True,
-             max_iterations: int = 10, learn: str = "auto", learn_steps: int = 8, polish: bool = True,
+             max_iterations: int = 10, learn: str = "auto", learn_steps: int = GN_ITERATIONS, polish: bool = True,
              checkpoint_dir=None, resume: bool = False, offsets: bool = True, gains: bool = True,
              noise_model: str = "free fall") -> Diagnosis:
     """Locate where the paper's model and the recordings disagree, name the missing effect, model it.

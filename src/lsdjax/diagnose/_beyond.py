@@ -409,8 +409,9 @@ def refine(cols: Columns, place: str, first: tuple, theta0, data, records, n_pen
     if allowed is None:
         best = (z, m, tan, r, j, float(r @ r))
     else:
+        keep = set(allowed)
         z = z.copy()
-        z[[i for i in coef if i not in set(allowed)]] = 0.0
+        z[[i for i in coef if i not in keep]] = 0.0
         m, tan, ok = forward_pass(cols, z, theta0, data)
         passes += 1
         r, j = _residual_columns(m, tan, records)

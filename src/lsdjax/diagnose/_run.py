@@ -910,7 +910,7 @@ def model_stage(loop: Loop, b: BaselineStage, loc: LocateStage, pair: PairStage,
         # the finding re-examined: the same place's term on the paper's model alone
         t = time.perf_counter()
         layout0 = P.Layout.of([], leg_cd=layout.leg_cd)
-        fit0 = S.MemberFit("baseline", (), 1, np.zeros(1), layout0.neutral(), math.nan, True, False, 0, np.zeros(0))
+        fit0 = S.MemberFit.paper(layout0)
         alone = loop.run("beyond alone", lambda: B.discover(layout0, fit0, b.records, b.params_by_leg, places=(unexplained.place,),
                                                             iterations=learn_steps, progress=loop.progress))
         loop.timings["beyond the catalogue, without the finding"] = time.perf_counter() - t
@@ -951,7 +951,7 @@ def model_stage(loop: Loop, b: BaselineStage, loc: LocateStage, pair: PairStage,
 def diagnose_loop(dataset, base, effects: Sequence[str], *, progress: Optional[Callable] = None, message: Callable = print,
                   stage_cache: Optional[Callable] = None, max_iterations: int = 10, given_sets: Optional[dict] = None,
                   given_errors: Optional[dict] = None, given_correlations: Optional[dict] = None,
-                  learn: str = "auto", learn_steps: int = 8, iterations: Optional[Callable] = None, polish: bool = True,
+                  learn: str = "auto", learn_steps: int = B.GN_ITERATIONS, iterations: Optional[Callable] = None, polish: bool = True,
                   nuisances=None, noise_model: str = "free fall") -> Diagnosis:
     """Run the whole loop on ``dataset`` for the catalogue ``effects``: the stages above, in order.
 

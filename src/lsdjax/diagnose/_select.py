@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import math
 from concurrent.futures import ThreadPoolExecutor
 from typing import Callable, Optional, Sequence
 
@@ -58,6 +59,12 @@ class MemberFit:
     failed: bool
     iterations: int
     history: np.ndarray
+
+    @classmethod
+    def paper(cls, layout: P.Layout) -> "MemberFit":
+        """The paper's model on ``layout`` (every candidate neutral, the Cd scale and factors 1), as a fit that was
+        not run: the baseline member the stage beyond the catalogue starts from when no catalogue fit is given."""
+        return cls("baseline", (), 1, np.zeros(1), layout.neutral(), math.nan, True, False, 0, np.zeros(0))
 
 
 @functools.lru_cache(maxsize=8)

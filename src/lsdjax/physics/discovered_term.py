@@ -35,7 +35,6 @@ import dataclasses
 from typing import Callable, Mapping
 
 import equinox as eqx
-import jax
 import jax.numpy as jnp
 
 from . import smooth
@@ -110,7 +109,7 @@ def _contact(d):
 
 
 def _in_contact(d):
-    return jax.nn.sigmoid(d / D_WIDTH_M)  # the smooth contact switch H(d): 0 in flight, 1 in contact
+    return smooth.step(d, D_WIDTH_M)  # the smooth contact switch H(d): 0 in flight, 1 in contact
 
 
 _DAMPER_FORCE = Place(
