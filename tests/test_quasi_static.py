@@ -68,3 +68,62 @@ def test_quasi_static_loop(mean_params, qs_fn):
     work = np.sum(0.5 * (f[1:] + f[:-1]) * np.diff(s))
     assert work > 1.0
     assert 7000.0 < f[i] < 10000.0
+
+
+def test_evaluates_names_the_effects_that_change_the_reduced_force(mean_params):
+    """QuasiStatic.evaluates is True exactly for the damper-side catalogue effects that move the reduced
+    model's force over the first 20 s of compression, each at the low end of its concealment range (air release
+    at 0.1 1/s, where its states are not stiff): the others act through input ports this form does not evaluate.
+    1 mN separates the two: a viscous seal of 300 N s/m adds 60 mN at 0.2 mm/s; the extra states of an
+    effect that acts on nothing move the force by round-off of the steps (below 1 uN here)."""
+    from lsdjax.catalogue import CATALOGUE
+
+    ts = jnp.linspace(5.0, 20.0, 16)
+
+    def force(model):
+        qs = L.QuasiStatic(model=model)
+        sol = L.check(L.solve(qs, mean_params, qs.initial_state(mean_params), 0.0, 20.0, ts,
+                              L.SolverConfig(dt0=1e-3, max_steps=20_000)), "reduced qs")
+        return np.asarray(sol.outputs["damper_force_N"])
+
+    paper = force(L.DamperModel())
+    damper_side = [c for c in CATALOGUE.values() if c.where == "damper"]
+    assert {c.name for c in damper_side} >= {"air_release", "wall_compliance", "viscous_seal_friction"}
+    for cand in damper_side:
+        values = {p: lo for p, (lo, _) in cand.conceal.items()}
+        if cand.name == "air_release":
+            values["rate_per_s"] = 0.1
+        effect = cand.make(values)
+        moved = np.max(np.abs(force(L.DamperModel(effects=L.DamperModel().effects + (effect,))) - paper))
+        assert L.QuasiStatic.evaluates(effect) == (moved > 1e-3), (cand.name, moved)
+
+
+def test_the_diagnosis_checks_the_quasi_static_tests_only_for_effects_they_see(paper_set):
+    """An air-release winner (its input ports act on nothing in the reduced form, and its states are stiff at
+    the drops' rates: the check once reported chi2/N nan) gets no quasi-static check; a viscous seal gets one,
+    with a finite chi-square either side."""
+    from pathlib import Path
+
+    from lsdjax.catalogue import CATALOGUE
+    from lsdjax.data import load_dataset
+    from lsdjax.diagnose import _problem as P
+    from lsdjax.diagnose import _run
+    from lsdjax.diagnose._select import MemberFit
+    from lsdjax.params import IDENTIFIED
+
+    dataset = load_dataset(Path(__file__).resolve().parents[1] / "data" / "synthetic-campaign")
+    base = paper_set.parameters("mean")
+    sets = {d: {k: float(getattr(p, k)) for k in IDENTIFIED} for d, p in paper_set.dampers.items()}
+
+    def check(name, value):
+        layout = P.Layout.of([name])
+        theta = np.asarray(layout.neutral(), dtype=float)
+        theta[layout.index(name, CATALOGUE[name].fit[0])] = value
+        fit = MemberFit(name, (name,), 1, np.zeros(2), theta, 0.0, True, False, 1, np.zeros(1))
+        return _run.quasi_static_check(dataset, sorted(sets), base, sets, sets, layout, fit)
+
+    assert check("air_release", 107.0) == {}
+    seal = check("viscous_seal_friction", 500.0)
+    assert seal["effects"] == ["viscous_seal_friction"] and not seal["carried"]
+    assert np.isfinite(seal["chi2_per_sample_before"]) and np.isfinite(seal["chi2_per_sample_after"])
+    assert seal["chi2_per_sample_after"] != seal["chi2_per_sample_before"]

@@ -143,6 +143,9 @@ def word(note) -> str:
                 f"{v['chi2_per_sample']:.4f} (the interpolated path's {v['path_chi2_per_sample']:.4f}).")
     if k == "quasi_static_check":
         how = "which the fits counted (carried along)" if v["carried"] else "which the candidates were not fitted to"
+        if v["after"] is None:
+            return (f"the quasi-static tests, {how}: chi2/N {v['before']:.4f} (paper's model); with "
+                    f"{', '.join(v['effects'])} the reduced quasi-static model did not integrate (no prediction).")
         return (f"the quasi-static tests, {how}: chi2/N {v['before']:.4f} (paper's model) -> {v['after']:.4f} "
                 f"(with {', '.join(v['effects'])}).")
     raise ValueError(f"a note of unknown kind {k!r} from stage {note.stage!r}")
@@ -208,7 +211,8 @@ def toml_document(diag, data_dir, effects) -> dict:
         }
         doc["rrms_after"] = {f"c{c}": row for c, row in diag.rrms_after.items()}
         if diag.quasi_static_check:
-            doc["quasi_static_check"] = dict(diag.quasi_static_check)
+            # TOML has no null: a prediction that did not integrate is an absent chi2_per_sample_after
+            doc["quasi_static_check"] = {k: v for k, v in diag.quasi_static_check.items() if v is not None}
         if diag.combination:
             doc["pairs"] = [{"label": s.label, "k": s.k, "chi2_per_sample": s.chi2 / diag.n_residuals,
                              "delta_bic_vs_single": _finite(s.delta_bic)} for s in diag.combination]
@@ -295,7 +299,11 @@ def finding_lines(diag) -> list[str]:
             if name in CATALOGUE:
                 lines.append(f"* documented signature of {name}: {CATALOGUE[name].signature}.")
         q = diag.quasi_static_check
-        if q and q.get("carried"):
+        if q and q.get("chi2_per_sample_after") is None:
+            lines.append(f"* quasi-static tests ({q['n_samples']} samples): chi2/N {q['chi2_per_sample_before']:.4f} with the "
+                         f"paper's model and the baseline sets; with {', '.join(q['effects'])} the reduced quasi-static model "
+                         "did not integrate, so the effect's prediction of them is not known.")
+        elif q and q.get("carried"):
             lines.append(f"* quasi-static tests (carried along: their parameters refitted with {', '.join(q['carried'])}; "
                          f"{q['n_samples']} samples): chi2/N {q['chi2_per_sample_before']:.4f} with the paper's model and the "
                          f"baseline sets, {q['chi2_per_sample_after']:.4f} with {', '.join(q['effects'])} and the re-identified sets.")

@@ -217,24 +217,28 @@ def quasi_static_check(dataset, legs, base, sets, improved_sets, layout, fit, ca
     The quasi-static tests predicted by the paper's model with the baseline sets, and by the
     improved model (the improved sets, the winner's damper-side effects at their fitted values),
     as chi-square per sample under each record's noise (:func:`._locate.noise_rms`).  Only the
-    effects the reduced quasi-static model carries change it (viscous friction, the wall's
-    compliance).  For a candidate that carried the quasi-static tests along (``carried``,
+    effects the reduced quasi-static model evaluates change it (viscous friction, the wall's
+    compliance: :meth:`lsdjax.systems.QuasiStatic.evaluates`); the others are left out, and with none
+    left there is nothing to check.  For a candidate that carried the quasi-static tests along (``carried``,
     :mod:`._carry`) the improved sets hold its re-identified quasi-static parameters, so this is
     the re-identification at the winner's value; for the others the baseline's parameters,
     identified without the effect, stand.  ``carried_chi2``: candidate -> the quasi-static
     chi-square of that re-identification (:func:`._carry.exact_sets`, on the same sets): where the
     carried candidate is the winner's only damper-side effect it is the answer, not recomputed.
-    Empty when there is nothing to check.
+    Empty when there is nothing to check; ``chi2_per_sample_after`` is ``None`` where the improved
+    model's quasi-static tests did not integrate.
     """
     from ..fit import qs_curves
-    from ..systems import DamperModel
+    from ..systems import DamperModel, QuasiStatic
 
-    damper_side = [c for c in fit.names if CATALOGUE[c].where == "damper"]
+    values = layout.values(fit.theta)
+    made = {c: CATALOGUE[c].make({p: float(v) for p, v in values[c].items()}) for c in fit.names if CATALOGUE[c].where == "damper"}
+    # an effect the reduced quasi-static model does not evaluate leaves its prediction the paper's: nothing to check
+    damper_side = [c for c, effect in made.items() if QuasiStatic.evaluates(effect)]
     tested = [d for d in legs if any(t.damper == d for t in dataset.quasi_static())]
     if not damper_side or not tested:
         return {}
-    values = layout.values(fit.theta)
-    mods = tuple(CATALOGUE[c].make({p: float(v) for p, v in values[c].items()}) for c in damper_side)
+    mods = tuple(made[c] for c in damper_side)
 
     def chi2(model, s):
         return chi2_per_sample([(meas, mod) for _, meas, mod in qs_curves(dataset, tested, base, s, model=model).values()])
@@ -245,6 +249,7 @@ def quasi_static_check(dataset, legs, base, sets, improved_sets, layout, fit, ca
         after = carried_chi2[damper_side[0]] / n_samples
     else:
         after = chi2(DamperModel(effects=DamperModel().effects + mods), improved_sets)
+    after = float(after) if np.isfinite(after) else None  # None: the improved model's quasi-static tests did not integrate
     return {"effects": damper_side, "carried": [c.candidate for c in layout.carry if c.candidate in fit.names],
             "chi2_per_sample_before": before, "chi2_per_sample_after": after,
             "n_samples": n_samples}

@@ -85,6 +85,16 @@ class QuasiStatic(eqx.Module):
     speed_m_s: float = QS_SPEED_M_S
     amplitude_m: float = QS_AMPLITUDE_M
 
+    # the ports this reduced form evaluates: forces added to the damper's, and the chambers' compliances
+    EVALUATED_PORTS = ("damper_force_N", "friction_force_N", "chamber_compliance1_m3_Pa", "chamber_compliance2_m3_Pa")
+
+    @classmethod
+    def evaluates(cls, effect) -> bool:
+        """Whether ``effect`` changes this reduced model's force (addition): it contributes to a force port or a
+        chamber compliance.  Input ports on the air content, viscosity or orifice act on nothing here
+        (:meth:`chamber_compliance_m3_Pa`), so such an effect's quasi-static prediction is the paper's."""
+        return any(port in cls.EVALUATED_PORTS for port in effect.ports)
+
     def jump_times(self, cycles=QS_CYCLES):
         half = self.amplitude_m / self.speed_m_s
         return [half * k for k in range(1, 2 * cycles)]
