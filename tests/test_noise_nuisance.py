@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from lsdjax.data import (ChannelNoise, PrepError, estimate_noise, free_fall_end_s, free_fall_offsets, load_dataset,
-                         long_run_covariance, remove_offsets)
+                         long_run_covariance, remove_offsets, series_covariance)
 from lsdjax.nuisance import Nuisances, nuisance_estimates, profile, whiten
 
 from conftest import ROOT  # noqa: E402
@@ -112,6 +112,23 @@ def test_long_run_covariance_is_the_bartlett_sum_of_lagged_products():
     assert np.allclose(long_run_covariance(g, 1), np.einsum("sti,stj->ij", g, g))  # bandwidth 1: the plain sum
     with pytest.raises(ValueError, match="shape"):
         long_run_covariance(np.zeros(5))
+
+
+def test_series_covariance_counts_every_lag_within_a_series_and_none_between():
+    rng = np.random.default_rng(4)
+    g = rng.standard_normal((5, 30, 2))
+    brute = sum(np.outer(g[s].sum(0), g[s].sum(0)) for s in range(5)) * 5 / 4
+    assert np.allclose(series_covariance(g), brute, rtol=1e-12, atol=1e-12)
+    # a score constant along each record (a drift as long as the record): every lag at full weight, n^2 times the plain
+    # sum, where the Bartlett kernel of a quarter-record bandwidth gives about a quarter of that
+    c = np.ones((4, 100, 1)) * rng.standard_normal((4, 1, 1))
+    plain = float(np.sum(c**2))
+    assert series_covariance(c)[0, 0] == pytest.approx(100 * plain * 4 / 3, rel=1e-12)
+    assert long_run_covariance(c)[0, 0] < 0.3 * 100 * plain
+    with pytest.raises(ValueError, match="at least 2"):
+        series_covariance(np.zeros((1, 4)))
+    with pytest.raises(ValueError, match="shape"):
+        series_covariance(np.zeros(5))
 
 
 def test_sandwich_errors_cover_a_slope_under_drift_the_plain_ones_miss():
@@ -266,3 +283,15 @@ def test_channel_noise_round_trips_to_a_dict():
     m = ChannelNoise(sigma=2.0, ar=(1.0, -0.5), total_rms=2.3, n_quiet=900)
     d = m.to_dict()
     assert d["order"] == 1 and d["colour"] == pytest.approx((2.3 / 2.0) ** 2)
+
+
+def test_the_scale_factor_of_two_conditions_is_their_difference_in_joint_errors():
+    from lsdjax.diagnose._select import scale_factor
+
+    assert scale_factor([1.0, 4.0], [1.0, 2.0]) == pytest.approx(3.0 / np.sqrt(5.0), rel=1e-12)
+    assert scale_factor([2.0, 2.0, 2.0], [1.0, 3.0, 0.5]) == 0.0
+    # measurements scattered as their errors say: the factor is about 1 on average (chi-square of n - 1 degrees)
+    rng = np.random.default_rng(2)
+    e = np.array([0.5, 1.0, 2.0, 1.5])
+    f2 = [scale_factor(rng.normal(0.0, e), e) ** 2 for _ in range(4000)]
+    assert abs(np.mean(f2) - 1.0) < 0.06

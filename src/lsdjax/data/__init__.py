@@ -12,7 +12,7 @@ Records
 Errors
     :class:`RecordingError` (every fault of a dataset), :class:`PrepError`
 Noise model
-    :func:`estimate_noise`, :class:`ChannelNoise`, :func:`free_fall_end_s`, :func:`free_fall_mask`, :func:`noise_rms`, :func:`long_run_covariance`;
+    :func:`estimate_noise`, :class:`ChannelNoise`, :func:`free_fall_end_s`, :func:`free_fall_mask`, :func:`noise_rms`, :func:`long_run_covariance`, :func:`series_covariance`;
     transducer zeros :func:`free_fall_offsets`, :func:`remove_offsets`, :class:`Offset`; force gains
     :class:`Gain`, :func:`remove_gains`
 Signal preparation
@@ -29,7 +29,7 @@ Command line
 from ._errors import PrepError, RecordingError
 from ._import import ImportMapError, ImportResult, import_raw
 from ._offsets import Gain, Offset, free_fall_offsets, remove_gains, remove_offsets
-from ._noise import MAX_ORDER, ChannelNoise, estimate_noise, free_fall_end_s, free_fall_mask, long_run_covariance, noise_rms
+from ._noise import MAX_ORDER, ChannelNoise, estimate_noise, free_fall_end_s, free_fall_mask, long_run_covariance, noise_rms, series_covariance
 from ._prep import (
     ResidualRow,
     format_residual_table,
@@ -55,6 +55,7 @@ __all__ = [
     "free_fall_end_s",
     "free_fall_mask",
     "long_run_covariance",
+    "series_covariance",
     "noise_rms",
     "Dataset",
     "DropTest",

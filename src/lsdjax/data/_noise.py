@@ -27,7 +27,7 @@ import numpy as np
 
 from ._errors import PrepError
 
-__all__ = ["ChannelNoise", "MAX_ORDER", "estimate_noise", "free_fall_end_s", "free_fall_mask", "long_run_covariance",
+__all__ = ["ChannelNoise", "MAX_ORDER", "estimate_noise", "free_fall_end_s", "free_fall_mask", "long_run_covariance", "series_covariance",
            "noise_rms"]
 
 MAX_ORDER = 32  # longest whitening filter; a hum and its harmonics need two poles each
@@ -261,3 +261,29 @@ def long_run_covariance(scores, bandwidth: int | None = None) -> np.ndarray:
     w = 1.0 - np.arange(lag_max) / lag_max
     omega = w[0] * c[0] + np.einsum("l,lij->ij", w[1:], c[1:] + np.transpose(c[1:], (0, 2, 1)))
     return 0.5 * (omega + omega.T)
+
+
+def series_covariance(scores) -> np.ndarray:
+    """Cluster covariance of per-sample scores over whole series: every lag counted, the series independent.
+
+    An addition (not in the paper): ``scores`` as for :func:`long_run_covariance`.  Returns
+
+        Omega = S / (S - 1) sum_series (sum_t g_t) (sum_t g_t)^T,
+
+    the sandwich's middle for residual correlation of any length within a series (a drift as slow
+    as the record itself, which the Bartlett kernel of :func:`long_run_covariance` weights down:
+    half weight at an eighth of the record), valid when the ``S`` series are independent of one
+    another.  ``S / (S - 1)`` is the usual small-sample factor.  With few series it is a noisy
+    estimate (a chi-square of about ``S`` degrees of freedom), which is why it is only ever one of
+    the errors the largest is taken of.
+    """
+    g = np.asarray(scores, dtype=np.float64)
+    if g.ndim == 2:
+        g = g[..., None]
+    if g.ndim != 3:
+        raise ValueError(f"series_covariance: scores must be (series, n) or (series, n, k), got shape {g.shape}")
+    n_series = g.shape[0]
+    if n_series < 2:
+        raise ValueError(f"series_covariance: needs at least 2 series, got {n_series}")
+    total = g.sum(axis=1)  # (series, k)
+    return n_series / (n_series - 1) * (total.T @ total)

@@ -125,6 +125,13 @@ def word(note) -> str:
         return (f"standard errors scaled by the winner's reduced chi-square {v['reduced_chi2']:.3f}; statistical only, and "
                 "conditional on the baseline damper sets (whose own errors they do not carry: identified here, or given "
                 "without errors).")
+    if k == "conditions_disagree":
+        parts = "; ".join(
+            f"{name}: " + ", ".join(f"{x:.5g} +- {e:.2g} (c{c})" for c, x, e in zip(v["conditions"], row["values"], row["errors"]))
+            + f", scale factor {row['factor']:.2f}" for name, row in v["widened"].items())
+        return ("fitted on each drop condition alone, the effect's parameters disagree beyond their errors (" + parts
+                + "): the two tests do not share something the errors leave out (drift slower than the free fall, a "
+                "model-form difference that depends on the drop height), so those errors are widened by the scale factor.")
     if k == "finding_reexamined":
         return (f"{v['finding']} re-examined beside the term found beyond the catalogue: chi2/N {v['chi2_per_sample_with']:.4f} "
                 f"with both ({', '.join(v.get('terms_with', []))}), {v['chi2_per_sample_alone']:.4f} with the term alone on the "

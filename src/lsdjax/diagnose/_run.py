@@ -575,7 +575,7 @@ def locate_stage(loop: Loop, b: BaselineStage) -> LocateStage:
     located = L.locate(_residuals(b.records, start_model[0], test_ids) + qs_res, phases)
     # the common Cd scale first (one batched evaluation, same compiled function): every member starts
     # from it, so no candidate's fit begins by compensating a Cd offset the baseline itself removes
-    grid = np.linspace(0.97, 1.06, len(members))
+    grid = np.linspace(0.97, 1.06, max(len(members), 3))  # at least the three points of the parabola below
     lo, hi = P.CD_SCALE_BOUNDS
     grid_rows = [((), np.concatenate([[P.to_unconstrained(g, lo, hi, True)], np.zeros(width - 1)])) for g in grid]
     chi = S.chi2_total(*S.evaluate(layout, grid_rows, data, width), b.records)
@@ -665,18 +665,20 @@ class HeldoutStage:
     ranking: list
     failed: list
     winner: Optional[object]
+    fits_by_condition: dict = dataclasses.field(default_factory=dict)  # member names -> {condition: its fit there alone}
 
 
 def heldout_stage(loop: Loop, b: BaselineStage, loc: LocateStage, scr: ScreenStage) -> HeldoutStage:
     """Fit the best few on one drop condition and predict the other (:func:`._select.heldout_chi2`), then rank."""
     t = time.perf_counter()
-    heldout, heldout_channels = {}, {}
+    heldout, heldout_channels, by_condition = {}, {}, {}
     if scr.top:
         sub = [()] + scr.top
         sub_starts = [loc.layout.starts_of(scr.fits[loc.members.index(m)].theta, m) for m in sub]
-        chi2_by_key = loop.run("heldout", lambda: S.heldout_chi2(
+        chi2_by_key, fits = loop.run("heldout.fits", lambda: S.heldout_chi2(
             loc.layout, sub, b.records, b.params_by_leg, loc.width, progress=loop.progress, starts=sub_starts,
-            max_iterations=loop.max_iterations, iterations=loop.iterations, carries=b.carries))
+            max_iterations=loop.max_iterations, iterations=loop.iterations, carries=b.carries, with_fits=True))
+        by_condition = {m: {c: fits[c][j] for c in fits} for j, m in enumerate(sub)}
         gains, per_channel = S.heldout_gains(chi2_by_key)
         for key, rows in per_channel.items():
             heldout_channels[key] = {"+".join(m) or "baseline": row for m, row in zip(sub, rows)}
@@ -694,7 +696,7 @@ def heldout_stage(loop: Loop, b: BaselineStage, loc: LocateStage, scr: ScreenSta
             loop.note("heldout", "matched_not_fitted", label=s.label, delta_bic=s.delta_bic, negligible=bool(s.negligible),
                       values={k: v for k, v in s.values.items() if k != "cd_scale"})
     winner = next((s for s in ranking[1:] if s.significant), None)
-    return HeldoutStage(heldout, heldout_channels, ranking, failed, winner)
+    return HeldoutStage(heldout, heldout_channels, ranking, failed, winner, by_condition)
 
 
 @dataclasses.dataclass
@@ -798,9 +800,12 @@ class NameStage:
     std_error: dict
 
 
-def name_stage(loop: Loop, b: BaselineStage, loc: LocateStage, pair: PairStage, polish: bool) -> NameStage:
+def name_stage(loop: Loop, b: BaselineStage, loc: LocateStage, pair: PairStage, polish: bool,
+               held: Optional[HeldoutStage] = None) -> NameStage:
     """Refit the answer with each damper's discharge coefficient free relative to the first's (``polish``),
-    then its values and Gauss-Newton standard errors."""
+    then its values and standard errors; each of the effect's errors is widened by the scale factor of its
+    fits on each drop condition alone where they disagree beyond their errors (:func:`._select.condition_scale_factors`,
+    from the held-out stage's fits in ``held``)."""
     layout, width, best_fit, model = loc.layout, pair.width, pair.best_fit, pair.model
     se, values = {}, {}
     if pair.winner is None:
@@ -836,6 +841,21 @@ def name_stage(loop: Loop, b: BaselineStage, loc: LocateStage, pair: PairStage, 
             se[names[i]] = e
     loop.timings["standard errors"] = time.perf_counter() - t
     loop.note("name", "standard_errors", reduced_chi2=s2, propagated=propagated, correlated=bool(propagated and b.correlations))
+    fits = held.fits_by_condition.get(pair.best_fit.names) if held is not None else None
+    if fits:
+        t = time.perf_counter()
+        factors = loop.run("conditions", lambda: S.condition_scale_factors(
+            loc.layout, fits, b.records, b.params_by_leg, loc.width, b.carries))
+        screen_names = ["cd_scale"] + [f"{c}.{p}" for c, p in loc.layout.entries]
+        widened = {}
+        for i, row in factors.items():
+            name = screen_names[i]
+            if name in se and row["factor"] > 1.0:
+                se[name] *= row["factor"]
+                widened[name] = row
+        loop.timings["condition consistency"] = time.perf_counter() - t
+        if widened:
+            loop.note("name", "conditions_disagree", conditions=sorted(fits), widened=widened)
     return NameStage(layout, width, best_fit, model, values, se)
 
 
@@ -989,7 +1009,7 @@ def diagnose_loop(dataset, base, effects: Sequence[str], *, progress: Optional[C
     release_compiled()
     pair = pair_stage(loop, b, loc, scr, held)
     release_compiled()
-    nm = name_stage(loop, b, loc, pair, polish)
+    nm = name_stage(loop, b, loc, pair, polish, held)
     release_compiled()
     mod = model_stage(loop, b, loc, pair, nm, learn, learn_steps)
     records, n = b.records, b.records.n_residuals

@@ -35,7 +35,7 @@ import numpy as np
 
 from .. import programs
 from ..catalogue import CATALOGUE
-from ..data import long_run_covariance
+from ..data import long_run_covariance, series_covariance
 from ..optimize import CHUNK, WORKERS, levenberg_marquardt, map_chunks, stack
 from ..solver import succeeded
 from . import _problem as P
@@ -291,15 +291,23 @@ class _Linearised:
     """A member's fit linearised at its optimum: the channels at ``u`` and at ``u +- h`` along each of
     its ``kk`` coordinates (``models[0]``, then ``+h, -h`` per coordinate), the residual's Jacobian by
     central differences, ``s2 = SSR / (n - kk)``, ``a_inv = (J^T J)^+`` and the sandwich
-    ``a_inv Omega a_inv`` (``Omega`` the Newey-West long-run covariance of the scores over each series)."""
+    ``a_inv Omega a_inv`` twice: ``Omega`` the Newey-West long-run covariance of the scores over each series
+    (:func:`lsdjax.data.long_run_covariance`), and their covariance over whole series
+    (:func:`lsdjax.data.series_covariance`: correlation of any length within a record, the records
+    independent of one another); :attr:`robust_variance` is the larger of the two per coordinate."""
 
     models: list
     jac: np.ndarray
     s2: float
     a_inv: np.ndarray
     sandwich: np.ndarray
+    sandwich_series: np.ndarray
     h: float
     ok: bool  # every evaluation integrated
+
+    @property
+    def robust_variance(self) -> np.ndarray:
+        return np.maximum(np.diag(self.sandwich), np.diag(self.sandwich_series))
 
 
 def _linearised(layout: P.Layout, fit: MemberFit, data: P.Data, records: P.DropRecords, width: int, kk: int,
@@ -319,7 +327,8 @@ def _linearised(layout: P.Layout, fit: MemberFit, data: P.Data, records: P.DropR
     a_inv = np.linalg.pinv(jac.T @ jac)
     length = records.measured["accel_m_s2"].shape[-1]  # every part is (..., samples), time last
     scores = (jac * r0[:, None]).reshape(-1, length, kk)
-    return _Linearised(models, jac, s2, a_inv, a_inv @ long_run_covariance(scores) @ a_inv, h, bool(all(ok)))
+    bartlett, series = (a_inv @ omega(scores) @ a_inv for omega in (long_run_covariance, series_covariance))
+    return _Linearised(models, jac, s2, a_inv, bartlett, series, h, bool(all(ok)))
 
 
 BASELINE_PROPAGATED_MAX_RELATIVE = 0.5  # a baseline parameter known to worse than this is not propagated (linearisation)
@@ -350,7 +359,7 @@ def standard_errors(layout: P.Layout, fit: MemberFit, data: P.Data, records: P.D
     kk = int(k[0])
     lin = _linearised(layout, fit, data, records, width, kk)
     jac, s2, a_inv = lin.jac, lin.s2, lin.a_inv
-    var_u = np.maximum(s2 * np.diag(a_inv), np.diag(lin.sandwich))
+    var_u = np.maximum(s2 * np.diag(a_inv), lin.robust_variance)
     propagated = 0
     if baseline is not None:
         params_by_leg, errors, correlations = baseline
@@ -411,7 +420,7 @@ def nuisance_errors(layout: P.Layout, fit: MemberFit, data: P.Data, records: P.D
     flats = [_flat_nuisances(P.nuisance_table(m, records)) for m in lin.models[1:]]  # u + h, u - h per coordinate
     dn_du = np.stack([(flats[2 * j] - flats[2 * j + 1]) / (2 * lin.h) for j in range(kk)], axis=1)
     gn = lin.s2 * a_inv
-    widen = np.sqrt(np.maximum(np.diag(lin.sandwich) / np.maximum(np.diag(gn), 1e-300), 1.0))  # as standard_errors: the larger
+    widen = np.sqrt(np.maximum(lin.robust_variance / np.maximum(np.diag(gn), 1e-300), 1.0))  # as standard_errors: the largest
     cov_u = gn * np.outer(widen, widen)
     var = np.einsum("ia,ab,ib->i", dn_du, cov_u, dn_du)
     jobs = []
@@ -564,8 +573,9 @@ def score(fits: Sequence[MemberFit], n: int, heldout: dict, chi2_channels: Seque
 
 
 def heldout_chi2(layout, members, records: P.DropRecords, params_by_leg, width, progress=None, starts=None,
-                 max_iterations: int = 12, iterations=None, carries=()) -> dict:
-    """Fit on each condition alone, predict the others: ``{'c1->c2': [per-channel chi-square or None, per member]}``.
+                 max_iterations: int = 12, iterations=None, carries=(), with_fits: bool = False):
+    """Fit on each condition alone, predict the others: ``{'c1->c2': [per-channel chi-square or None, per member]}``
+    (with ``with_fits``, also ``{condition: [MemberFit per member]}``, the fits on each condition alone).
 
     The fits on every condition are one batch (members x conditions, each condition's records of
     one shape), so its chunks keep the cores busy however few the members.  ``None`` marks a
@@ -576,7 +586,7 @@ def heldout_chi2(layout, members, records: P.DropRecords, params_by_leg, width, 
     out = {}
     conds = records.conditions
     if len(conds) < 2:
-        return out
+        return (out, {}) if with_fits else out
     ck, state = iterations("heldout") if iterations else (None, None)
     sub = {c: records.subset([c]) for c in conds}
     on = {c: P.make_data(sub[c], params_by_leg, carries) for c in conds}
@@ -591,7 +601,48 @@ def heldout_chi2(layout, members, records: P.DropRecords, params_by_leg, width, 
             if other != c:
                 model, ok = channels(layout, fits[j * m:(j + 1) * m], on[other], width)
                 out[f"c{c}->c{other}"] = [chi2_of(m_, sub[other]) if o else None for m_, o in zip(model, ok)]
+    return (out, {c: fits[j * m:(j + 1) * m] for j, c in enumerate(conds)}) if with_fits else out
+
+
+def condition_scale_factors(layout, fits_by_condition: dict, records: P.DropRecords, params_by_leg, width,
+                            carries=()) -> dict:
+    """How far one member's fits on each drop condition alone disagree, per parameter, against their errors.
+
+    ``fits_by_condition``: condition -> the member's :class:`MemberFit` on that condition's records alone
+    (:func:`heldout_chi2` ``with_fits``).  Each fit's standard errors are :func:`standard_errors`' on its own
+    condition; per parameter (index in ``layout``'s full vector), with ``x_c +- s_c`` the values,
+
+        S = sqrt(chi2 / (C - 1)),   chi2 = sum_c (x_c - xbar)^2 / s_c^2,   xbar the weighted mean,
+
+    the scale factor of a set of measurements of one quantity (the conditions are independent tests).
+    ``S`` well above 1 says the errors leave out something the two tests do not share (slow drift the
+    free fall did not show, a model-form difference that depends on the drop height).  Returns ``{index:
+    {"values": [...], "errors": [...], "factor": S}}``; empty where a fit failed or fewer than two remain.
+    """
+    conds = [c for c, f in fits_by_condition.items() if f is not None and not f.failed]
+    if len(conds) < 2:
+        return {}
+    rows = []
+    for c in conds:
+        sub = records.subset([c])
+        se, _, _ = standard_errors(layout, fits_by_condition[c], P.make_data(sub, params_by_leg, carries), sub, width)
+        rows.append(se)
+    out = {}
+    for i in rows[0]:
+        x = np.asarray([fits_by_condition[c].theta[i] for c in conds], dtype=float)
+        e = np.asarray([r.get(i, np.nan) for r in rows], dtype=float)
+        if np.all(np.isfinite(x)) and np.all(np.isfinite(e)) and np.all(e > 0):
+            out[int(i)] = {"values": x.tolist(), "errors": e.tolist(), "factor": scale_factor(x, e)}
     return out
+
+
+def scale_factor(values, errors) -> float:
+    """``sqrt(chi2 / (n - 1))`` of ``n >= 2`` measurements ``values +- errors`` of one quantity about their
+    weighted mean: about 1 when the errors describe the scatter; for two, ``|x1 - x2| / sqrt(s1^2 + s2^2)``."""
+    x, e = np.asarray(values, dtype=float), np.asarray(errors, dtype=float)
+    w = 1.0 / e**2
+    mean = np.sum(w * x) / np.sum(w)
+    return math.sqrt(float(np.sum(w * (x - mean) ** 2)) / (x.size - 1))
 
 
 def heldout_gains(chi2_by_key: dict) -> tuple[dict, dict]:
