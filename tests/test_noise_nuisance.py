@@ -295,3 +295,26 @@ def test_the_scale_factor_of_two_conditions_is_their_difference_in_joint_errors(
     e = np.array([0.5, 1.0, 2.0, 1.5])
     f2 = [scale_factor(rng.normal(0.0, e), e) ** 2 for _ in range(4000)]
     assert abs(np.mean(f2) - 1.0) < 0.06
+
+
+def test_condition_scale_factors_compare_each_conditions_own_fit(monkeypatch):
+    """Each condition's fit against its own errors (standard_errors stubbed: it integrates the model): the factor
+    per parameter, nothing for a failed fit or one condition alone."""
+    from lsdjax.diagnose import _select as S
+
+    class Records:
+        def subset(self, conds):
+            return conds
+
+    errors = {1: {0: 0.01, 1: 2.0}, 2: {0: 0.02, 1: 0.5}}
+    monkeypatch.setattr(S, "standard_errors", lambda layout, fit, data, sub, width: (errors[sub[0]], 1.0, 0))
+    monkeypatch.setattr(S.P, "make_data", lambda sub, params, carries: None)
+
+    def fit(theta, failed=False):
+        return S.MemberFit("x", ("x",), 1, np.zeros(2), np.asarray(theta), 0.0, True, failed, 1, np.zeros(1))
+
+    out = S.condition_scale_factors(None, {1: fit([1.0, 100.0]), 2: fit([1.0, 148.0])}, Records(), {}, 2)
+    assert out[0]["factor"] == 0.0
+    assert out[1]["values"] == [100.0, 148.0] and out[1]["errors"] == [2.0, 0.5]
+    assert out[1]["factor"] == pytest.approx(48.0 / np.hypot(2.0, 0.5))
+    assert S.condition_scale_factors(None, {1: fit([1.0, 100.0]), 2: fit([1.0, 148.0], failed=True)}, Records(), {}, 2) == {}
