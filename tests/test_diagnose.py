@@ -141,8 +141,9 @@ def test_resume_reuses_checkpoints(bundled, baseline, capsys):
     (bundled / ".checkpoints" / "screen.pkl").unlink()  # as if interrupted after the screen's last iteration
     assert main(["--out", str(bundled), "--effects", EFFECTS, "--resume", "--baseline", baseline, *FAST]) == 0
     err = capsys.readouterr().err
-    assert "screen: continuing from iteration" in err and "heldout: loaded from checkpoint" in err
+    assert "screen: continuing from iteration" in err and "heldout.fits: loaded from checkpoint" in err
     assert "errors: loaded from checkpoint" in err  # the standard errors are a stage of their own
+    assert "conditions: loaded from checkpoint" in err  # so is the per-condition consistency of the winner
     after = (bundled / "diagnosis.toml").read_text()
     assert tomllib.loads(after)["finding"] == tomllib.loads(before)["finding"]
     assert tomllib.loads(after)["ranking"] == tomllib.loads(before)["ranking"]

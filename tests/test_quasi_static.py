@@ -70,6 +70,7 @@ def test_quasi_static_loop(mean_params, qs_fn):
     assert 7000.0 < f[i] < 10000.0
 
 
+@pytest.mark.slow  # one quasi-static solve compiled per damper-side candidate
 def test_evaluates_names_the_effects_that_change_the_reduced_force(mean_params):
     """QuasiStatic.evaluates is True exactly for the damper-side catalogue effects that move the reduced
     model's force over the first 20 s of compression, each at the low end of its concealment range (air release
