@@ -230,6 +230,16 @@ def noise_rms(x: Any, order: int = 2) -> float:
     return float(np.sqrt(np.mean(d * d))) / scale
 
 
+def _scores(scores, what: str) -> np.ndarray:
+    """``scores`` as a float ``(series, n, k)`` array (a ``(series, n)`` one gets ``k = 1``), or a ValueError naming ``what``."""
+    g = np.asarray(scores, dtype=np.float64)
+    if g.ndim == 2:
+        g = g[..., None]
+    if g.ndim != 3:
+        raise ValueError(f"{what}: scores must be (series, n) or (series, n, k), got shape {g.shape}")
+    return g
+
+
 def long_run_covariance(scores, bandwidth: int | None = None) -> np.ndarray:
     """Newey-West (Bartlett kernel) long-run covariance of per-sample scores, summed over series.
 
@@ -245,11 +255,7 @@ def long_run_covariance(scores, bandwidth: int | None = None) -> np.ndarray:
     whatever that correlation.  ``bandwidth`` ``L`` defaults to a quarter of the series length
     (a fixed fraction, so drift correlated over a large part of the record is reached).
     """
-    g = np.asarray(scores, dtype=np.float64)
-    if g.ndim == 2:
-        g = g[..., None]
-    if g.ndim != 3:
-        raise ValueError(f"long_run_covariance: scores must be (series, n) or (series, n, k), got shape {g.shape}")
+    g = _scores(scores, "long_run_covariance")
     n = g.shape[1]
     lag_max = max(1, n // 4 if bandwidth is None else int(bandwidth))
     if lag_max > n:
@@ -277,11 +283,7 @@ def series_covariance(scores) -> np.ndarray:
     estimate (a chi-square of about ``S`` degrees of freedom), which is why it is only ever one of
     the errors the largest is taken of.
     """
-    g = np.asarray(scores, dtype=np.float64)
-    if g.ndim == 2:
-        g = g[..., None]
-    if g.ndim != 3:
-        raise ValueError(f"series_covariance: scores must be (series, n) or (series, n, k), got shape {g.shape}")
+    g = _scores(scores, "series_covariance")
     n_series = g.shape[0]
     if n_series < 2:
         raise ValueError(f"series_covariance: needs at least 2 series, got {n_series}")
