@@ -800,6 +800,13 @@ class NameStage:
     std_error: dict
 
 
+def parameter_names(layout, legs) -> list[str]:
+    """The report's name of each entry of ``layout``'s full parameter vector: ``"cd_scale"``, ``"effect.parameter"``,
+    then ``"cd_factor_damper_D"`` for the legs after the first whose discharge coefficient has a factor of its own."""
+    return (["cd_scale"] + [f"{c}.{p}" for c, p in layout.entries]
+            + [f"cd_factor_damper_{d}" for d in legs[1:1 + layout.leg_cd]])
+
+
 def name_stage(loop: Loop, b: BaselineStage, loc: LocateStage, pair: PairStage, polish: bool,
                held: Optional[HeldoutStage] = None) -> NameStage:
     """Refit the answer with each damper's discharge coefficient free relative to the first's (``polish``),
@@ -833,8 +840,7 @@ def name_stage(loop: Loop, b: BaselineStage, loc: LocateStage, pair: PairStage, 
     se_idx, s2, propagated = loop.run("errors", lambda: S.standard_errors(
         layout, best_fit, loc.data, b.records, width,
         baseline=(b.params_by_leg, b.errors, b.correlations) if b.errors else None))
-    names = (["cd_scale"] + [f"{c}.{p}" for c, p in layout.entries]
-             + [f"cd_factor_damper_{d}" for d in legs[1:1 + layout.leg_cd]])
+    names = parameter_names(layout, legs)
     for i, e in se_idx.items():
         if i < len(names):
             values[names[i]] = float(best_fit.theta[i])
@@ -846,7 +852,7 @@ def name_stage(loop: Loop, b: BaselineStage, loc: LocateStage, pair: PairStage, 
         t = time.perf_counter()
         factors = loop.run("conditions", lambda: S.condition_scale_factors(
             loc.layout, fits, b.records, b.params_by_leg, loc.width, b.carries))
-        screen_names = ["cd_scale"] + [f"{c}.{p}" for c, p in loc.layout.entries]
+        screen_names = parameter_names(loc.layout, legs)
         widened = {}
         for i, row in factors.items():
             name = screen_names[i]

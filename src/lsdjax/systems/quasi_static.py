@@ -85,8 +85,9 @@ class QuasiStatic(eqx.Module):
     speed_m_s: float = QS_SPEED_M_S
     amplitude_m: float = QS_AMPLITUDE_M
 
-    # the ports this reduced form evaluates: forces added to the damper's, and the chambers' compliances
-    EVALUATED_PORTS = ("damper_force_N", "friction_force_N", "chamber_compliance1_m3_Pa", "chamber_compliance2_m3_Pa")
+    # the ports this reduced form evaluates: the chambers' compliances, and forces added to the damper's
+    COMPLIANCE_PORTS = ("chamber_compliance1_m3_Pa", "chamber_compliance2_m3_Pa")
+    EVALUATED_PORTS = COMPLIANCE_PORTS + ("damper_force_N", "friction_force_N")
 
     @classmethod
     def evaluates(cls, effect) -> bool:
@@ -114,7 +115,7 @@ class QuasiStatic(eqx.Module):
         (air content, viscosity, discharge coefficient, orifice resistance) act on nothing in this
         reduced form, whose orifice loss is below 1 Pa and whose air content is the nominal one.
         """
-        if not any("chamber_compliance1_m3_Pa" in e.ports or "chamber_compliance2_m3_Pa" in e.ports for e in self.model.effects):
+        if not any(port in self.COMPLIANCE_PORTS for e in self.model.effects for port in e.ports):
             return 0.0  # the paper's model: no extra work in the vector field
         c = params.constants
         a1, a2 = chambers.piston_areas(c.cylinder_diameter_m, c.rod_diameter_m)
