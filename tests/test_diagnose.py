@@ -143,7 +143,7 @@ def test_resume_reuses_checkpoints(bundled, baseline, capsys):
     err = capsys.readouterr().err
     assert "screen: continuing from iteration" in err and "heldout.fits: loaded from checkpoint" in err
     assert "errors: loaded from checkpoint" in err  # the standard errors are a stage of their own
-    assert "conditions: loaded from checkpoint" in err  # so is the per-condition consistency of the winner
+    assert "units: loaded from checkpoint" in err  # so is the winner's consistency over conditions and dampers
     after = (bundled / "diagnosis.toml").read_text()
     assert tomllib.loads(after)["finding"] == tomllib.loads(before)["finding"]
     assert tomllib.loads(after)["ranking"] == tomllib.loads(before)["ranking"]

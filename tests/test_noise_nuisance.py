@@ -279,6 +279,21 @@ def test_free_fall_offsets_recover_added_zeros(bundled):
     assert sum(o.significant for o in base) <= 1
 
 
+def test_one_legs_records_weigh_only_its_series(bundled):
+    """A fit to one damper's drops: the same arrays (the same compiled programs), every other series weighted 0."""
+    from lsdjax.diagnose._problem import drop_records
+
+    records = drop_records(bundled, [1, 2, 3, 4])
+    one = records.one_leg(3)
+    assert one.legs == records.legs and one.conditions == records.conditions
+    for ch in ("stroke_m", "main_force_N", "aux_force_N"):
+        assert one.measured[ch] is records.measured[ch] and one.filters[ch] is records.filters[ch]
+        assert np.array_equal(one.weight[ch][:, 2], records.weight[ch][:, 2]) and np.all(records.weight[ch][:, 2] > 0)
+        assert np.all(np.delete(one.weight[ch], 2, axis=1) == 0)
+    assert np.all(records.weight["accel_m_s2"] > 0) and np.all(one.weight["accel_m_s2"] == 0)
+    assert one.n_residuals == 3 * len(records.conditions) * len(records.time_s)
+
+
 def test_channel_noise_round_trips_to_a_dict():
     m = ChannelNoise(sigma=2.0, ar=(1.0, -0.5), total_rms=2.3, n_quiet=900)
     d = m.to_dict()
@@ -297,24 +312,90 @@ def test_the_scale_factor_of_two_conditions_is_their_difference_in_joint_errors(
     assert abs(np.mean(f2) - 1.0) < 0.06
 
 
-def test_condition_scale_factors_compare_each_conditions_own_fit(monkeypatch):
-    """Each condition's fit against its own errors (standard_errors stubbed: it integrates the model): the factor
-    per parameter, nothing for a failed fit or one condition alone."""
+class _Layout:
+    """Two parameters: a Cd scale in [0.8, 1.25] (log) and a rate in [0, 200] (linear)."""
+
+    def bounds(self, i):
+        return (0.8, 1.25, True) if i == 0 else (0.0, 200.0, False)
+
+    def starts_of(self, theta, names):
+        return {"theta": list(theta)}
+
+
+class _Records:
+    """Stands for DropRecords: a subset or one leg is only its key (condition, damper or None)."""
+
+    def __init__(self, legs, key=None):
+        self.legs, self.key = legs, key
+
+    def subset(self, conds):
+        return _Records(self.legs, (conds[0], None))
+
+    def one_leg(self, leg):
+        return _Records(self.legs, (self.key[0], leg))
+
+
+def _fit(theta, failed=False):
     from lsdjax.diagnose import _select as S
 
-    class Records:
-        def subset(self, conds):
-            return conds
+    return S.MemberFit("x", ("x",), 1, np.zeros(2), np.asarray(theta, dtype=float), 0.0, True, failed, 1, np.zeros(1))
 
-    errors = {1: {0: 0.01, 1: 2.0}, 2: {0: 0.02, 1: 0.5}}
-    monkeypatch.setattr(S, "standard_errors", lambda layout, fit, data, sub, width: (errors[sub[0]], 1.0, 0))
-    monkeypatch.setattr(S.P, "make_data", lambda sub, params, carries: None)
 
-    def fit(theta, failed=False):
-        return S.MemberFit("x", ("x",), 1, np.zeros(2), np.asarray(theta), 0.0, True, failed, 1, np.zeros(1))
+def _stub_units(monkeypatch, errors, leg_values=None):
+    """standard_errors, make_data and fit_members stubbed (they integrate the model): each unit's errors are
+    ``errors[key]``, a leg unit's fitted rate ``leg_values[key]`` (None: its fit failed)."""
+    from lsdjax.diagnose import _select as S
 
-    out = S.condition_scale_factors(None, {1: fit([1.0, 100.0]), 2: fit([1.0, 148.0])}, Records(), {}, 2)
+    monkeypatch.setattr(S, "standard_errors", lambda layout, fit, data, rec, width: (errors[data], 1.0, 0))
+    monkeypatch.setattr(S.P, "make_data", lambda rec, params, carries: rec.key)
+    calls = []
+
+    def fit_members(layout, members, datas, **kw):
+        calls.append(datas)
+        return [_fit([1.0, leg_values[d] or 0.0], failed=leg_values[d] is None) for d in datas]
+
+    monkeypatch.setattr(S, "fit_members", fit_members)
+    return calls
+
+
+def test_unit_scale_factors_of_the_conditions_where_one_damper(monkeypatch):
+    """One damper: the units are the conditions, each fit against its own errors; a failed fit or a value at a
+    bound leaves fewer than two units, so no factor."""
+    from lsdjax.diagnose import _select as S
+
+    errors = {(1, None): {0: 0.01, 1: 2.0}, (2, None): {0: 0.02, 1: 0.5}}
+    calls = _stub_units(monkeypatch, errors)
+    out = S.unit_scale_factors(_Layout(), {1: _fit([1.0, 100.0]), 2: _fit([1.0, 148.0])}, _Records([1]), {}, 2)
+    assert not calls  # one damper: nothing refitted
     assert out[0]["factor"] == 0.0
+    assert out[1]["units"] == [(1, None), (2, None)] and out[1]["left_out"] == []
     assert out[1]["values"] == [100.0, 148.0] and out[1]["errors"] == [2.0, 0.5]
     assert out[1]["factor"] == pytest.approx(48.0 / np.hypot(2.0, 0.5))
-    assert S.condition_scale_factors(None, {1: fit([1.0, 100.0]), 2: fit([1.0, 148.0], failed=True)}, Records(), {}, 2) == {}
+    assert S.unit_scale_factors(_Layout(), {1: _fit([1.0, 100.0]), 2: _fit([1.0, 148.0], failed=True)}, _Records([1]), {}, 2) == {}
+    out = S.unit_scale_factors(_Layout(), {1: _fit([1.0, 100.0]), 2: _fit([1.0, 199.9])}, _Records([1]), {}, 2)
+    assert 1 not in out and 0 in out  # 199.9 is within 0.25 % of the range from the bound 200
+
+
+def test_unit_scale_factors_refit_each_condition_and_damper(monkeypatch):
+    """Two dampers, two conditions: four units refitted; one at a bound is left out and named; with fewer than
+    three usable units the conditions stand; a member carrying the quasi-static tests keeps the conditions."""
+    from lsdjax.diagnose import _select as S
+
+    errors = {(1, None): {1: 2.0}, (2, None): {1: 0.5}, (1, 1): {1: 1.0}, (1, 2): {1: 1.0}, (2, 1): {1: 2.0}, (2, 2): {1: 1.0}}
+    values = {(1, 1): 100.0, (1, 2): 104.0, (2, 1): 96.0, (2, 2): 199.9}
+    conds = {1: _fit([1.0, 100.0]), 2: _fit([1.0, 148.0])}
+    calls = _stub_units(monkeypatch, errors, values)
+    out = S.unit_scale_factors(_Layout(), conds, _Records([1, 2]), {}, 2)
+    assert calls == [[(1, 1), (1, 2), (2, 1), (2, 2)]]
+    assert out[1]["units"] == [(1, 1), (1, 2), (2, 1)] and out[1]["left_out"] == [(2, 2)]
+    assert out[1]["factor"] == pytest.approx(S.scale_factor([100.0, 104.0, 96.0], [1.0, 1.0, 2.0]), rel=1e-12)
+    values[(1, 2)] = None  # a failed unit: two usable left, the conditions stand
+    out = S.unit_scale_factors(_Layout(), conds, _Records([1, 2]), {}, 2)
+    assert out[1]["units"] == [(1, None), (2, None)]
+
+    class Carry:
+        candidate = "x"  # the member's own candidate carries the quasi-static tests: every damper shares them
+
+    calls.clear()
+    out = S.unit_scale_factors(_Layout(), conds, _Records([1, 2]), {}, 2, carries=[Carry()])
+    assert not calls and out[1]["units"] == [(1, None), (2, None)]

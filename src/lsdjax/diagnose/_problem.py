@@ -67,6 +67,18 @@ class DropRecords:
                            pick(self.measured), pick(self.sigma), pick(self.weight), pick(self.filters), self.noise,
                            self.nuisances)
 
+    def one_leg(self, leg: int) -> "DropRecords":
+        """The records of damper ``leg`` alone: every other damper's series and the body acceleration (its
+        model is the mean of every leg's; one leg cannot stand for it) weighted 0.  The arrays keep their
+        shapes, so the programs compiled for these records serve a fit to one leg too."""
+        j = self.legs.index(leg)
+        weight = {}
+        for ch, w in self.weight.items():
+            weight[ch] = np.zeros_like(w)
+            if ch != "accel_m_s2":
+                weight[ch][:, j] = w[:, j]
+        return dataclasses.replace(self, weight=weight)
+
     @property
     def n_residuals(self) -> int:
         return int(sum(self.n_channel.values()))

@@ -125,13 +125,24 @@ def word(note) -> str:
         return (f"standard errors scaled by the winner's reduced chi-square {v['reduced_chi2']:.3f}; statistical only, and "
                 "conditional on the baseline damper sets (whose own errors they do not carry: identified here, or given "
                 "without errors).")
-    if k == "conditions_disagree":
-        parts = "; ".join(
-            f"{name}: " + ", ".join(f"{x:.5g} +- {e:.2g} (c{c})" for c, x, e in zip(v["conditions"], row["values"], row["errors"]))
-            + f", scale factor {row['factor']:.2f}" for name, row in v["widened"].items())
-        return ("fitted on each drop condition alone, the effect's parameters disagree beyond their errors (" + parts
-                + "): the two tests do not share something the errors leave out (drift slower than the free fall, a "
-                "model-form difference that depends on the drop height), so those errors are widened by the scale factor.")
+    if k == "units_disagree":
+        def unit(key):
+            c, leg = key
+            return f"c{c}" if leg is None else f"c{c} d{leg}"
+
+        def row_text(name, row):
+            fits = ", ".join(f"{x:.5g} +- {e:.2g} ({unit(u)})" for u, x, e in zip(row["units"], row["values"], row["errors"]))
+            left = (f"; left out at a bound: {', '.join(unit(u) for u in row['left_out'])}" if row.get("left_out") else "")
+            return f"{name}: {fits}{left}; scale factor {row['factor']:.2f} over {len(row['units'])} fits"
+
+        by_leg = any(u[1] is not None for row in v["widened"].values() for u in row["units"])
+        parts = "; ".join(row_text(name, row) for name, row in v["widened"].items())
+        return (("fitted on each drop condition and damper alone (c: condition, d: damper)" if by_leg else
+                 "fitted on each drop condition alone")
+                + ", the effect's parameters disagree beyond their errors (" + parts
+                + "): the tests do not share something the errors leave out (drift slower than the free fall, a "
+                "model-form difference that depends on the drop height or the damper), so those errors are widened "
+                "by the scale factor.")
     if k == "finding_reexamined":
         return (f"{v['finding']} re-examined beside the term found beyond the catalogue: chi2/N {v['chi2_per_sample_with']:.4f} "
                 f"with both ({', '.join(v.get('terms_with', []))}), {v['chi2_per_sample_alone']:.4f} with the term alone on the "

@@ -811,8 +811,8 @@ def name_stage(loop: Loop, b: BaselineStage, loc: LocateStage, pair: PairStage, 
                held: Optional[HeldoutStage] = None) -> NameStage:
     """Refit the answer with each damper's discharge coefficient free relative to the first's (``polish``),
     then its values and standard errors; each of the effect's errors is widened by the scale factor of its
-    fits on each drop condition alone where they disagree beyond their errors (:func:`._select.condition_scale_factors`,
-    from the held-out stage's fits in ``held``)."""
+    fits on each drop condition and damper alone where they disagree beyond their errors
+    (:func:`._select.unit_scale_factors`, started from the held-out stage's fits in ``held``)."""
     layout, width, best_fit, model = loc.layout, pair.width, pair.best_fit, pair.model
     se, values = {}, {}
     if pair.winner is None:
@@ -850,8 +850,8 @@ def name_stage(loop: Loop, b: BaselineStage, loc: LocateStage, pair: PairStage, 
     fits = held.fits_by_condition.get(pair.best_fit.names) if held is not None else None
     if fits:
         t = time.perf_counter()
-        factors = loop.run("conditions", lambda: S.condition_scale_factors(
-            loc.layout, fits, b.records, b.params_by_leg, loc.width, b.carries))
+        factors = loop.run("units", lambda: S.unit_scale_factors(
+            loc.layout, fits, b.records, b.params_by_leg, loc.width, b.carries, loop.max_iterations))
         screen_names = parameter_names(loc.layout, legs)
         widened = {}
         for i, row in factors.items():
@@ -859,9 +859,9 @@ def name_stage(loop: Loop, b: BaselineStage, loc: LocateStage, pair: PairStage, 
             if name in se and row["factor"] > 1.0:
                 se[name] *= row["factor"]
                 widened[name] = row
-        loop.timings["condition consistency"] = time.perf_counter() - t
+        loop.timings["unit consistency"] = time.perf_counter() - t
         if widened:
-            loop.note("name", "conditions_disagree", conditions=sorted(fits), widened=widened)
+            loop.note("name", "units_disagree", widened=widened)
     return NameStage(layout, width, best_fit, model, values, se)
 
 

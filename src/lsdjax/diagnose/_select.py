@@ -323,7 +323,7 @@ def _linearised(layout: P.Layout, fit: MemberFit, data: P.Data, records: P.DropR
     rows = [_residual_np(m, records) for m in models]
     r0 = rows[0]
     jac = np.stack([(rows[1 + 2 * j] - rows[2 + 2 * j]) / (2 * h) for j in range(kk)], axis=1)
-    s2 = float(np.sum(r0 * r0) / max(r0.size - kk, 1))
+    s2 = float(np.sum(r0 * r0) / max(records.n_residuals - kk, 1))  # the recorded samples only: a missing channel's rows are 0
     a_inv = np.linalg.pinv(jac.T @ jac)
     length = records.measured["accel_m_s2"].shape[-1]  # every part is (..., samples), time last
     scores = (jac * r0[:, None]).reshape(-1, length, kk)
@@ -604,35 +604,80 @@ def heldout_chi2(layout, members, records: P.DropRecords, params_by_leg, width, 
     return (out, {c: fits[j * m:(j + 1) * m] for j, c in enumerate(conds)}) if with_fits else out
 
 
-def condition_scale_factors(layout, fits_by_condition: dict, records: P.DropRecords, params_by_leg, width,
-                            carries=()) -> dict:
-    """How far one member's fits on each drop condition alone disagree, per parameter, against their errors.
+AT_BOUND_FRACTION = 2.5e-3  # a unit's value this close to a bound (of the range; in logs for a log-scaled one) is left out
+
+
+def _near_bound(layout: P.Layout, i: int, x: float) -> bool:
+    """Whether ``x`` (the full vector's entry ``i``) lies within :data:`AT_BOUND_FRACTION` of the range from a
+    bound: there the fit's bounded coordinate flattens, and an error mapped through it is the map's, not the data's."""
+    lo, hi, log = layout.bounds(i)
+    if log:
+        x, lo, hi = math.log(max(x, 1e-300)), math.log(lo), math.log(hi)
+    f = (x - lo) / (hi - lo)
+    return not AT_BOUND_FRACTION < f < 1.0 - AT_BOUND_FRACTION
+
+
+def unit_scale_factors(layout, fits_by_condition: dict, records: P.DropRecords, params_by_leg, width, carries=(),
+                       max_iterations: int = 12) -> dict:
+    """How far one member's fits on independent parts of the campaign disagree, per parameter, against their errors.
 
     ``fits_by_condition``: condition -> the member's :class:`MemberFit` on that condition's records alone
-    (:func:`heldout_chi2` ``with_fits``).  Each fit's standard errors are :func:`standard_errors`' on its own
-    condition; per parameter (index in ``layout``'s full vector), with ``x_c +- s_c`` the values,
+    (:func:`heldout_chi2` ``with_fits``).  The units are the drops of each (condition, damper): the dampers
+    are separate struts with their own transducers, the conditions separate tests.  The member is refitted on
+    each unit alone (its stroke and forces; the body acceleration, every leg's together, left out:
+    :meth:`._problem.DropRecords.one_leg`, whose records keep the condition's shapes, so the held-out fits'
+    programs serve), started from its condition's fit, ``max_iterations`` iterations, one batch.  Where that cannot be (one damper; a
+    member that frees a candidate carrying the quasi-static tests along, whose chi-square every damper
+    shares) or leaves fewer than three usable units of a parameter, the units are the conditions.  Each
+    unit's standard errors are :func:`standard_errors`' on its own records; per parameter (index in
+    ``layout``'s full vector), with ``x_k +- s_k`` the values,
 
-        S = sqrt(chi2 / (C - 1)),   chi2 = sum_c (x_c - xbar)^2 / s_c^2,   xbar the weighted mean,
+        S = sqrt(chi2 / (K - 1)),   chi2 = sum_k (x_k - xbar)^2 / s_k^2,   xbar the weighted mean,
 
-    the scale factor of a set of measurements of one quantity (the conditions are independent tests).
-    ``S`` well above 1 says the errors leave out something the two tests do not share (slow drift the
-    free fall did not show, a model-form difference that depends on the drop height).  Returns ``{index:
-    {"values": [...], "errors": [...], "factor": S}}``; empty where a fit failed or fewer than two remain.
+    the scale factor of a set of measurements of one quantity.  ``S`` well above 1 says the errors leave out
+    something the units do not share (slow drift the free fall did not show, a model-form difference that
+    depends on the drop height or the damper).  A unit whose fit failed, whose error is not finite, or whose
+    value lies at a bound (:data:`AT_BOUND_FRACTION`) is left out of that parameter.  Returns ``{index:
+    {"units": [(condition, damper or None), ...], "values", "errors", "factor": S, "left_out": [unit, ...]}}``;
+    empty where a condition's fit failed or fewer than two conditions remain.
     """
     conds = [c for c, f in fits_by_condition.items() if f is not None and not f.failed]
     if len(conds) < 2:
         return {}
-    rows = []
-    for c in conds:
-        sub = records.subset([c])
-        se, _, _ = standard_errors(layout, fits_by_condition[c], P.make_data(sub, params_by_leg, carries), sub, width)
-        rows.append(se)
+    names = fits_by_condition[conds[0]].names
+    subs = {c: records.subset([c]) for c in conds}
+    units = [((c, None), fits_by_condition[c], subs[c], P.make_data(subs[c], params_by_leg, carries)) for c in conds]
+    rows = _unit_rows(layout, units, width)
+    carried = any(c.candidate in names for c in carries)
+    if len(records.legs) > 1 and not carried:
+        keys, recs, starts = [], [], []
+        for c in conds:
+            for leg in records.legs:
+                keys.append((c, leg))
+                recs.append(subs[c].one_leg(leg))
+                starts.append(layout.starts_of(fits_by_condition[c].theta, names))
+        datas = [P.make_data(r, params_by_leg, carries) for r in recs]
+        fits = fit_members(layout, [names] * len(keys), datas, width=width, starts=starts, max_iterations=max_iterations,
+                           tol=RANK_TOL)
+        by_leg = _unit_rows(layout, list(zip(keys, fits, recs, datas)), width)
+        rows.update({i: row for i, row in by_leg.items() if len(row["units"]) >= 3})
+    return rows
+
+
+def _unit_rows(layout, units, width) -> dict:
+    """:func:`unit_scale_factors`' rows from ``units``, ``[(key, MemberFit, DropRecords, Data), ...]``."""
+    good = [(key, f, standard_errors(layout, f, data, rec, width)[0]) for key, f, rec, data in units if not f.failed]
     out = {}
-    for i in rows[0]:
-        x = np.asarray([fits_by_condition[c].theta[i] for c in conds], dtype=float)
-        e = np.asarray([r.get(i, np.nan) for r in rows], dtype=float)
-        if np.all(np.isfinite(x)) and np.all(np.isfinite(e)) and np.all(e > 0):
-            out[int(i)] = {"values": x.tolist(), "errors": e.tolist(), "factor": scale_factor(x, e)}
+    for i in (good[0][2] if good else {}):
+        keep, left = [], []
+        for key, f, se in good:
+            x, e = float(f.theta[i]), se.get(i, math.nan)
+            usable = math.isfinite(x) and math.isfinite(e) and e > 0
+            (keep if usable and not _near_bound(layout, i, x) else left).append((key, x, e))
+        if len(keep) >= 2:
+            x, e = np.asarray([k[1] for k in keep]), np.asarray([k[2] for k in keep])
+            out[int(i)] = {"units": [k[0] for k in keep], "values": x.tolist(), "errors": e.tolist(),
+                           "factor": scale_factor(x, e), "left_out": [k[0] for k in left]}
     return out
 
 
