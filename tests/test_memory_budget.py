@@ -36,3 +36,22 @@ def test_an_unreadable_budget_is_refused_by_name(monkeypatch):
         _run.memory_budget_gb()
     monkeypatch.delenv("LSDJAX_MEMORY_BUDGET_GB")
     assert _run.memory_budget_gb() == _run.MEMORY_BUDGET_GB
+
+
+def test_the_heap_cap_is_read_from_the_environment_and_refused_by_name(monkeypatch):
+    import platform
+
+    from lsdjax import _heap
+
+    monkeypatch.delenv("LSDJAX_MALLOC_ARENAS", raising=False)
+    assert _heap.arena_cap() == _heap.MALLOC_ARENAS
+    monkeypatch.setenv("LSDJAX_MALLOC_ARENAS", "0")
+    assert _heap.arena_cap() == 0 and _heap.limit_arenas() is False  # 0: glibc's default left alone
+    monkeypatch.setenv("LSDJAX_MALLOC_ARENAS", "16")
+    glibc = platform.system() == "Linux" and platform.libc_ver()[0] == "glibc"
+    assert _heap.limit_arenas() is glibc  # mallopt accepts the cap where there is glibc
+    assert isinstance(_heap.trim(), bool)
+    for bad, needle in (("two", "whole number of arenas"), ("-1", ">= 0")):
+        monkeypatch.setenv("LSDJAX_MALLOC_ARENAS", bad)
+        with pytest.raises(LsdjaxError, match=needle):
+            _heap.arena_cap()

@@ -15,6 +15,7 @@ from typing import Optional, Sequence, Union
 
 import numpy as np
 
+from .._heap import limit_arenas
 from ..catalogue import CATALOGUE, parse_effects
 from ..errors import LsdjaxError, check_folder
 from ..params import IDENTIFIED, ParameterSet
@@ -191,6 +192,7 @@ def diagnose(dataset, *, effects: Union[str, Sequence[str]] = "all", baseline=No
     """
     check_options(max_iterations=max_iterations, learn=learn, learn_steps=learn_steps)
     memory_budget_gb()  # a malformed $LSDJAX_MEMORY_BUDGET_GB fails here, before any work
+    limit_arenas()  # the C heap's arenas capped: stage after stage, each thread's own arena kept its high-water mark
     for key, value in (("offsets", offsets), ("gains", gains)):
         if not isinstance(value, bool):
             raise LsdjaxError(f"{key} {value!r}: expected True or False")

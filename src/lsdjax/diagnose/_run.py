@@ -20,6 +20,7 @@ import jax
 import numpy as np
 
 from ..catalogue import CATALOGUE, Evidence
+from .._heap import trim
 from ..errors import LsdjaxError
 from ..params import DamperParams
 from . import _carry as C
@@ -414,6 +415,7 @@ def release_compiled() -> bool:
     if rss is not None and rss <= memory_budget_gb():
         return False
     jax.clear_caches()
+    trim()  # what the programs held goes back to the system, not only to the allocator
     return True
 
 
