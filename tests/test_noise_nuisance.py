@@ -399,3 +399,17 @@ def test_unit_scale_factors_refit_each_condition_and_damper(monkeypatch):
     calls.clear()
     out = S.unit_scale_factors(_Layout(), conds, _Records([1, 2]), {}, 2, carries=[Carry()])
     assert not calls and out[1]["units"] == [(1, None), (2, None)]
+
+
+def test_the_units_note_names_every_unit_the_left_out_and_the_factor():
+    from lsdjax.diagnose._run import Note
+
+    row = {"units": [(1, 1), (1, 2), (2, 1)], "values": [100.0, 104.2, 96.0], "errors": [1.0, 1.1, 2.0], "factor": 2.31,
+           "left_out": [(2, 2)]}
+    text = str(Note("name", "units_disagree", {"widened": {"air_release.rate_per_s": row}}))
+    assert "each drop condition and damper alone" in text
+    assert "104.2 +- 1.1 (c1 d2)" in text and "96 +- 2 (c2 d1)" in text
+    assert "left out at a bound: c2 d2" in text and "scale factor 2.31 over 3 fits" in text
+    row = dict(row, units=[(1, None), (2, None)], values=[100.0, 104.2], errors=[1.0, 1.1], left_out=[])
+    text = str(Note("name", "units_disagree", {"widened": {"air_release.rate_per_s": row}}))
+    assert "each drop condition alone" in text and "(c2)" in text and "left out" not in text
