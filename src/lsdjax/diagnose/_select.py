@@ -327,6 +327,7 @@ def _linearised(layout: P.Layout, fit: MemberFit, data: P.Data, records: P.DropR
     a_inv = np.linalg.pinv(jac.T @ jac)
     length = records.measured["accel_m_s2"].shape[-1]  # every part is (..., samples), time last
     scores = (jac * r0[:, None]).reshape(-1, length, kk)
+    scores = scores[np.any(scores != 0.0, axis=(1, 2))]  # a series weighted 0 (missing, or another leg's) is none
     bartlett, series = (a_inv @ omega(scores) @ a_inv for omega in (long_run_covariance, series_covariance))
     return _Linearised(models, jac, s2, a_inv, bartlett, series, h, bool(all(ok)))
 
