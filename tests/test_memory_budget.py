@@ -51,7 +51,7 @@ def test_the_heap_cap_is_read_from_the_environment_and_refused_by_name(monkeypat
     glibc = platform.system() == "Linux" and platform.libc_ver()[0] == "glibc"
     assert _heap.limit_arenas() is glibc  # mallopt accepts the cap where there is glibc
     assert isinstance(_heap.trim(), bool)
-    for bad, needle in (("two", "whole number of arenas"), ("-1", ">= 0")):
+    for bad, needle in (("two", "whole number of arenas"), ("-1", ">= 0"), ("2.5", "whole number")):
         monkeypatch.setenv("LSDJAX_MALLOC_ARENAS", bad)
         with pytest.raises(LsdjaxError, match=needle):
             _heap.arena_cap()

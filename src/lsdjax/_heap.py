@@ -28,18 +28,24 @@ def _libc() -> Optional[ctypes.CDLL]:
     return libc if hasattr(libc, "mallopt") and hasattr(libc, "malloc_trim") else None
 
 
-def arena_cap() -> int:
-    """The cap: ``$LSDJAX_MALLOC_ARENAS`` (an integer; ``0``: leave glibc's default) or :data:`MALLOC_ARENAS`."""
-    text = os.environ.get("LSDJAX_MALLOC_ARENAS", "")
+def env_number(name: str, default, convert=float, what: str = "a number"):
+    """``$name`` read with ``convert`` (``default`` where unset or empty); a malformed or negative value
+    is refused by name (the memory settings a diagnosis reads from its environment)."""
+    text = os.environ.get(name, "")
     if not text:
-        return MALLOC_ARENAS
+        return default
     try:
-        value = int(text)
+        value = convert(text)
     except ValueError:
-        raise LsdjaxError(f"LSDJAX_MALLOC_ARENAS={text!r}: expected a whole number of arenas (0: glibc's default)") from None
-    if value < 0:
-        raise LsdjaxError(f"LSDJAX_MALLOC_ARENAS={text!r}: expected a whole number >= 0")
+        raise LsdjaxError(f"{name}={text!r}: expected {what}") from None
+    if not value >= 0:
+        raise LsdjaxError(f"{name}={text!r}: expected {what} >= 0")
     return value
+
+
+def arena_cap() -> int:
+    """The cap: ``$LSDJAX_MALLOC_ARENAS`` (a whole number; ``0``: leave glibc's default) or :data:`MALLOC_ARENAS`."""
+    return env_number("LSDJAX_MALLOC_ARENAS", MALLOC_ARENAS, int, "a whole number of arenas (0: glibc's default)")
 
 
 def limit_arenas() -> bool:

@@ -20,7 +20,7 @@ import jax
 import numpy as np
 
 from ..catalogue import CATALOGUE, Evidence
-from .._heap import trim
+from .._heap import env_number, trim
 from ..errors import LsdjaxError
 from ..params import DamperParams
 from . import _carry as C
@@ -385,18 +385,7 @@ def resident_gb() -> Optional[float]:
 def memory_budget_gb() -> float:
     """The resident set (GB) above which :func:`release_compiled` releases: ``$LSDJAX_MEMORY_BUDGET_GB`` or
     :data:`MEMORY_BUDGET_GB`."""
-    import os
-
-    text = os.environ.get("LSDJAX_MEMORY_BUDGET_GB", "")
-    if not text:
-        return MEMORY_BUDGET_GB
-    try:
-        value = float(text)
-    except ValueError:
-        raise LsdjaxError(f"LSDJAX_MEMORY_BUDGET_GB={text!r}: expected a number of GB") from None
-    if not value >= 0:
-        raise LsdjaxError(f"LSDJAX_MEMORY_BUDGET_GB={text!r}: expected a number of GB >= 0")
-    return value
+    return env_number("LSDJAX_MEMORY_BUDGET_GB", MEMORY_BUDGET_GB, float, "a number of GB")
 
 
 def release_compiled() -> bool:
