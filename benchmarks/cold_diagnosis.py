@@ -58,7 +58,10 @@ def main():
     import jax
 
     import lsdjax as L
+    from lsdjax import _heap
     from lsdjax._cli import enable_compilation_cache
+
+    _heap.limit_arenas()  # as a python -m lsdjax command does on import, before any thread allocates (lsdjax._x64)
 
     stage = ["setup"]
     spans, peak, began = {}, collections.defaultdict(float), [time.perf_counter()]
@@ -109,7 +112,7 @@ def main():
     print(f"\n- machine: {describe()}; jax {jax.__version__}; {date.today()}")
     print(f"- command: python benchmarks/cold_diagnosis.py --out DIR --seed {args.seed} --conceal {args.conceal} "
           f"--effects {args.effects} --learn {args.learn}{' --warm' if args.warm else ''}")
-    print(f"- answer: {d.finding}; wall {wall:.1f} s; peak RSS {rss_gb:.2f} GB")
+    print(f"- answer: {d.finding}; wall {wall:.1f} s; peak RSS {rss_gb:.2f} GB; malloc arenas capped at {_heap.arena_cap()} (0: glibc default)")
     print("\n| stage (checkpoint name) | wall s | tracing s | lowering s | XLA compile s | peak RSS GB |")
     print("|---|---|---|---|---|---|")
     tot = collections.Counter()

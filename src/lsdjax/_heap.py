@@ -6,6 +6,12 @@ an arena of its own (up to eight per core), keeping what is freed in it for late
 compiles and runs many programs, stage after stage, so holds the high-water mark of every arena: a new
 campaign's diagnosis peaked at 3.1-3.2 GB and never went below it.  With two arenas it peaked at
 2.5 GB (benchmarks/RESULTS.md, twenty-first session).  Elsewhere than glibc both calls do nothing.
+
+glibc fixes its limit on arenas when a second thread first allocates, so a cap set later changes
+nothing: a ``python -m lsdjax...`` process sets it on importing lsdjax, before JAX starts its
+threads (:mod:`lsdjax._x64`); :func:`lsdjax.diagnose` sets it too, which holds in a process that
+has not yet run JAX.  Elsewhere (a notebook), ``MALLOC_ARENA_MAX=2`` in the environment before
+Python starts does the same.
 """
 
 from __future__ import annotations
@@ -51,8 +57,9 @@ def arena_cap() -> int:
 def limit_arenas() -> bool:
     """Cap glibc's malloc arenas at :func:`arena_cap` for the rest of the process (``mallopt(M_ARENA_MAX)``).
 
-    Arenas already made are kept; no new one is made beyond the cap, so threads share them.  Returns
-    whether a cap was set (False with a cap of 0, or without glibc)."""
+    Arenas already made are kept; no new one is made beyond the cap, so threads share them (once a
+    second thread has allocated, glibc has fixed its limit and this changes nothing).  Returns whether
+    glibc took the cap (False with a cap of 0, or without glibc)."""
     cap = arena_cap()
     libc = _libc()
     if cap == 0 or libc is None:

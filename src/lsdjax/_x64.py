@@ -10,6 +10,8 @@
   finiteness of its outputs and raises :class:`lsdjax.SolverError` naming the run, so nothing
   fails silently.  A library user who wants the cache sets the variable before importing
   lsdjax (see :func:`lsdjax.enable_compilation_cache`).
+* In such a process too, glibc's malloc arenas capped (:mod:`lsdjax._heap`), before JAX can start
+  a thread: glibc fixes its arena limit when a second thread first allocates.
 """
 
 import os
@@ -24,6 +26,10 @@ def _is_lsdjax_command() -> bool:
 
 if _is_lsdjax_command() and "equinox" not in sys.modules:
     os.environ.setdefault("EQX_ON_ERROR", "nan")
+if _is_lsdjax_command():
+    from . import _heap
+
+    _heap.limit_arenas()
 
 import jax  # noqa: E402
 
