@@ -41,7 +41,12 @@ def main():
     ap.add_argument("--effects", default="all")
     ap.add_argument("--learn", default="always")
     ap.add_argument("--warm", action="store_true")
+    ap.add_argument("--arenas", type=int, default=2, help="glibc malloc arenas (MALLOC_ARENA_MAX; 0: glibc's default), "
+                    "as a python -m lsdjax command caps them before JAX starts a thread (lsdjax._heap)")
     args = ap.parse_args()
+    if args.arenas > 0 and os.environ.get("MALLOC_ARENA_MAX") != str(args.arenas):
+        # glibc fixes its arena limit when a second thread first allocates: set it before this process starts
+        os.execve(sys.executable, [sys.executable, *sys.argv], {**os.environ, "MALLOC_ARENA_MAX": str(args.arenas)})
     args.out.mkdir(parents=True, exist_ok=True)
     campaign = args.out / "campaign"
     if not (campaign / "manifest.toml").exists():
@@ -58,10 +63,7 @@ def main():
     import jax
 
     import lsdjax as L
-    from lsdjax import _heap
     from lsdjax._cli import enable_compilation_cache
-
-    _heap.limit_arenas()  # as a python -m lsdjax command does on import, before any thread allocates (lsdjax._x64)
 
     stage = ["setup"]
     spans, peak, began = {}, collections.defaultdict(float), [time.perf_counter()]
@@ -112,7 +114,7 @@ def main():
     print(f"\n- machine: {describe()}; jax {jax.__version__}; {date.today()}")
     print(f"- command: python benchmarks/cold_diagnosis.py --out DIR --seed {args.seed} --conceal {args.conceal} "
           f"--effects {args.effects} --learn {args.learn}{' --warm' if args.warm else ''}")
-    print(f"- answer: {d.finding}; wall {wall:.1f} s; peak RSS {rss_gb:.2f} GB; malloc arenas capped at {_heap.arena_cap()} (0: glibc default)")
+    print(f"- answer: {d.finding}; wall {wall:.1f} s; peak RSS {rss_gb:.2f} GB; MALLOC_ARENA_MAX {os.environ.get('MALLOC_ARENA_MAX', 'unset')}")
     print("\n| stage (checkpoint name) | wall s | tracing s | lowering s | XLA compile s | peak RSS GB |")
     print("|---|---|---|---|---|---|")
     tot = collections.Counter()
