@@ -5,7 +5,7 @@ batched fits' worker threads and its own pool), and glibc gives each thread that
 an arena of its own (up to eight per core), keeping what is freed in it for later use.  A process that
 compiles and runs many programs, stage after stage, so holds the high-water mark of every arena: a new
 campaign's diagnosis peaked at 3.1-3.2 GB and never went below it.  With two arenas it peaked at
-2.5 GB (benchmarks/RESULTS.md, twenty-first session).  Elsewhere than glibc both calls do nothing.
+2.8 GB, no slower (benchmarks/RESULTS.md, twenty-first session).  Elsewhere than glibc both calls do nothing.
 
 glibc fixes its limit on arenas when a second thread first allocates, so a cap set later changes
 nothing: a ``python -m lsdjax...`` process sets it on importing lsdjax, before JAX starts its
