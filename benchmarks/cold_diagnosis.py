@@ -10,6 +10,9 @@ stage was spent making programs and how much running them.
 
     python benchmarks/cold_diagnosis.py --out /tmp/cold [--learn always] [--effects all] [--warm]
 
+``--campaign DIR --baseline PARAMS --max-iterations 6 --effects a,b --learn auto``: another campaign
+(e.g. the bundled one, as the suite's diagnosis test runs it), from given damper sets.
+
 ``--warm``: keep the caches of an earlier run in ``--out`` (a warm diagnosis, for comparison).
 """
 
@@ -41,6 +44,9 @@ def main():
     ap.add_argument("--effects", default="all")
     ap.add_argument("--learn", default="always")
     ap.add_argument("--warm", action="store_true")
+    ap.add_argument("--campaign", type=Path, help="a campaign folder to diagnose instead of making one")
+    ap.add_argument("--baseline", type=Path, help="damper sets to start from (a params TOML of lsdjax.fit)")
+    ap.add_argument("--max-iterations", type=int, default=10)
     ap.add_argument("--arenas", type=int, default=2, help="glibc malloc arenas (MALLOC_ARENA_MAX; 0: glibc's default), "
                     "as a python -m lsdjax command caps them before JAX starts a thread (lsdjax._heap)")
     args = ap.parse_args()
@@ -48,7 +54,7 @@ def main():
         # glibc fixes its arena limit when a second thread first allocates: set it before this process starts
         os.execve(sys.executable, [sys.executable, *sys.argv], {**os.environ, "MALLOC_ARENA_MAX": str(args.arenas)})
     args.out.mkdir(parents=True, exist_ok=True)
-    campaign = args.out / "campaign"
+    campaign = args.campaign or args.out / "campaign"
     if not (campaign / "manifest.toml").exists():
         subprocess.run([sys.executable, "-m", "lsdjax.synth", "--out", str(campaign), "--seed", str(args.seed),
                         "--conceal", args.conceal, *SENSORS], check=True, cwd=ROOT)
@@ -104,7 +110,8 @@ def main():
     jax.monitoring.register_event_duration_secs_listener(listen)
     enable_compilation_cache()
     t = time.perf_counter()
-    d = L.diagnose(campaign, effects=args.effects, learn=args.learn, progress=Progress(),
+    d = L.diagnose(campaign, effects=args.effects, learn=args.learn, progress=Progress(), baseline=args.baseline,
+                   max_iterations=args.max_iterations,
                    checkpoint_dir=args.out / "diagnosis" / "checkpoints")
     wall = time.perf_counter() - t
     spans[stage[0]] = spans.get(stage[0], 0.0) + time.perf_counter() - began[0]
@@ -113,7 +120,8 @@ def main():
     rss_gb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6
     print(f"\n- machine: {describe()}; jax {jax.__version__}; {date.today()}")
     print(f"- command: python benchmarks/cold_diagnosis.py --out DIR --seed {args.seed} --conceal {args.conceal} "
-          f"--effects {args.effects} --learn {args.learn}{' --warm' if args.warm else ''}")
+          f"--effects {args.effects} --learn {args.learn} --max-iterations {args.max_iterations}"
+          f"{f' --campaign {args.campaign} --baseline {args.baseline}' if args.campaign else ''}{' --warm' if args.warm else ''}")
     print(f"- answer: {d.finding}; wall {wall:.1f} s; peak RSS {rss_gb:.2f} GB; MALLOC_ARENA_MAX {os.environ.get('MALLOC_ARENA_MAX', 'unset')}")
     print("\n| stage (checkpoint name) | wall s | tracing s | lowering s | XLA compile s | peak RSS GB |")
     print("|---|---|---|---|---|---|")

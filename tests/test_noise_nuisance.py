@@ -343,12 +343,18 @@ def _fit(theta, failed=False):
 
 def _stub_units(monkeypatch, errors, leg_values=None):
     """standard_errors, make_data and fit_members stubbed (they integrate the model): each unit's errors are
-    ``errors[key]``, a leg unit's fitted rate ``leg_values[key]`` (None: its fit failed)."""
+    ``errors[key]``, a leg unit's fitted rate ``leg_values[key]`` (None: its fit failed).  Returns the calls made:
+    each refit's list of units, and ``("errors", unit)`` for each unit's standard errors."""
     from lsdjax.diagnose import _select as S
 
-    monkeypatch.setattr(S, "standard_errors", lambda layout, fit, data, rec, width: (errors[data], 1.0, 0))
-    monkeypatch.setattr(S.P, "make_data", lambda rec, params, carries: rec.key)
     calls = []
+
+    def standard_errors(layout, fit, data, rec, width):
+        calls.append(("errors", data))
+        return errors[data], 1.0, 0
+
+    monkeypatch.setattr(S, "standard_errors", standard_errors)
+    monkeypatch.setattr(S.P, "make_data", lambda rec, params, carries: rec.key)
 
     def fit_members(layout, members, datas, **kw):
         calls.append(datas)
@@ -366,7 +372,7 @@ def test_unit_scale_factors_of_the_conditions_where_one_damper(monkeypatch):
     errors = {(1, None): {0: 0.01, 1: 2.0}, (2, None): {0: 0.02, 1: 0.5}}
     calls = _stub_units(monkeypatch, errors)
     out = S.unit_scale_factors(_Layout(), {1: _fit([1.0, 100.0]), 2: _fit([1.0, 148.0])}, _Records([1]), {}, 2)
-    assert not calls  # one damper: nothing refitted
+    assert calls == [("errors", (1, None)), ("errors", (2, None))]  # one damper: nothing refitted
     assert out[0]["factor"] == 0.0
     assert out[1]["units"] == [(1, None), (2, None)] and out[1]["left_out"] == []
     assert out[1]["values"] == [100.0, 148.0] and out[1]["errors"] == [2.0, 0.5]
@@ -386,19 +392,21 @@ def test_unit_scale_factors_refit_each_condition_and_damper(monkeypatch):
     conds = {1: _fit([1.0, 100.0]), 2: _fit([1.0, 148.0])}
     calls = _stub_units(monkeypatch, errors, values)
     out = S.unit_scale_factors(_Layout(), conds, _Records([1, 2]), {}, 2)
-    assert calls == [[(1, 1), (1, 2), (2, 1), (2, 2)]]
+    # the four units refitted, each one's errors; the conditions' errors not computed: every parameter has 3 units
+    assert calls == [[(1, 1), (1, 2), (2, 1), (2, 2)]] + [("errors", k) for k in ((1, 1), (1, 2), (2, 1), (2, 2))]
     assert out[1]["units"] == [(1, 1), (1, 2), (2, 1)] and out[1]["left_out"] == [(2, 2)]
     assert out[1]["factor"] == pytest.approx(S.scale_factor([100.0, 104.0, 96.0], [1.0, 1.0, 2.0]), rel=1e-12)
     values[(1, 2)] = None  # a failed unit: two usable left, the conditions stand
+    calls.clear()
     out = S.unit_scale_factors(_Layout(), conds, _Records([1, 2]), {}, 2)
-    assert out[1]["units"] == [(1, None), (2, None)]
+    assert out[1]["units"] == [(1, None), (2, None)] and ("errors", (1, None)) in calls
 
     class Carry:
         candidate = "x"  # the member's own candidate carries the quasi-static tests: every damper shares them
 
     calls.clear()
     out = S.unit_scale_factors(_Layout(), conds, _Records([1, 2]), {}, 2, carries=[Carry()])
-    assert not calls and out[1]["units"] == [(1, None), (2, None)]
+    assert calls == [("errors", (1, None)), ("errors", (2, None))] and out[1]["units"] == [(1, None), (2, None)]
 
 
 def test_the_units_note_names_every_unit_the_left_out_and_the_factor():

@@ -17,6 +17,7 @@ Python starts does the same.
 from __future__ import annotations
 
 import ctypes
+import functools
 import os
 from typing import Optional
 
@@ -26,6 +27,7 @@ MALLOC_ARENAS = 2  # default cap on glibc's malloc arenas during a diagnosis
 _M_ARENA_MAX = -8  # glibc's mallopt parameter number for the arena cap
 
 
+@functools.lru_cache(maxsize=1)  # one handle for the process
 def _libc() -> Optional[ctypes.CDLL]:
     try:
         libc = ctypes.CDLL("libc.so.6")

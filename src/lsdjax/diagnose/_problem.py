@@ -19,6 +19,7 @@ absorbing that bias.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import Optional, Sequence
 
 import equinox as eqx
@@ -288,6 +289,9 @@ def full_theta(layout: Layout, u, member: Member):
 STATE_KEYS = ("velocity_m_s", "p1_Pa", "yf_m")  # model states the mismatch is binned against
 
 
+# jitted with the layout static: traced once per layout, shapes and options in a process, however many
+# programs call it (a step's Jacobian and its damping trials, the covariances), which JAX then transforms
+@functools.partial(jax.jit, static_argnames=("layout", "mode", "keys"))
 def model_channels(layout: Layout, theta, data: Data, mode: str = "forward", keys=CHANNELS):
     """Channels (and any other outputs in ``keys``) of every (condition, leg) for the full parameter
     vector ``theta``; and the solver results."""

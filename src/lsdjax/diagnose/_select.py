@@ -647,26 +647,32 @@ def unit_scale_factors(layout, fits_by_condition: dict, records: P.DropRecords, 
         return {}
     names = fits_by_condition[conds[0]].names
     subs = {c: records.subset([c]) for c in conds}
-    units = [((c, None), fits_by_condition[c], subs[c], P.make_data(subs[c], params_by_leg, carries)) for c in conds]
-    rows = _unit_rows(layout, units, width)
-    carried = any(c.candidate in names for c in carries)
-    if len(records.legs) > 1 and not carried:
-        keys, recs, starts = [], [], []
-        for c in conds:
-            for leg in records.legs:
-                keys.append((c, leg))
-                recs.append(subs[c].one_leg(leg))
-                starts.append(layout.starts_of(fits_by_condition[c].theta, names))
-        datas = [P.make_data(r, params_by_leg, carries) for r in recs]
-        fits = fit_members(layout, [names] * len(keys), datas, width=width, starts=starts, max_iterations=max_iterations,
-                           tol=RANK_TOL)
-        by_leg = _unit_rows(layout, list(zip(keys, fits, recs, datas)), width)
-        rows.update({i: row for i, row in by_leg.items() if len(row["units"]) >= 3})
-    return rows
+
+    def by_condition():
+        units = [((c, None), fits_by_condition[c], subs[c], P.make_data(subs[c], params_by_leg, carries)) for c in conds]
+        return _unit_rows(layout, units, width)[0]
+
+    if len(records.legs) < 2 or any(c.candidate in names for c in carries):
+        return by_condition()
+    keys, recs, starts = [], [], []
+    for c in conds:
+        for leg in records.legs:
+            keys.append((c, leg))
+            recs.append(subs[c].one_leg(leg))
+            starts.append(layout.starts_of(fits_by_condition[c].theta, names))
+    datas = [P.make_data(r, params_by_leg, carries) for r in recs]
+    fits = fit_members(layout, [names] * len(keys), datas, width=width, starts=starts, max_iterations=max_iterations,
+                       tol=RANK_TOL)
+    by_leg, seen = _unit_rows(layout, list(zip(keys, fits, recs, datas)), width)
+    rows = {i: row for i, row in by_leg.items() if len(row["units"]) >= 3}
+    if seen and all(i in rows for i in seen):
+        return rows  # every parameter has three usable leg units: the conditions' errors are not needed
+    return {**by_condition(), **rows}
 
 
-def _unit_rows(layout, units, width) -> dict:
-    """:func:`unit_scale_factors`' rows from ``units``, ``[(key, MemberFit, DropRecords, Data), ...]``."""
+def _unit_rows(layout, units, width) -> tuple[dict, list]:
+    """:func:`unit_scale_factors`' rows from ``units``, ``[(key, MemberFit, DropRecords, Data), ...]``, and the
+    parameters (indices) the units' errors were computed for."""
     good = [(key, f, standard_errors(layout, f, data, rec, width)[0]) for key, f, rec, data in units if not f.failed]
     out = {}
     for i in (good[0][2] if good else {}):
@@ -679,7 +685,7 @@ def _unit_rows(layout, units, width) -> dict:
             x, e = np.asarray([k[1] for k in keep]), np.asarray([k[2] for k in keep])
             out[int(i)] = {"units": [k[0] for k in keep], "values": x.tolist(), "errors": e.tolist(),
                            "factor": scale_factor(x, e), "left_out": [k[0] for k in left]}
-    return out
+    return out, [int(i) for i in (good[0][2] if good else {})]
 
 
 def scale_factor(values, errors) -> float:
