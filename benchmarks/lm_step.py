@@ -83,28 +83,36 @@ def timed(fn):
     return out, time.perf_counter() - t
 
 
+def screening_problem(baseline, effects, chunk):
+    """The diagnosis's screening fit of the bundled campaign, ``chunk`` members (the baseline, then the
+    candidates in turn): ``(layout, width, args, u0, effects)``; the damper sets from the params TOML
+    ``baseline`` or identified by the fit stages, the candidates ``effects`` ("a,b") or every screened one."""
+    ds = load_dataset(default_data_path())
+    base = load_parameter_set(default_config_path()).parameters("mean")
+    legs = sorted({d for t in ds.drops() for d in t.stroke_m})
+    if baseline:
+        given = load_parameter_set(baseline)
+        sets = {d: {k: float(getattr(given.dampers[d], k)) for k in IDENTIFIED} for d in legs}
+    else:
+        sets = baseline_sets(ds, legs, base)
+    effects = effects.split(",") if effects else [e for e in CATALOGUE if not CATALOGUE[e].extends]
+    records = P.drop_records(ds, legs)
+    layout = P.Layout.of(effects)
+    width = 1 + max(len(CATALOGUE[e].fit) for e in effects)
+    members = ([()] + [(e,) for e in effects])[:chunk]
+    members += [members[-1]] * (chunk - len(members))
+    data = P.make_data(records, {d: base.replace(damper=DamperParams(**sets[d])) for d in legs})
+    member, u0, _ = S.members_arrays(layout, members, width)
+    return layout, width, (member, S._batch(data, chunk), jnp.asarray(u0)), u0, effects
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--baseline", help="a params.toml with the four dampers' sets (default: identify them)")
     ap.add_argument("--effects", help="comma-separated candidates (default: every screened one)")
     ap.add_argument("--repeat", type=int, default=3)
     a = ap.parse_args()
-    ds = load_dataset(default_data_path())
-    base = load_parameter_set(default_config_path()).parameters("mean")
-    legs = sorted({d for t in ds.drops() for d in t.stroke_m})
-    if a.baseline:
-        given = load_parameter_set(a.baseline)
-        sets = {d: {k: float(getattr(given.dampers[d], k)) for k in IDENTIFIED} for d in legs}
-    else:
-        sets = baseline_sets(ds, legs, base)
-    effects = a.effects.split(",") if a.effects else [e for e in CATALOGUE if not CATALOGUE[e].extends]
-    records = P.drop_records(ds, legs)
-    layout = P.Layout.of(effects)
-    width = 1 + max(len(CATALOGUE[e].fit) for e in effects)
-    members = [(), (effects[0],)]
-    data = P.make_data(records, {d: base.replace(damper=DamperParams(**sets[d])) for d in legs})
-    member, u0, _ = S.members_arrays(layout, members, width)
-    args = (member, S._batch(data, 2), jnp.asarray(u0))
+    layout, width, args, u0, effects = screening_problem(a.baseline, a.effects, 2)
     residual = S._residual_fn(layout)
     hyper = (S.RANK_TOL, (1.0, 10.0), 1.5, 1e3, S.FIT_TOL)
     u = np.asarray(u0, dtype=np.float64)

@@ -26,16 +26,11 @@ import jax.numpy as jnp
 import numpy as np
 
 import lsdjax  # noqa: F401  (float64)
-from lsdjax._cli import default_data_path
-from lsdjax.catalogue import CATALOGUE
-from lsdjax.data import load_dataset
-from lsdjax.diagnose import _problem as P
 from lsdjax.diagnose import _select as S
-from lsdjax.diagnose._run import baseline_sets
 from lsdjax.optimize import _make_step, value_and_jacfwd
-from lsdjax.params import IDENTIFIED, DamperParams, default_config_path, load_parameter_set
 
 from _machine import describe
+from lm_step import screening_problem
 
 
 def batched_trials_step(residual, ftol, trials, max_step, lam_max, ptol):
@@ -94,24 +89,8 @@ def main():
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--chunk", type=int, default=2, help="members per call (the diagnosis's CHUNK)")
     a = ap.parse_args()
-    ds = load_dataset(default_data_path())
-    base = load_parameter_set(default_config_path()).parameters("mean")
-    legs = sorted({d for t in ds.drops() for d in t.stroke_m})
-    if a.baseline:
-        given = load_parameter_set(a.baseline)
-        sets = {d: {k: float(getattr(given.dampers[d], k)) for k in IDENTIFIED} for d in legs}
-    else:
-        sets = baseline_sets(ds, legs, base)
-    effects = a.effects.split(",") if a.effects else [e for e in CATALOGUE if not CATALOGUE[e].extends]
-    records = P.drop_records(ds, legs)
-    layout = P.Layout.of(effects)
-    width = 1 + max(len(CATALOGUE[e].fit) for e in effects)
-    members = ([()] + [(e,) for e in effects])[:a.chunk]
-    members += [members[-1]] * (a.chunk - len(members))
-    data = P.make_data(records, {d: base.replace(damper=DamperParams(**sets[d])) for d in legs})
-    member, u0, _ = S.members_arrays(layout, members, width)
-    b = len(members)
-    args = (member, S._batch(data, b), jnp.asarray(u0))
+    layout, width, args, u0, effects = screening_problem(a.baseline, a.effects, a.chunk)
+    b = a.chunk
     residual = S._residual_fn(layout)
     hyper = (S.RANK_TOL, (1.0, 10.0), 1.5, 1e3, S.FIT_TOL)
     step_in = (np.asarray(u0, dtype=np.float64), np.full(b, np.nan), np.full(b, 1e-3), np.zeros(b, bool), np.zeros(b, bool), args)
