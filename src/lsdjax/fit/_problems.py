@@ -17,7 +17,6 @@ whole stage is one ``jax.vmap`` over dampers.
 
 from __future__ import annotations
 
-import functools
 
 import equinox as eqx
 import jax
@@ -89,9 +88,6 @@ def qs_data(tests: list[QuasiStaticTest], system: QuasiStatic) -> QSData:
     return stack(rows)
 
 
-# the two models jitted (the test's motion static): traced once per shapes in a process, however many
-# programs call them (a step's Jacobian, the covariances, the curves), which JAX then transforms
-@functools.partial(jax.jit, static_argnames=("system", "mode"))
 def qs_model_force(params, system: QuasiStatic, ts, mode: str = "forward") -> jnp.ndarray:
     """Model axial force (tension positive) of the quasi-static test at the times ``ts``."""
     t1 = QS_CYCLES * 2.0 * system.amplitude_m / system.speed_m_s
@@ -175,7 +171,6 @@ def touchdown_time(time_s, stroke_m, threshold_m: float = 3e-4) -> float:
     return float(time_s[above[0]]) if above.size else float(time_s[0])
 
 
-@functools.partial(jax.jit, static_argnames=("mode",))
 def local_force(params, system: LocalDamper, ts, t_start=None, mode: str = "forward"):
     """Local damper model force (tension positive) at ``ts``, starting at rest at ``t_start``
     (samples before it report the force at ``t_start``)."""
