@@ -30,7 +30,7 @@ from lsdjax.diagnose import _select as S
 from lsdjax.optimize import _make_step, value_and_jacfwd
 
 from _machine import describe
-from lm_step import screening_problem
+from lm_step import screening_problem, timed
 
 
 def batched_trials_step(residual, ftol, trials, max_step, lam_max, ptol):
@@ -73,13 +73,6 @@ def batched_trials_step(residual, ftol, trials, max_step, lam_max, ptol):
 def per_trial_step(residual, *hyper):
     """``lsdjax.optimize``'s step, jitted plainly (not through the program cache)."""
     return jax.jit(_make_step(residual, *hyper)[0].fn)
-
-
-def timed(fn):
-    t = time.perf_counter()
-    out = fn()
-    jax.block_until_ready(out)
-    return out, time.perf_counter() - t
 
 
 def main():

@@ -674,8 +674,9 @@ def _unit_rows(layout, units, width) -> tuple[dict, list]:
     """:func:`unit_scale_factors`' rows from ``units``, ``[(key, MemberFit, DropRecords, Data), ...]``, and the
     parameters (indices) the units' errors were computed for."""
     good = [(key, f, standard_errors(layout, f, data, rec, width)[0]) for key, f, rec, data in units if not f.failed]
+    params = [int(i) for i in (good[0][2] if good else {})]
     out = {}
-    for i in (good[0][2] if good else {}):
+    for i in params:
         keep, left = [], []
         for key, f, se in good:
             x, e = float(f.theta[i]), se.get(i, math.nan)
@@ -683,9 +684,9 @@ def _unit_rows(layout, units, width) -> tuple[dict, list]:
             (keep if usable and not _near_bound(layout, i, x) else left).append((key, x, e))
         if len(keep) >= 2:
             x, e = np.asarray([k[1] for k in keep]), np.asarray([k[2] for k in keep])
-            out[int(i)] = {"units": [k[0] for k in keep], "values": x.tolist(), "errors": e.tolist(),
-                           "factor": scale_factor(x, e), "left_out": [k[0] for k in left]}
-    return out, [int(i) for i in (good[0][2] if good else {})]
+            out[i] = {"units": [k[0] for k in keep], "values": x.tolist(), "errors": e.tolist(),
+                   "factor": scale_factor(x, e), "left_out": [k[0] for k in left]}
+    return out, params
 
 
 def scale_factor(values, errors) -> float:
