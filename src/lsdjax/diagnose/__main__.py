@@ -24,8 +24,9 @@ from ._beyond import GN_ITERATIONS
 
 # bumped whenever a stage's checkpointed result changes form, so --resume refuses (with a clear
 # error) checkpoints an older lsdjax wrote instead of failing on them; 6: the Diagnosis carries
-# its dataset, effects and fixed parameters; 7: the stage beyond the catalogue (a Discovery, not a learned term)
-CHECKPOINT_LAYOUT = 8
+# its dataset, effects and fixed parameters; 7: the stage beyond the catalogue (a Discovery, not a learned term);
+# 8 -> 9: the held-out, pair and polishing fits in layouts cut to their members
+CHECKPOINT_LAYOUT = 9
 
 
 def main(argv=None) -> int:

@@ -188,6 +188,23 @@ class Layout:
         out.update({f"{n}.{p}": float(theta[self.index(n, p)]) for n in names for p in CATALOGUE[n].fit})
         return out
 
+    def restricted(self, members: Sequence[tuple], leg_cd: Optional[int] = None) -> "Layout":
+        """This layout cut to the candidates ``members`` free (tuples of names), in this layout's order,
+        keeping its carried candidates (the quasi-static residual of each is in every member's chi-square,
+        freed or not, so chi-squares stay comparable across layouts) and its legs' Cd factors (or
+        ``leg_cd``).  A fit of a few members in it integrates and differentiates a smaller model than the
+        whole catalogue's; values move between layouts by name (:meth:`starts_of`)."""
+        used = {c for m in members for c in m} | {c.candidate for c in self.carry}
+        if used - set(self.candidates):
+            raise ValueError(f"members free {sorted(used - set(self.candidates))}, which the layout does not hold")
+        return Layout.of([c for c in self.candidates if c in used], leg_cd=self.leg_cd if leg_cd is None else leg_cd,
+                         carry=self.carry)
+
+    def width_of(self, members: Sequence[tuple]) -> int:
+        """The batch width ``members`` need in this layout: the Cd scale, the most parameters one of them
+        frees, the legs' Cd factors."""
+        return 1 + max(sum(len(CATALOGUE[c].fit) for c in m) for m in members) + self.leg_cd
+
     @property
     def size(self) -> int:
         return 1 + len(self.entries) + self.leg_cd

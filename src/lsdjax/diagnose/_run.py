@@ -657,17 +657,24 @@ class HeldoutStage:
     failed: list
     winner: Optional[object]
     fits_by_condition: dict = dataclasses.field(default_factory=dict)  # member names -> {condition: its fit there alone}
+    layout: Optional[object] = None  # the layout and batch width of those fits (the screen's cut to the members tested)
+    width: int = 0
 
 
 def heldout_stage(loop: Loop, b: BaselineStage, loc: LocateStage, scr: ScreenStage) -> HeldoutStage:
-    """Fit the best few on one drop condition and predict the other (:func:`._select.heldout_chi2`), then rank."""
+    """Fit the best few on one drop condition and predict the other (:func:`._select.heldout_chi2`), then rank.
+    The fits run in the screen's layout cut to those few (:meth:`._problem.Layout.restricted`), at the width they
+    need: the whole catalogue's model and its widest member would cost every iteration more."""
     t = time.perf_counter()
     heldout, heldout_channels, by_condition = {}, {}, {}
+    lay_h, w_h = loc.layout, loc.width
     if scr.top:
         sub = [()] + scr.top
+        lay_h = loc.layout.restricted(sub)
+        w_h = lay_h.width_of(sub)
         sub_starts = [loc.layout.starts_of(scr.fits[loc.members.index(m)].theta, m) for m in sub]
         chi2_by_key, fits = loop.run("heldout.fits", lambda: S.heldout_chi2(
-            loc.layout, sub, b.records, b.params_by_leg, loc.width, progress=loop.progress, starts=sub_starts,
+            lay_h, sub, b.records, b.params_by_leg, w_h, progress=loop.progress, starts=sub_starts,
             max_iterations=loop.max_iterations, iterations=loop.iterations, carries=b.carries, with_fits=True))
         by_condition = {m: {c: fits[c][j] for c in fits} for j, m in enumerate(sub)}
         gains, per_channel = S.heldout_gains(chi2_by_key)
@@ -687,18 +694,20 @@ def heldout_stage(loop: Loop, b: BaselineStage, loc: LocateStage, scr: ScreenSta
             loop.note("heldout", "matched_not_fitted", label=s.label, delta_bic=s.delta_bic, negligible=bool(s.negligible),
                       values={k: v for k, v in s.values.items() if k != "cd_scale"})
     winner = next((s for s in ranking[1:] if s.significant), None)
-    return HeldoutStage(heldout, heldout_channels, ranking, failed, winner, by_condition)
+    return HeldoutStage(heldout, heldout_channels, ranking, failed, winner, by_condition, lay_h, w_h)
 
 
 @dataclasses.dataclass
 class PairStage:
-    """The answer after the pair stage: its score, fit, compiled width and channels (``None`` without a winner)."""
+    """The answer after the pair stage: its score, fit, compiled width and channels (``None`` without a winner),
+    and the layout its fit is in."""
 
     winner: Optional[object]
     best_fit: object
     width: int
     model: Optional[dict]
     combination: Optional[list]
+    layout: object
 
 
 def pair_stage(loop: Loop, b: BaselineStage, loc: LocateStage, scr: ScreenStage, held: HeldoutStage) -> PairStage:
@@ -710,22 +719,22 @@ def pair_stage(loop: Loop, b: BaselineStage, loc: LocateStage, scr: ScreenStage,
     n = b.records.n_residuals
     winner = held.winner
     if winner is None:
-        return PairStage(None, scr.fits[0], loc.width, None, None)
+        return PairStage(None, scr.fits[0], loc.width, None, None, loc.layout)
     best_fit = scr.fits[loc.members.index(winner.names)]
     model = scr.models[loc.members.index(best_fit.names)]
     red = best_fit.chi2 / n
     ext, others = pair_partners(winner.names, held.ranking, loop.effects, loc.matched)
     if not (red > COMBINE_IF_REDUCED_CHI2 and (ext or others)):
-        return PairStage(winner, best_fit, loc.width, model, None)
+        return PairStage(winner, best_fit, loc.width, model, None, loc.layout)
     t = time.perf_counter()
-    layout = loc.layout
     pairs = [winner.names] + [winner.names + (o,) for o in ext + others]
-    w2 = 1 + max(sum(len(CATALOGUE[c].fit) for c in m) for m in pairs)
-    ws = layout.starts_of(best_fit.theta, winner.names)
+    layout = loc.layout.restricted(pairs)  # the pairs' fits in a layout of their candidates only
+    w2 = layout.width_of(pairs)
+    ws = loc.layout.starts_of(best_fit.theta, winner.names)
     ck, state = loop.its("pairs")
     # each pair starts from the winner's fit and the second effect's own screening fit; an
     # extension (never screened) from its catalogue start, or its own hint from the winner's residuals
-    own = {o: layout.starts_of(scr.fits[loc.members.index((o,))].theta, (o,), cd_scale=False) for o in others}
+    own = {o: loc.layout.starts_of(scr.fits[loc.members.index((o,))].theta, (o,), cd_scale=False) for o in others}
     # a candidate the evidence matched whose screening fit ended at neutral starts again from its physical start
     for o in others:
         if o in loc.matched and CATALOGUE[o].is_negligible({p: own[o][f"{o}.{p}"] for p in CATALOGUE[o].fit}):
@@ -766,7 +775,7 @@ def pair_stage(loop: Loop, b: BaselineStage, loc: LocateStage, scr: ScreenStage,
         second = passing[0]
     loop.timings["pair fits"] = time.perf_counter() - t
     if second is None:
-        return PairStage(winner, best_fit, loc.width, model, pscore)
+        return PairStage(winner, best_fit, loc.width, model, pscore, loc.layout)
     pair_red = pfits[pairs.index(second.names)].chi2 / n
     if pair_red > PARTIAL_IF_REDUCED_CHI2:
         # a pair that still leaves a partial fit is not asserted: its second effect may stand in for the first's
@@ -774,9 +783,9 @@ def pair_stage(loop: Loop, b: BaselineStage, loc: LocateStage, scr: ScreenStage,
         loop.note("pairs", "pair_tentative", reduced_chi2=red, single=winner.label, pair=second.label,
                   pair_reduced_chi2=pair_red, limit=PARTIAL_IF_REDUCED_CHI2, delta_bic=second.delta_bic,
                   gains=second.heldout_gain)
-        return PairStage(winner, best_fit, loc.width, model, pscore)
+        return PairStage(winner, best_fit, loc.width, model, pscore, loc.layout)
     loop.note("pairs", "pair", reduced_chi2=red, single=winner.label, pair=second.label, delta_bic=second.delta_bic)
-    return PairStage(second, pfits[pairs.index(second.names)], w2, pair_models[pairs.index(second.names)], pscore)
+    return PairStage(second, pfits[pairs.index(second.names)], w2, pair_models[pairs.index(second.names)], pscore, layout)
 
 
 @dataclasses.dataclass
@@ -804,7 +813,7 @@ def name_stage(loop: Loop, b: BaselineStage, loc: LocateStage, pair: PairStage, 
     then its values and standard errors; each of the effect's errors is widened by the scale factor of its
     fits on each drop condition and damper alone where they disagree beyond their errors
     (:func:`._select.unit_scale_factors`, started from the held-out stage's fits in ``held``)."""
-    layout, width, best_fit, model = loc.layout, pair.width, pair.best_fit, pair.model
+    layout, width, best_fit, model = pair.layout, pair.width, pair.best_fit, pair.model
     se, values = {}, {}
     if pair.winner is None:
         return NameStage(layout, width, best_fit, model, values, se)
@@ -813,8 +822,8 @@ def name_stage(loop: Loop, b: BaselineStage, loc: LocateStage, pair: PairStage, 
         # the winner alone, with each leg's discharge coefficient free relative to the first's: the
         # baseline's per-damper Cd errors otherwise pass into the effect's parameters (docs/diagnose.md)
         t = time.perf_counter()
-        lay_w = P.Layout.of(best_fit.names, leg_cd=len(legs) - 1, carry=layout.carry)
-        w_w = lay_w.size
+        lay_w = layout.restricted([best_fit.names], leg_cd=len(legs) - 1)
+        w_w = lay_w.width_of([best_fit.names])
         start = layout.starts_of(best_fit.theta, best_fit.names)
         ck, state = loop.its("polish")
         pol = loop.run("polish", lambda: S.fit_members(lay_w, [best_fit.names], loc.data, width=w_w, starts=[start],
@@ -842,11 +851,11 @@ def name_stage(loop: Loop, b: BaselineStage, loc: LocateStage, pair: PairStage, 
     if fits:
         t = time.perf_counter()
         factors = loop.run("units", lambda: S.unit_scale_factors(
-            loc.layout, fits, b.records, b.params_by_leg, loc.width, b.carries, loop.max_iterations))
-        screen_names = parameter_names(loc.layout, legs)
+            held.layout, fits, b.records, b.params_by_leg, held.width, b.carries, loop.max_iterations))
+        unit_names = parameter_names(held.layout, legs)
         widened = {}
         for i, row in factors.items():
-            name = screen_names[i]
+            name = unit_names[i]
             if name in se and row["factor"] > 1.0:
                 se[name] *= row["factor"]
                 widened[name] = row
