@@ -18,12 +18,13 @@ BUNDLED = ROOT / "data" / "synthetic-campaign"
 WALL = CarrySpec("wall_compliance", "wall_compliance_per_Pa", ("bulk_modulus_Pa",))
 
 
-def test_a_restricted_layout_keeps_order_carried_candidates_and_leg_factors():
+def test_a_restricted_layout_keeps_order_freed_carries_and_leg_factors():
     full = P.Layout.of(["body_flexibility", "strut_compliance", "air_release", "wall_compliance"], leg_cd=3, carry=[WALL])
     cut = full.restricted([(), ("air_release",), ("strut_compliance", "air_release")])
-    # the screen's order, the carried candidate kept although no member frees it, the legs' factors kept
-    assert cut.candidates == ("strut_compliance", "air_release", "wall_compliance")
-    assert cut.carry == (WALL,) and cut.leg_cd == 3
+    # the screen's order and legs' factors; a carried candidate no member frees is left out, one freed is kept with its carry
+    assert cut.candidates == ("strut_compliance", "air_release") and cut.carry == () and cut.leg_cd == 3
+    kept = full.restricted([("wall_compliance",)])
+    assert kept.candidates == ("wall_compliance",) and kept.carry == (WALL,)
     assert cut.restricted([("air_release",)], leg_cd=0).leg_cd == 0
     # width: the Cd scale, the widest member's parameters, the legs' factors
     assert cut.width_of([(), ("air_release",), ("strut_compliance", "air_release")]) == 1 + 2 + 3

@@ -189,12 +189,12 @@ class Layout:
         return out
 
     def restricted(self, members: Sequence[tuple], leg_cd: Optional[int] = None) -> "Layout":
-        """This layout cut to the candidates ``members`` free (tuples of names), in this layout's order,
-        keeping its carried candidates (the quasi-static residual of each is in every member's chi-square,
-        freed or not, so chi-squares stay comparable across layouts) and its legs' Cd factors (or
-        ``leg_cd``).  A fit of a few members in it integrates and differentiates a smaller model than the
-        whole catalogue's; values move between layouts by name (:meth:`starts_of`)."""
-        used = {c for m in members for c in m} | {c.candidate for c in self.carry}
+        """This layout cut to the candidates ``members`` free (tuples of names), in this layout's order, with its legs'
+        Cd factors (or ``leg_cd``): a fit of a few members in it integrates and differentiates a smaller model
+        than the whole catalogue's.  Values move between layouts by name (:meth:`starts_of`).  A carried
+        candidate no member frees is left out with its quasi-static residual, a constant of every member's
+        chi-square: compare chi-squares of fits in one layout."""
+        used = {c for m in members for c in m}
         if used - set(self.candidates):
             raise ValueError(f"members free {sorted(used - set(self.candidates))}, which the layout does not hold")
         return Layout.of([c for c in self.candidates if c in used], leg_cd=self.leg_cd if leg_cd is None else leg_cd,
