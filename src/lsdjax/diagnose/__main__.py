@@ -25,7 +25,7 @@ from ._beyond import GN_ITERATIONS
 # bumped whenever a stage's checkpointed result changes form, so --resume refuses (with a clear
 # error) checkpoints an older lsdjax wrote instead of failing on them; 6: the Diagnosis carries
 # its dataset, effects and fixed parameters; 7: the stage beyond the catalogue (a Discovery, not a learned term);
-# 8 -> 9: the held-out, pair and polishing fits in layouts cut to their members
+# 9: the held-out and pair fits in layouts cut to their members
 CHECKPOINT_LAYOUT = 9
 
 
