@@ -55,8 +55,7 @@ def main():
     records = P.drop_records(ds, legs)
     effects = list(doc["effects_tested"])
     whole = P.Layout.of(effects)
-    screened = [e for e in effects if not CATALOGUE[e].extends]
-    width = 1 + max(len(CATALOGUE[e].fit) for e in screened)
+    width = whole.width_of([(e,) for e in effects if not CATALOGUE[e].extends])
     rows = [r for r in doc["ranking"] if r["label"] == "baseline" or "heldout_gain_c1_to_c2" in r]
     members = [() if r["label"] == "baseline" else tuple(r["label"].split("+")) for r in rows]
     starts = [dict(r["parameters"]) for r in rows]

@@ -555,8 +555,8 @@ def locate_stage(loop: Loop, b: BaselineStage) -> LocateStage:
     layout = P.Layout.of(effects, carry=b.carries)
     # a candidate that extends another (a second body mode) is not screened alone: the pair stage tries it with that one
     screened = [e for e in effects if not CATALOGUE[e].extends]
-    width = 1 + max(len(CATALOGUE[e].fit) for e in screened)
     members = [()] + [(e,) for e in screened]
+    width = layout.width_of(members)
     data = P.make_data(b.records, b.params_by_leg, b.carries)
     test_ids = {t_.condition: t_.id for t_ in dataset.drops()}
     phases = _phases(dataset)

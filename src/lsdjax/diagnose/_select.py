@@ -685,7 +685,7 @@ def _unit_rows(layout, units, width) -> tuple[dict, list]:
         if len(keep) >= 2:
             x, e = np.asarray([k[1] for k in keep]), np.asarray([k[2] for k in keep])
             out[i] = {"units": [k[0] for k in keep], "values": x.tolist(), "errors": e.tolist(),
-                   "factor": scale_factor(x, e), "left_out": [k[0] for k in left]}
+                      "factor": scale_factor(x, e), "left_out": [k[0] for k in left]}
     return out, params
 
 
